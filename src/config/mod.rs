@@ -1,0 +1,273 @@
+//! Configuration: TOML files under `hil-configs/` → a checked, run-ready [`RunConfig`].
+//!
+//! Loading happens in three stages, each with errors that name the file and the field:
+//! 1. **read and merge**: a file may say `extends = "baseline.toml"` (relative to
+//!    itself); the base is loaded first and the file's tables are merged into it
+//!    key by key, so a variation states only what it changes (arrays are
+//!    replaced whole). `--set NAME=VALUE` overrides are applied last, by the same
+//!    dotted paths (`elements.transmission.lash_m`).
+//! 2. **parse** into the schema of [`schema`], rejecting unknown keys;
+//! 3. **validate** into [`RunConfig`], whose [`Model`] is already assembled.
+
+pub mod schema;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use crate::clunk::ClunkSettings;
+use crate::model::{MeanTorqueProfile, Model, ThrottleMap};
+use crate::solver::SolverSettings;
+
+/// The paper's baseline vehicle and scenario, embedded so that the binary runs without any file.
+pub const EMBEDDED_BASELINE: &str = include_str!("../../hil-configs/paper/baseline.toml");
+/// The name under which the embedded baseline reports itself.
+pub const EMBEDDED_NAME: &str = "<embedded hil-configs/paper/baseline.toml>";
+
+/// Errors while loading a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// File.
+        file: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML.
+    #[error("{file}: not valid TOML: {message}")]
+    Syntax {
+        /// File.
+        file: PathBuf,
+        /// The parser's message, with line and column.
+        message: String,
+    },
+    /// `extends` chains back to a file already being loaded.
+    #[error("{file}: `extends` forms a cycle")]
+    ExtendsCycle {
+        /// File.
+        file: PathBuf,
+    },
+    /// A field is missing, mistyped, unknown or out of range.
+    #[error("{file}: field `{field}`: {reason}")]
+    Field {
+        /// File (the top of the `extends` chain).
+        file: PathBuf,
+        /// Dotted path of the field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A `--set NAME=VALUE` override cannot be applied.
+    #[error("override `{name}`: {reason}")]
+    Override {
+        /// The dotted path given.
+        name: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// The offline scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Mean engine torque over time.
+    pub mean_torque: MeanTorqueProfile,
+}
+
+/// A checked configuration with its assembled model.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// The config's `name`.
+    pub name: String,
+    /// Where it came from (a path, or [`EMBEDDED_NAME`]).
+    pub source: PathBuf,
+    /// The assembled model.
+    pub model: Model,
+    /// Solver settings.
+    pub solver: SolverSettings,
+    /// Clunk detector thresholds.
+    pub clunk: ClunkSettings,
+    /// The offline scenario.
+    pub scenario: Scenario,
+    /// Throttle map and lag for the real-time node.
+    pub throttle: ThrottleMap,
+    /// Engine speed at t = 0, rad/s.
+    pub initial_engine_speed_rad_s: f64,
+}
+
+/// One `NAME=VALUE` override.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Override {
+    /// Dotted path, e.g. `elements.transmission.lash_m`.
+    pub name: String,
+    /// The value as written; parsed as a TOML value, else taken as a string.
+    pub value: String,
+}
+
+impl std::str::FromStr for Override {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, value) = s
+            .split_once('=')
+            .ok_or_else(|| format!("`{s}` is not NAME=VALUE"))?;
+        if name.trim().is_empty() {
+            return Err(format!("`{s}` has an empty NAME"));
+        }
+        Ok(Self {
+            name: name.trim().to_owned(),
+            value: value.trim().to_owned(),
+        })
+    }
+}
+
+/// Loads, merges, overrides and validates a config file.
+pub fn load(path: &Path, overrides: &[Override]) -> Result<RunConfig, ConfigError> {
+    let mut chain = Vec::new();
+    let mut doc = read_merged(path, &mut chain)?;
+    apply_overrides(&mut doc, overrides)?;
+    validate::from_document(doc, path)
+}
+
+/// Loads the embedded baseline (with overrides).
+pub fn load_embedded(overrides: &[Override]) -> Result<RunConfig, ConfigError> {
+    let file = PathBuf::from(EMBEDDED_NAME);
+    let mut doc = parse_toml(EMBEDDED_BASELINE, &file)?;
+    apply_overrides(&mut doc, overrides)?;
+    validate::from_document(doc, &file)
+}
+
+/// Loads `path`, or the embedded baseline when `None`.
+pub fn load_or_embedded(
+    path: Option<&Path>,
+    overrides: &[Override],
+) -> Result<RunConfig, ConfigError> {
+    match path {
+        Some(p) => load(p, overrides),
+        None => load_embedded(overrides),
+    }
+}
+
+fn parse_toml(text: &str, file: &Path) -> Result<toml::Value, ConfigError> {
+    text.parse::<toml::Table>()
+        .map(toml::Value::Table)
+        .map_err(|e| ConfigError::Syntax {
+            file: file.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })
+}
+
+fn read_merged(path: &Path, chain: &mut Vec<PathBuf>) -> Result<toml::Value, ConfigError> {
+    let canonical = path.canonicalize().map_err(|source| ConfigError::Io {
+        file: path.to_owned(),
+        source,
+    })?;
+    if chain.contains(&canonical) {
+        return Err(ConfigError::ExtendsCycle {
+            file: path.to_owned(),
+        });
+    }
+    chain.push(canonical);
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        file: path.to_owned(),
+        source,
+    })?;
+    let mut doc = parse_toml(&text, path)?;
+    let extends = match doc.get("extends") {
+        None => None,
+        Some(toml::Value::String(s)) => Some(s.clone()),
+        Some(other) => {
+            return Err(ConfigError::Field {
+                file: path.to_owned(),
+                field: "extends".into(),
+                reason: format!("expected a file name string, found {}", other.type_str()),
+            })
+        }
+    };
+    if let Some(base_name) = extends {
+        let base_path = path.parent().unwrap_or(Path::new(".")).join(&base_name);
+        let mut base = read_merged(&base_path, chain)?;
+        if let Some(t) = doc.as_table_mut() {
+            t.remove("extends");
+        }
+        merge(&mut base, doc);
+        doc = base;
+    }
+    Ok(doc)
+}
+
+/// Merges `over` into `base`: tables key by key, everything else replaced.
+fn merge(base: &mut toml::Value, over: toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// Applies `--set` overrides by dotted path (numeric segments index arrays).
+pub fn apply_overrides(doc: &mut toml::Value, overrides: &[Override]) -> Result<(), ConfigError> {
+    for o in overrides {
+        let value = parse_scalar(&o.value);
+        let err = |reason: String| ConfigError::Override {
+            name: o.name.clone(),
+            reason,
+        };
+        let segments: Vec<&str> = o.name.split('.').collect();
+        let mut cur = &mut *doc;
+        for (k, seg) in segments.iter().enumerate() {
+            let last = k + 1 == segments.len();
+            cur = match cur {
+                toml::Value::Table(t) => {
+                    if last {
+                        if let Some(existing) = t.get(*seg) {
+                            if existing.is_table() || existing.is_array() {
+                                return Err(err(format!(
+                                    "`{seg}` is a table or array, not a scalar"
+                                )));
+                            }
+                        }
+                        t.insert((*seg).to_owned(), value.clone());
+                        break;
+                    }
+                    t.entry((*seg).to_owned())
+                        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                }
+                toml::Value::Array(a) => {
+                    let i: usize = seg.parse().map_err(|_| {
+                        err(format!("`{seg}` indexes an array and must be a number"))
+                    })?;
+                    let len = a.len();
+                    let slot = a.get_mut(i).ok_or_else(|| {
+                        err(format!("index {i} is past the array's {len} entries"))
+                    })?;
+                    if last {
+                        *slot = value.clone();
+                        break;
+                    }
+                    slot
+                }
+                _ => return Err(err(format!("`{seg}` is inside a scalar"))),
+            };
+        }
+    }
+    Ok(())
+}
+
+fn parse_scalar(text: &str) -> toml::Value {
+    format!("v = {text}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(text.to_owned()))
+}

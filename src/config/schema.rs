@@ -1,0 +1,228 @@
+//! The TOML schema, exactly as a user writes it.
+//!
+//! These are the low-level, unchecked types (ripgrep's "low-level arguments"):
+//! `serde` fills them from the merged TOML document and
+//! [`super::validate`] turns them into a run-ready [`crate::config::RunConfig`].
+//! Every table rejects unknown keys so that a typo is an error, not a silently
+//! ignored setting.
+
+use indexmap::IndexMap;
+use serde::Deserialize;
+
+/// A whole configuration file after `extends` has been merged.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileSpec {
+    /// Base file this one overrides (resolved and merged before this type is filled).
+    #[serde(default)]
+    pub extends: Option<String>,
+    /// Human-readable name of the vehicle or scenario.
+    pub name: String,
+    /// Lumped inertias in the order that defines the coordinate indices.
+    pub coordinates: IndexMap<String, CoordinateSpec>,
+    /// Torsional elements joining the coordinates, keyed by element name.
+    pub elements: IndexMap<String, ElementSpec>,
+    /// Modal damping ratios (eq. 4).
+    pub damping: DampingSpec,
+    /// Engine excitation and throttle map.
+    pub engine: EngineSpec,
+    /// Constant vehicle resistance.
+    pub road_load: RoadLoadSpec,
+    /// Initial operating point.
+    pub initial: InitialSpec,
+    /// Fixed-step solver settings.
+    #[serde(default)]
+    pub solver: SolverSpec,
+    /// Clunk-event detection thresholds.
+    #[serde(default)]
+    pub clunk: ClunkSpec,
+    /// Offline scenario: the mean engine torque over time.
+    pub scenario: ScenarioSpec,
+}
+
+/// One lumped inertia.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoordinateSpec {
+    /// Rotational inertia, kg·m².
+    pub inertia_kg_m2: f64,
+    /// Free text: what the coordinate stands for.
+    #[serde(default)]
+    pub description: Option<String>,
+}
+
+/// A torsional element, tagged by `kind`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ElementSpec {
+    /// A straight elastic shaft between two coordinates.
+    Shaft {
+        /// The two coordinates joined.
+        between: [String; 2],
+        /// Torsional stiffness, N·m/rad.
+        stiffness_nm_per_rad: f64,
+    },
+    /// Two gears joined by an elastic mesh with backlash.
+    GearPair {
+        /// Driving gear coordinate.
+        driving: String,
+        /// Driven gear coordinate.
+        driven: String,
+        /// Pitch radius of the driving gear, m.
+        r_driving_m: f64,
+        /// Pitch radius of the driven gear, m.
+        r_driven_m: f64,
+        /// Mesh stiffness along the line of action, N/m.
+        mesh_stiffness_n_per_m: f64,
+        /// Total backlash (clearance) along the line of action, m.
+        lash_m: f64,
+    },
+    /// One coordinate feeding several others through elastic shafts
+    /// (e.g. a differential case driving left and right wheels).
+    Branch {
+        /// The common coordinate.
+        from: String,
+        /// The coordinates it feeds.
+        to: Vec<String>,
+        /// One stiffness per entry of `to`, N·m/rad.
+        stiffness_nm_per_rad: Vec<f64>,
+    },
+}
+
+/// Modal damping ratios of the flexible modes, ascending in frequency.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DampingSpec {
+    /// Damping ratio of the lowest flexible (shuffle) mode.
+    pub first_mode: f64,
+    /// Damping ratio of every other flexible mode.
+    pub other_modes: f64,
+    /// Optional explicit ratios, lowest flexible mode first; overrides the two above where given.
+    #[serde(default)]
+    pub per_mode: Vec<f64>,
+}
+
+/// One engine-order harmonic.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HarmonicSpec {
+    /// Engine order (multiple of engine angle).
+    pub order: f64,
+    /// Amplitude as a fraction of the mean torque.
+    pub amplitude: f64,
+}
+
+/// Engine excitation.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EngineSpec {
+    /// Coordinate the engine torque acts on.
+    pub coordinate: String,
+    /// Harmonics of engine order on the mean torque.
+    #[serde(default)]
+    pub harmonics: Vec<HarmonicSpec>,
+    /// Throttle → mean torque map for the real-time node.
+    pub throttle: ThrottleSpec,
+}
+
+/// Throttle map with a first-order lag.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ThrottleSpec {
+    /// Points `[throttle_pct, mean_torque_nm]`, throttle strictly ascending; linear between.
+    pub map: Vec<[f64; 2]>,
+    /// Time constant of the first-order lag from map output to mean torque, s.
+    pub lag_s: f64,
+}
+
+/// Constant road load.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoadLoadSpec {
+    /// Coordinate it acts on (the wheel/vehicle coordinate).
+    pub coordinate: String,
+    /// Magnitude, N·m, acting against the motion of that coordinate.
+    pub torque_nm: f64,
+}
+
+/// Initial operating point.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSpec {
+    /// Engine-coordinate speed at t = 0, rpm; every other coordinate at its geared speed.
+    pub engine_speed_rpm: f64,
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverSpec {
+    /// `implicit_euler`, `bdf2` or `trapezoidal`.
+    pub scheme: String,
+    /// Fixed internal step, s.
+    pub step_s: f64,
+    /// Active-set iterations before the exhaustive fallback.
+    pub max_active_set_iterations: u32,
+}
+
+impl Default for SolverSpec {
+    fn default() -> Self {
+        Self {
+            scheme: crate::solver::Scheme::DEFAULT.name().to_owned(),
+            step_s: 1e-5,
+            max_active_set_iterations: 8,
+        }
+    }
+}
+
+/// Clunk detection thresholds.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClunkSpec {
+    /// Impacts on one mesh and flank closer than this to the previous one merge into one event, s.
+    pub merge_window_s: f64,
+    /// Impacts with a relative tooth velocity below this are not clunks, m/s.
+    pub velocity_threshold_m_s: f64,
+}
+
+impl Default for ClunkSpec {
+    fn default() -> Self {
+        let d = crate::clunk::ClunkSettings::default();
+        Self {
+            merge_window_s: d.merge_window_s,
+            velocity_threshold_m_s: d.velocity_threshold_m_s,
+        }
+    }
+}
+
+/// The offline scenario.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioSpec {
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Explicit mean-torque profile `[t_s, torque_nm]`, linear between points, constant after the last.
+    #[serde(default)]
+    pub mean_torque_nm: Option<Vec<[f64; 2]>>,
+    /// Parametric tip-in / tip-out (alternative to `mean_torque_nm`).
+    #[serde(default)]
+    pub tip: Option<TipSpec>,
+}
+
+/// A tip-in, hold and tip-out of the mean engine torque.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TipSpec {
+    /// Mean torque before the tip-in and after the tip-out, N·m.
+    pub base_torque_nm: f64,
+    /// Mean torque during the hold, N·m.
+    pub peak_torque_nm: f64,
+    /// Start of the tip-in, s.
+    pub start_s: f64,
+    /// Duration of the tip-in ramp, s.
+    pub rise_s: f64,
+    /// Duration of the hold at peak, s.
+    pub hold_s: f64,
+    /// Duration of the tip-out ramp, s.
+    pub fall_s: f64,
+}

@@ -1,0 +1,384 @@
+//! Schema → checked [`RunConfig`]: every range and every name reference, with the field's path.
+
+use std::path::Path;
+
+use super::schema::{ElementSpec, FileSpec};
+use super::{ConfigError, RunConfig, Scenario};
+use crate::clunk::ClunkSettings;
+use crate::model::forcing::PiecewiseLinear;
+use crate::model::{
+    Coordinate, Harmonic, MeanTorqueProfile, Mesh, Model, ModelError, Powertrain, Shaft,
+    ThrottleMap,
+};
+use crate::solver::{Scheme, SolverSettings};
+
+struct Check<'a> {
+    file: &'a Path,
+}
+
+impl Check<'_> {
+    fn fail<T>(
+        &self,
+        field: impl Into<String>,
+        reason: impl Into<String>,
+    ) -> Result<T, ConfigError> {
+        Err(ConfigError::Field {
+            file: self.file.to_owned(),
+            field: field.into(),
+            reason: reason.into(),
+        })
+    }
+
+    fn finite(&self, field: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            self.fail(field, format!("must be a finite number, got {v}"))
+        }
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            self.fail(field, format!("must be a finite number > 0, got {v}"))
+        }
+    }
+
+    fn non_negative(&self, field: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            self.fail(field, format!("must be a finite number ≥ 0, got {v}"))
+        }
+    }
+
+    fn ratio(&self, field: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && (0.0..1.0).contains(&v) {
+            Ok(v)
+        } else {
+            self.fail(field, format!("a damping ratio must be in [0, 1), got {v}"))
+        }
+    }
+
+    fn coordinate(
+        &self,
+        field: &str,
+        names: &[Coordinate],
+        name: &str,
+    ) -> Result<usize, ConfigError> {
+        names.iter().position(|c| c.name == name).map_or_else(
+            || {
+                let known: Vec<&str> = names.iter().map(|c| c.name.as_str()).collect();
+                self.fail(
+                    field,
+                    format!("no coordinate named `{name}` (known: {})", known.join(", ")),
+                )
+            },
+            Ok,
+        )
+    }
+
+    /// Points with strictly ascending, finite abscissae and finite values.
+    fn points(
+        &self,
+        field: &str,
+        pts: &[[f64; 2]],
+        what: &str,
+    ) -> Result<PiecewiseLinear, ConfigError> {
+        if pts.is_empty() {
+            return self.fail(field, "needs at least one point");
+        }
+        for (i, p) in pts.iter().enumerate() {
+            if !p[0].is_finite() || !p[1].is_finite() {
+                return self.fail(format!("{field}[{i}]"), "must be finite numbers");
+            }
+            if i > 0 && p[0] <= pts[i - 1][0] {
+                return self.fail(
+                    format!("{field}[{i}]"),
+                    format!("{what} must be strictly ascending"),
+                );
+            }
+        }
+        Ok(PiecewiseLinear::new(
+            pts.iter().map(|p| (p[0], p[1])).collect(),
+        ))
+    }
+}
+
+pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, ConfigError> {
+    let spec: FileSpec = serde_path_to_error::deserialize(doc).map_err(|e| {
+        let path = e.path().to_string();
+        ConfigError::Field {
+            file: file.to_owned(),
+            field: if path == "." {
+                "(top level)".into()
+            } else {
+                path
+            },
+            reason: e.into_inner().to_string(),
+        }
+    })?;
+    let ck = Check { file };
+
+    if spec.coordinates.is_empty() {
+        return ck.fail("coordinates", "at least one coordinate is needed");
+    }
+    let mut coordinates = Vec::with_capacity(spec.coordinates.len());
+    for (name, c) in &spec.coordinates {
+        let field = format!("coordinates.{name}.inertia_kg_m2");
+        coordinates.push(Coordinate {
+            name: name.clone(),
+            inertia_kg_m2: ck.positive(&field, c.inertia_kg_m2)?,
+        });
+    }
+
+    let mut shafts = Vec::new();
+    let mut meshes = Vec::new();
+    for (name, el) in &spec.elements {
+        let f = |k: &str| format!("elements.{name}.{k}");
+        match el {
+            ElementSpec::Shaft {
+                between,
+                stiffness_nm_per_rad,
+            } => {
+                let a = ck.coordinate(&f("between"), &coordinates, &between[0])?;
+                let b = ck.coordinate(&f("between"), &coordinates, &between[1])?;
+                if a == b {
+                    return ck.fail(f("between"), "a shaft must join two different coordinates");
+                }
+                shafts.push(Shaft {
+                    name: name.clone(),
+                    a,
+                    b,
+                    stiffness_nm_per_rad: ck
+                        .positive(&f("stiffness_nm_per_rad"), *stiffness_nm_per_rad)?,
+                });
+            }
+            ElementSpec::GearPair {
+                driving,
+                driven,
+                r_driving_m,
+                r_driven_m,
+                mesh_stiffness_n_per_m,
+                lash_m,
+            } => {
+                let i = ck.coordinate(&f("driving"), &coordinates, driving)?;
+                let j = ck.coordinate(&f("driven"), &coordinates, driven)?;
+                if i == j {
+                    return ck.fail(
+                        f("driven"),
+                        "the driven gear must differ from the driving gear",
+                    );
+                }
+                meshes.push(Mesh {
+                    name: name.clone(),
+                    driving: i,
+                    driven: j,
+                    r_driving_m: ck.positive(&f("r_driving_m"), *r_driving_m)?,
+                    r_driven_m: ck.positive(&f("r_driven_m"), *r_driven_m)?,
+                    stiffness_n_per_m: ck
+                        .positive(&f("mesh_stiffness_n_per_m"), *mesh_stiffness_n_per_m)?,
+                    lash_m: ck.non_negative(&f("lash_m"), *lash_m)?,
+                });
+            }
+            ElementSpec::Branch {
+                from,
+                to,
+                stiffness_nm_per_rad,
+            } => {
+                let a = ck.coordinate(&f("from"), &coordinates, from)?;
+                if to.is_empty() {
+                    return ck.fail(f("to"), "a branch needs at least one coordinate to feed");
+                }
+                if to.len() != stiffness_nm_per_rad.len() {
+                    return ck.fail(
+                        f("stiffness_nm_per_rad"),
+                        format!(
+                            "{} stiffnesses for {} branch legs",
+                            stiffness_nm_per_rad.len(),
+                            to.len()
+                        ),
+                    );
+                }
+                for (leg, (target, k)) in to.iter().zip(stiffness_nm_per_rad).enumerate() {
+                    let b = ck.coordinate(&format!("{}[{leg}]", f("to")), &coordinates, target)?;
+                    if a == b {
+                        return ck.fail(
+                            format!("{}[{leg}]", f("to")),
+                            "a branch leg must end elsewhere",
+                        );
+                    }
+                    shafts.push(Shaft {
+                        name: format!("{name}.{target}"),
+                        a,
+                        b,
+                        stiffness_nm_per_rad: ck
+                            .positive(&format!("{}[{leg}]", f("stiffness_nm_per_rad")), *k)?,
+                    });
+                }
+            }
+        }
+    }
+    if meshes.len() > crate::solver::MAX_MESHES {
+        return ck.fail(
+            "elements",
+            format!(
+                "{} gear pairs; at most {} are supported",
+                meshes.len(),
+                crate::solver::MAX_MESHES
+            ),
+        );
+    }
+
+    let flexible = coordinates.len() - 1;
+    let d = &spec.damping;
+    let first = ck.ratio("damping.first_mode", d.first_mode)?;
+    let other = ck.ratio("damping.other_modes", d.other_modes)?;
+    if d.per_mode.len() > flexible {
+        return ck.fail(
+            "damping.per_mode",
+            format!("{} ratios for {flexible} flexible modes", d.per_mode.len()),
+        );
+    }
+    let mut damping_ratios: Vec<f64> = (0..flexible)
+        .map(|k| if k == 0 { first } else { other })
+        .collect();
+    for (k, &xi) in d.per_mode.iter().enumerate() {
+        damping_ratios[k] = ck.ratio(&format!("damping.per_mode[{k}]"), xi)?;
+    }
+
+    let e = &spec.engine;
+    let engine_coordinate = ck.coordinate("engine.coordinate", &coordinates, &e.coordinate)?;
+    let mut harmonics = Vec::with_capacity(e.harmonics.len());
+    for (k, h) in e.harmonics.iter().enumerate() {
+        harmonics.push(Harmonic {
+            order: ck.finite(&format!("engine.harmonics[{k}].order"), h.order)?,
+            amplitude: ck.finite(&format!("engine.harmonics[{k}].amplitude"), h.amplitude)?,
+        });
+    }
+    let throttle = ThrottleMap {
+        map: ck.points("engine.throttle.map", &e.throttle.map, "throttle positions")?,
+        lag_s: ck.non_negative("engine.throttle.lag_s", e.throttle.lag_s)?,
+    };
+
+    let road_load_coordinate = ck.coordinate(
+        "road_load.coordinate",
+        &coordinates,
+        &spec.road_load.coordinate,
+    )?;
+    let road_load_nm = ck.non_negative("road_load.torque_nm", spec.road_load.torque_nm)?;
+    let initial_rpm = ck.finite("initial.engine_speed_rpm", spec.initial.engine_speed_rpm)?;
+
+    let s = &spec.solver;
+    let scheme = Scheme::from_name(&s.scheme).map_or_else(
+        || {
+            let names: Vec<&str> = Scheme::ALL.iter().map(|s| s.name()).collect();
+            ck.fail(
+                "solver.scheme",
+                format!(
+                    "unknown scheme `{}` (one of: {})",
+                    s.scheme,
+                    names.join(", ")
+                ),
+            )
+        },
+        Ok,
+    )?;
+    let solver = SolverSettings {
+        scheme,
+        step_s: ck.positive("solver.step_s", s.step_s)?,
+        max_active_set_iterations: s.max_active_set_iterations.max(1),
+    };
+    let clunk = ClunkSettings {
+        merge_window_s: ck.non_negative("clunk.merge_window_s", spec.clunk.merge_window_s)?,
+        velocity_threshold_m_s: ck.non_negative(
+            "clunk.velocity_threshold_m_s",
+            spec.clunk.velocity_threshold_m_s,
+        )?,
+    };
+
+    let sc = &spec.scenario;
+    let duration_s = ck.positive("scenario.duration_s", sc.duration_s)?;
+    if solver.step_s > duration_s {
+        return ck.fail(
+            "solver.step_s",
+            format!("step {} s is longer than the scenario", solver.step_s),
+        );
+    }
+    let mean_torque: MeanTorqueProfile = match (&sc.mean_torque_nm, &sc.tip) {
+        (Some(_), Some(_)) => {
+            return ck.fail(
+                "scenario",
+                "give either `mean_torque_nm` points or a `tip` table, not both",
+            );
+        }
+        (None, None) => {
+            return ck.fail("scenario", "needs `mean_torque_nm` points or a `tip` table")
+        }
+        (Some(points), None) => ck.points("scenario.mean_torque_nm", points, "times")?,
+        (None, Some(tip)) => {
+            let base = ck.finite("scenario.tip.base_torque_nm", tip.base_torque_nm)?;
+            let peak = ck.finite("scenario.tip.peak_torque_nm", tip.peak_torque_nm)?;
+            let t0 = ck.non_negative("scenario.tip.start_s", tip.start_s)?;
+            let rise = ck.positive("scenario.tip.rise_s", tip.rise_s)?;
+            let hold = ck.non_negative("scenario.tip.hold_s", tip.hold_s)?;
+            let fall = ck.positive("scenario.tip.fall_s", tip.fall_s)?;
+            let mut pts = vec![(0.0, base)];
+            if t0 > 0.0 {
+                pts.push((t0, base));
+            }
+            pts.push((t0 + rise, peak));
+            if hold > 0.0 {
+                pts.push((t0 + rise + hold, peak));
+            }
+            pts.push((t0 + rise + hold + fall, base));
+            PiecewiseLinear::new(pts)
+        }
+    };
+
+    let powertrain = Powertrain {
+        coordinates,
+        shafts,
+        meshes,
+        damping_ratios,
+        engine_coordinate,
+        harmonics,
+        road_load_coordinate,
+        road_load_nm,
+    };
+    let model = Model::new(powertrain).map_err(|err| {
+        let field = match &err {
+            ModelError::DampingCount { .. } => "damping.per_mode",
+            ModelError::SteadyStateInLash(_) => "initial",
+            _ => "elements",
+        };
+        ConfigError::Field {
+            file: file.to_owned(),
+            field: field.into(),
+            reason: err.to_string(),
+        }
+    })?;
+    let initial_engine_speed_rad_s = initial_rpm * std::f64::consts::PI / 30.0;
+    // The operating point must exist before anything runs.
+    model
+        .steady_state(mean_torque.at(0.0), initial_engine_speed_rad_s)
+        .map_err(|err| ConfigError::Field {
+            file: file.to_owned(),
+            field: "initial".into(),
+            reason: err.to_string(),
+        })?;
+    Ok(RunConfig {
+        name: spec.name,
+        source: file.to_owned(),
+        model,
+        solver,
+        clunk,
+        scenario: Scenario {
+            duration_s,
+            mean_torque,
+        },
+        throttle,
+        initial_engine_speed_rad_s,
+    })
+}

@@ -1,0 +1,170 @@
+//! `driveline model export`: everything another tool needs to re-simulate the model.
+//!
+//! The equations implied are exactly those the solver integrates:
+//! `I θ̈ + C θ̇ + K_shafts θ = T`, each mesh adding `F = k (x_rel − sign(x_rel) lash/2)`
+//! for `|x_rel| ≥ lash/2` (else 0), `x_rel = r_driving θ_driving − r_driven θ_driven`,
+//! torque `−r_driving F` on the driving and `+r_driven F` on the driven coordinate;
+//! `stiffness_nm_per_rad` is `K_shafts` plus every mesh in contact.
+
+use serde::Serialize;
+
+use crate::config::RunConfig;
+use crate::model::ModelError;
+
+/// One mesh of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshExport {
+    /// Name.
+    pub name: String,
+    /// Driving coordinate, 0-based.
+    pub driving: usize,
+    /// Driven coordinate, 0-based.
+    pub driven: usize,
+    /// Driving radius, m.
+    pub r_driving_m: f64,
+    /// Driven radius, m.
+    pub r_driven_m: f64,
+    /// Mesh stiffness, N/m.
+    pub stiffness_n_per_m: f64,
+    /// Total lash, m.
+    pub lash_m: f64,
+}
+
+/// One harmonic of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct HarmonicExport {
+    /// Engine order.
+    pub order: f64,
+    /// Fraction of the mean torque.
+    pub amplitude: f64,
+}
+
+/// Engine of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct EngineExport {
+    /// Coordinate, 0-based.
+    pub coordinate: usize,
+    /// `T = T_mean (1 + Σ a sin(order θ))`.
+    pub harmonics: Vec<HarmonicExport>,
+}
+
+/// Road load of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoadLoadExport {
+    /// Coordinate, 0-based.
+    pub coordinate: usize,
+    /// Magnitude against the motion, N·m.
+    pub torque_nm: f64,
+}
+
+/// Initial state of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct InitialStateExport {
+    /// Angles, rad.
+    pub theta_rad: Vec<f64>,
+    /// Speeds, rad/s.
+    pub omega_rad_s: Vec<f64>,
+}
+
+/// Solver settings of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct SolverExport {
+    /// Scheme name.
+    pub scheme: String,
+    /// Step, s.
+    pub step_s: f64,
+}
+
+/// The whole export document.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelExport {
+    /// Config name.
+    pub name: String,
+    /// Coordinate names, in index order.
+    pub coordinates: Vec<String>,
+    /// Diagonal of I, kg·m².
+    pub inertia_kg_m2: Vec<f64>,
+    /// Stiffness with every mesh in contact, row-major rows.
+    pub stiffness_nm_per_rad: Vec<Vec<f64>>,
+    /// Modal damping matrix C, rows.
+    pub damping_nms_per_rad: Vec<Vec<f64>>,
+    /// Meshes.
+    pub meshes: Vec<MeshExport>,
+    /// Engine.
+    pub engine: EngineExport,
+    /// `[[t_s, torque_nm], …]`, linear between points, constant after the last.
+    pub mean_torque_profile_nm: Vec<[f64; 2]>,
+    /// Road load.
+    pub road_load: RoadLoadExport,
+    /// State at t = 0.
+    pub initial_state: InitialStateExport,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Solver settings.
+    pub solver: SolverExport,
+}
+
+fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|r| m.row(r).iter().copied().collect())
+        .collect()
+}
+
+/// Builds the export of a checked config.
+pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
+    let m = &cfg.model;
+    let p = &m.powertrain;
+    let t0 = cfg.scenario.mean_torque.at(0.0);
+    let (theta, omega) = m.steady_state(t0, cfg.initial_engine_speed_rad_s)?;
+    Ok(ModelExport {
+        name: cfg.name.clone(),
+        coordinates: p.coordinates.iter().map(|c| c.name.clone()).collect(),
+        inertia_kg_m2: m.inertia.iter().copied().collect(),
+        stiffness_nm_per_rad: rows(&m.k_full),
+        damping_nms_per_rad: rows(&m.damping),
+        meshes: p
+            .meshes
+            .iter()
+            .map(|me| MeshExport {
+                name: me.name.clone(),
+                driving: me.driving,
+                driven: me.driven,
+                r_driving_m: me.r_driving_m,
+                r_driven_m: me.r_driven_m,
+                stiffness_n_per_m: me.stiffness_n_per_m,
+                lash_m: me.lash_m,
+            })
+            .collect(),
+        engine: EngineExport {
+            coordinate: p.engine_coordinate,
+            harmonics: p
+                .harmonics
+                .iter()
+                .map(|h| HarmonicExport {
+                    order: h.order,
+                    amplitude: h.amplitude,
+                })
+                .collect(),
+        },
+        mean_torque_profile_nm: cfg
+            .scenario
+            .mean_torque
+            .points()
+            .iter()
+            .map(|&(t, v)| [t, v])
+            .collect(),
+        road_load: RoadLoadExport {
+            coordinate: p.road_load_coordinate,
+            torque_nm: p.road_load_nm,
+        },
+        initial_state: InitialStateExport {
+            theta_rad: theta,
+            omega_rad_s: omega,
+        },
+        duration_s: cfg.scenario.duration_s,
+        solver: SolverExport {
+            scheme: cfg.solver.scheme.name().to_owned(),
+            step_s: cfg.solver.step_s,
+        },
+    })
+}

@@ -1,0 +1,238 @@
+//! Assembly of the elements into **I**, **K** and **C** (eq. 1–4), and the steady operating point.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::modes::ModalAnalysis;
+use super::{Mesh, Powertrain};
+
+/// Errors while assembling a model from a powertrain.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A coordinate is not joined to the engine coordinate by any chain of elements.
+    #[error("coordinate `{0}` is not connected to the engine coordinate by any element")]
+    NotConnected(String),
+    /// A closed loop of elements implies two different geared speeds for one coordinate.
+    #[error(
+        "coordinate `{0}` gets two different geared speed ratios through a closed loop of elements"
+    )]
+    InconsistentRatios(String),
+    /// The number of damping ratios does not match the number of flexible modes.
+    #[error("{given} damping ratios given for {flexible} flexible modes")]
+    DampingCount {
+        /// Ratios given in `damping.per_mode`.
+        given: usize,
+        /// Flexible modes of the model.
+        flexible: usize,
+    },
+    /// The stiffness matrix has other than one rigid-body mode.
+    #[error("the model has {0} rigid-body modes; a free driveline has exactly one")]
+    RigidModes(usize),
+    /// The steady state asked for does not load a mesh on a flank.
+    #[error("mesh `{0}` is inside its lash in the requested steady state (no torque through it)")]
+    SteadyStateInLash(String),
+    /// The steady-state linear system could not be solved.
+    #[error("the steady-state stiffness system is singular")]
+    SingularSteadyState,
+}
+
+/// An assembled powertrain model: the matrices of eq. (1)–(4) and what the solver needs.
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// The checked description it was built from.
+    pub powertrain: Powertrain,
+    /// Diagonal of **I**, kg·m².
+    pub inertia: DVector<f64>,
+    /// Stiffness of the shafts alone (meshes excluded), N·m/rad.
+    pub k_shafts: DMatrix<f64>,
+    /// Stiffness with every mesh in contact, N·m/rad (eq. 2).
+    pub k_full: DMatrix<f64>,
+    /// Modal damping matrix **C** = I ψ diag(2ξω) ψ⁻¹ (eq. 4), N·m·s/rad.
+    pub damping: DMatrix<f64>,
+    /// Modal analysis of the all-in-contact model (eq. 3).
+    pub modes: ModalAnalysis,
+    /// Rigid-body shape: each coordinate's geared speed per unit engine speed.
+    pub rigid_shape: DVector<f64>,
+}
+
+impl Model {
+    /// Assembles **I**, **K**, the modes and **C** from a checked powertrain.
+    pub fn new(powertrain: Powertrain) -> Result<Self, ModelError> {
+        let n = powertrain.dof();
+        let inertia =
+            DVector::from_iterator(n, powertrain.coordinates.iter().map(|c| c.inertia_kg_m2));
+        let mut k_shafts = DMatrix::zeros(n, n);
+        for s in &powertrain.shafts {
+            let k = s.stiffness_nm_per_rad;
+            k_shafts[(s.a, s.a)] += k;
+            k_shafts[(s.b, s.b)] += k;
+            k_shafts[(s.a, s.b)] -= k;
+            k_shafts[(s.b, s.a)] -= k;
+        }
+        let mut k_full = k_shafts.clone();
+        for m in &powertrain.meshes {
+            add_mesh_stiffness(&mut k_full, m, 1.0);
+        }
+        let rigid_shape = rigid_shape(&powertrain)?;
+        let modes = ModalAnalysis::new(&inertia, &k_full)?;
+        if modes.rigid_body_modes != 1 {
+            return Err(ModelError::RigidModes(modes.rigid_body_modes));
+        }
+        let flexible = modes.modes.len();
+        if powertrain.damping_ratios.len() != flexible {
+            return Err(ModelError::DampingCount {
+                given: powertrain.damping_ratios.len(),
+                flexible,
+            });
+        }
+        let damping = modes.damping_matrix(&inertia, &powertrain.damping_ratios);
+        let modes = modes.with_damping(&inertia, &k_full, &damping);
+        Ok(Self {
+            powertrain,
+            inertia,
+            k_shafts,
+            k_full,
+            damping,
+            modes,
+            rigid_shape,
+        })
+    }
+
+    /// Number of coordinates.
+    pub fn dof(&self) -> usize {
+        self.inertia.len()
+    }
+
+    /// The forcing vector of the mean torque alone (no harmonics), N·m, at a given vehicle motion sign.
+    fn mean_forcing(&self, mean_torque_nm: f64, road_sign: f64) -> DVector<f64> {
+        let p = &self.powertrain;
+        let mut t = DVector::zeros(self.dof());
+        t[p.engine_coordinate] += mean_torque_nm;
+        t[p.road_load_coordinate] -= road_sign * p.road_load_nm;
+        t
+    }
+
+    /// The quasi-steady operating point at a mean engine torque and engine speed.
+    ///
+    /// Every coordinate runs at its geared speed; the shafts and meshes are
+    /// deflected by the torque they carry, with each mesh on the flank its
+    /// torque loads (the drive flank for a positive drive torque). If engine
+    /// and road load do not balance, the deflection is the one that carries
+    /// the common rigid-body acceleration. The engine angle is zero.
+    /// Returns `(theta_rad, omega_rad_s)`.
+    pub fn steady_state(
+        &self,
+        mean_torque_nm: f64,
+        engine_speed_rad_s: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
+        let n = self.dof();
+        let p = &self.powertrain;
+        let u = &self.rigid_shape;
+        let road_sign = signum0(engine_speed_rad_s * u[p.road_load_coordinate]);
+        let t = self.mean_forcing(mean_torque_nm, road_sign);
+        let iu = self.inertia.component_mul(u);
+        let accel = u.dot(&t) / u.dot(&iu);
+        let t_eff = &t - &iu * accel;
+        // Flank of each mesh from the sign of its force in the lash-free solution.
+        let theta0 = solve_pinned(&self.k_full, &t_eff, p.engine_coordinate)?;
+        let mut rhs = t_eff.clone();
+        for m in &p.meshes {
+            let x = m.x_rel_m(theta0.as_slice());
+            let s = if x >= 0.0 { 1.0 } else { -1.0 };
+            // Offsets of eq. (7)–(8) in their continuous form (see `Mesh::force_n`).
+            let f = s * m.stiffness_n_per_m * 0.5 * m.lash_m;
+            rhs[m.driving] += m.r_driving_m * f;
+            rhs[m.driven] -= m.r_driven_m * f;
+        }
+        let theta = solve_pinned(&self.k_full, &rhs, p.engine_coordinate)?;
+        for m in &p.meshes {
+            if m.x_rel_m(theta.as_slice()).abs() < 0.5 * m.lash_m {
+                return Err(ModelError::SteadyStateInLash(m.name.clone()));
+            }
+        }
+        let omega: Vec<f64> = (0..n).map(|i| u[i] * engine_speed_rad_s).collect();
+        Ok((theta.as_slice().to_vec(), omega))
+    }
+}
+
+/// `sign(x)` with `sign(0) = 0`.
+pub(crate) fn signum0(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// Adds `scale · k [r₁², −r₁r₂; −r₁r₂, r₂²]` of one mesh to a stiffness matrix.
+pub(crate) fn add_mesh_stiffness(k: &mut DMatrix<f64>, m: &Mesh, scale: f64) {
+    let km = scale * m.stiffness_n_per_m;
+    let (i, j) = (m.driving, m.driven);
+    let (ri, rj) = (m.r_driving_m, m.r_driven_m);
+    k[(i, i)] += km * ri * ri;
+    k[(j, j)] += km * rj * rj;
+    k[(i, j)] -= km * ri * rj;
+    k[(j, i)] -= km * ri * rj;
+}
+
+/// Solves the singular free-chain system `K θ = f` with `θ[pin] = 0`.
+fn solve_pinned(
+    k: &DMatrix<f64>,
+    f: &DVector<f64>,
+    pin: usize,
+) -> Result<DVector<f64>, ModelError> {
+    let n = k.nrows();
+    let keep: Vec<usize> = (0..n).filter(|&i| i != pin).collect();
+    let kr = DMatrix::from_fn(n - 1, n - 1, |r, c| k[(keep[r], keep[c])]);
+    let fr = DVector::from_fn(n - 1, |r, _| f[keep[r]]);
+    let xr = kr.lu().solve(&fr).ok_or(ModelError::SingularSteadyState)?;
+    let mut x = DVector::zeros(n);
+    for (r, &i) in keep.iter().enumerate() {
+        x[i] = xr[r];
+    }
+    Ok(x)
+}
+
+/// Geared speed of every coordinate per unit engine speed, by walking the element graph.
+fn rigid_shape(p: &Powertrain) -> Result<DVector<f64>, ModelError> {
+    let n = p.dof();
+    // Edges as (a, b, ratio) meaning u[b] = ratio · u[a].
+    let mut edges: Vec<(usize, usize, f64)> = Vec::new();
+    for s in &p.shafts {
+        edges.push((s.a, s.b, 1.0));
+        edges.push((s.b, s.a, 1.0));
+    }
+    for m in &p.meshes {
+        let r = m.r_driving_m / m.r_driven_m;
+        edges.push((m.driving, m.driven, r));
+        edges.push((m.driven, m.driving, 1.0 / r));
+    }
+    let mut u: Vec<Option<f64>> = vec![None; n];
+    u[p.engine_coordinate] = Some(1.0);
+    let mut stack = vec![p.engine_coordinate];
+    while let Some(a) = stack.pop() {
+        let ua = u[a].unwrap_or(1.0);
+        for &(from, to, ratio) in edges.iter().filter(|e| e.0 == a) {
+            let _ = from;
+            let want = ua * ratio;
+            match u[to] {
+                None => {
+                    u[to] = Some(want);
+                    stack.push(to);
+                }
+                Some(have) if (have - want).abs() > 1e-9 * have.abs().max(want.abs()) => {
+                    return Err(ModelError::InconsistentRatios(
+                        p.coordinates[to].name.clone(),
+                    ));
+                }
+                Some(_) => {}
+            }
+        }
+    }
+    let mut out = DVector::zeros(n);
+    for (i, ui) in u.iter().enumerate() {
+        out[i] = ui.ok_or_else(|| ModelError::NotConnected(p.coordinates[i].name.clone()))?;
+    }
+    Ok(out)
+}

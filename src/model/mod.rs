@@ -1,0 +1,128 @@
+//! The torsional lumped-mass powertrain: elements, assembly, modes and forcing.
+//!
+//! Data enters as a checked [`Powertrain`] (built by [`crate::config`]) and
+//! leaves as an assembled [`Model`]: the diagonal inertia **I** and symmetric
+//! stiffness **K** of eq. (1)–(2), the modal analysis of eq. (3), the modal
+//! damping matrix of eq. (4), and the dead-zone mesh description of
+//! eq. (5)–(8). The solver reads the `Model`; nothing here knows about steps,
+//! CAN or files.
+
+pub mod assembly;
+pub mod forcing;
+pub mod modes;
+
+pub use assembly::{Model, ModelError};
+pub use forcing::{Harmonic, MeanTorqueProfile, ThrottleMap};
+pub use modes::{ModalAnalysis, Mode};
+
+/// One lumped inertia.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Coordinate {
+    /// Name used in configs, traces and exports.
+    pub name: String,
+    /// Rotational inertia, kg·m².
+    pub inertia_kg_m2: f64,
+}
+
+/// A straight elastic shaft between two coordinates (also what a branch element expands into).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Shaft {
+    /// Element name (branch legs are named `<branch>.<to>`).
+    pub name: String,
+    /// First coordinate index.
+    pub a: usize,
+    /// Second coordinate index.
+    pub b: usize,
+    /// Torsional stiffness, N·m/rad.
+    pub stiffness_nm_per_rad: f64,
+}
+
+/// An elastic gear mesh with backlash (dead zone), eq. (5)–(8).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mesh {
+    /// Element name.
+    pub name: String,
+    /// Driving gear coordinate index.
+    pub driving: usize,
+    /// Driven gear coordinate index.
+    pub driven: usize,
+    /// Driving gear pitch radius, m.
+    pub r_driving_m: f64,
+    /// Driven gear pitch radius, m.
+    pub r_driven_m: f64,
+    /// Mesh stiffness, N/m.
+    pub stiffness_n_per_m: f64,
+    /// Total backlash, m.
+    pub lash_m: f64,
+}
+
+impl Mesh {
+    /// Relative displacement along the line of action, eq. (6): `x_rel = r_driving θ_driving − r_driven θ_driven`.
+    #[inline]
+    pub fn x_rel_m(&self, theta: &[f64]) -> f64 {
+        self.r_driving_m * theta[self.driving] - self.r_driven_m * theta[self.driven]
+    }
+
+    /// Relative velocity of the teeth, m/s.
+    #[inline]
+    pub fn v_rel_m_s(&self, omega: &[f64]) -> f64 {
+        self.r_driving_m * omega[self.driving] - self.r_driven_m * omega[self.driven]
+    }
+
+    /// Continuous dead-zone mesh force, N.
+    ///
+    /// `paper.md` notes that the printed signs of eq. (7)–(8) contradict
+    /// eq. (5)–(6) (the force would jump by `k·lash` at the edge); this is the
+    /// continuous form `F = k (x − sign(x) lash/2)` for `|x| ≥ lash/2`, else 0.
+    #[inline]
+    pub fn force_n(&self, x_rel_m: f64) -> f64 {
+        let half = 0.5 * self.lash_m;
+        if x_rel_m >= half {
+            self.stiffness_n_per_m * (x_rel_m - half)
+        } else if x_rel_m <= -half {
+            self.stiffness_n_per_m * (x_rel_m + half)
+        } else {
+            0.0
+        }
+    }
+
+    /// Reduced mass of the relative tooth motion, kg: `1/m = r₁²/I₁ + r₂²/I₂`.
+    pub fn reduced_mass_kg(&self, coordinates: &[Coordinate]) -> f64 {
+        let a = self.r_driving_m.powi(2) / coordinates[self.driving].inertia_kg_m2;
+        let b = self.r_driven_m.powi(2) / coordinates[self.driven].inertia_kg_m2;
+        1.0 / (a + b)
+    }
+}
+
+/// A checked powertrain description, ready to assemble.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Powertrain {
+    /// Coordinates in index order.
+    pub coordinates: Vec<Coordinate>,
+    /// Straight shafts (branch legs included).
+    pub shafts: Vec<Shaft>,
+    /// Gear meshes with backlash.
+    pub meshes: Vec<Mesh>,
+    /// Damping ratio of each flexible mode, ascending in frequency.
+    pub damping_ratios: Vec<f64>,
+    /// Coordinate the engine torque acts on.
+    pub engine_coordinate: usize,
+    /// Engine-order harmonics on the mean torque.
+    pub harmonics: Vec<Harmonic>,
+    /// Coordinate the road load acts on.
+    pub road_load_coordinate: usize,
+    /// Road-load magnitude, N·m, against the motion.
+    pub road_load_nm: f64,
+}
+
+impl Powertrain {
+    /// Number of coordinates (degrees of freedom).
+    pub fn dof(&self) -> usize {
+        self.coordinates.len()
+    }
+
+    /// Index of a coordinate by name.
+    pub fn coordinate_index(&self, name: &str) -> Option<usize> {
+        self.coordinates.iter().position(|c| c.name == name)
+    }
+}

@@ -1,0 +1,117 @@
+//! Human and JSON reports of a model: the modal table beside the paper's Table 1.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::model::Model;
+
+/// Table 1 of the study: (damped natural frequency Hz, damping ratio) of the nine flexible modes.
+pub const PAPER_TABLE_1: [(f64, f64); 9] = [
+    (5.0, 0.05),
+    (30.5, 0.02),
+    (32.6, 0.02),
+    (91.6, 0.02),
+    (119.0, 0.02),
+    (401.0, 0.02),
+    (1591.0, 0.02),
+    (3343.0, 0.02),
+    (3567.0, 0.02),
+];
+
+/// One mode in the JSON form.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModeJson {
+    /// Undamped natural frequency, Hz.
+    pub frequency_hz: f64,
+    /// Damped natural frequency, Hz.
+    pub damped_frequency_hz: f64,
+    /// Damping ratio from the state-space eigenvalue.
+    pub damping_ratio: f64,
+    /// Coordinates holding most of the mode's kinetic energy, largest first, with their shares.
+    pub dominant: Vec<(String, f64)>,
+}
+
+/// `driveline modes --json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModesJson {
+    /// Rigid-body modes.
+    pub rigid_body_modes: usize,
+    /// Flexible modes ascending.
+    pub modes: Vec<ModeJson>,
+}
+
+fn dominant(model: &Model, k: usize) -> Vec<(String, f64)> {
+    let mode = &model.modes.modes[k];
+    mode.dominant_coordinates()
+        .into_iter()
+        .take(3)
+        .filter(|&i| mode.energy_share[i] >= 0.05)
+        .map(|i| {
+            (
+                model.powertrain.coordinates[i].name.clone(),
+                mode.energy_share[i],
+            )
+        })
+        .collect()
+}
+
+/// The modal table as JSON.
+pub fn modes_json(model: &Model) -> ModesJson {
+    ModesJson {
+        rigid_body_modes: model.modes.rigid_body_modes,
+        modes: model
+            .modes
+            .modes
+            .iter()
+            .enumerate()
+            .map(|(k, m)| ModeJson {
+                frequency_hz: m.frequency_hz,
+                damped_frequency_hz: m.damped_frequency_hz,
+                damping_ratio: m.damping_ratio,
+                dominant: dominant(model, k),
+            })
+            .collect(),
+    }
+}
+
+/// The modal table as text, beside Table 1.
+pub fn modes_table(model: &Model, name: &str) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Modes of `{name}`: {} rigid-body mode(s), {} flexible",
+        model.modes.rigid_body_modes,
+        model.modes.modes.len()
+    );
+    let _ = writeln!(
+        s,
+        "{:>4} {:>11} {:>11} {:>7} | {:>9} {:>6} {:>8} | moves most (share of kinetic energy)",
+        "mode", "f_n (Hz)", "f_d (Hz)", "zeta", "Table 1", "zeta", "f_d err"
+    );
+    for (k, m) in model.modes.modes.iter().enumerate() {
+        let (paper, err) = match PAPER_TABLE_1.get(k) {
+            Some(&(f, z)) => (
+                format!("{f:>9.1} {:>5.1}%", 100.0 * z),
+                format!("{:>+7.2}%", 100.0 * (m.damped_frequency_hz - f) / f),
+            ),
+            None => (format!("{:>16}", "–"), format!("{:>8}", "")),
+        };
+        let dom: Vec<String> = dominant(model, k)
+            .into_iter()
+            .map(|(n, e)| format!("{n} {:.0}%", 100.0 * e))
+            .collect();
+        let _ = writeln!(
+            s,
+            "{:>4} {:>11.3} {:>11.3} {:>6.2}% | {} {} | {}",
+            k + 1,
+            m.frequency_hz,
+            m.damped_frequency_hz,
+            100.0 * m.damping_ratio,
+            paper,
+            err,
+            dom.join(", ")
+        );
+    }
+    s
+}

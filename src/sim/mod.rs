@@ -1,0 +1,325 @@
+//! Offline runs: a config's scenario through the stepper and the clunk detector,
+//! as a library call (for studies, sweeps and calibration) and as files.
+//!
+//! Data enters as a [`RunConfig`]; it leaves as a [`SimResult`] (events, counts,
+//! an optional decimated [`Trace`]) which [`output`] writes as CSV/JSON and
+//! [`plots`] as PNG figures.
+
+pub mod output;
+pub mod plots;
+pub mod study;
+
+use std::time::Instant;
+
+use crate::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
+use crate::config::RunConfig;
+use crate::solver::{SolverCounts, SolverError, Stepper};
+
+/// Errors of an offline run.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The stepper could not be prepared.
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+    /// The model's operating point could not be found.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// The state became non-finite (a run-away configuration).
+    #[error("the state became non-finite at t = {t_s} s")]
+    NonFinite {
+        /// Time of the first non-finite state, s.
+        t_s: f64,
+    },
+}
+
+/// What to keep from a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimOptions {
+    /// Keep a trace row every `decimate` steps (0: no trace).
+    pub decimate: usize,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        Self { decimate: 10 }
+    }
+}
+
+/// A decimated time history, one row per kept step (the initial state first).
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    /// Coordinate names.
+    pub coordinates: Vec<String>,
+    /// Mesh names.
+    pub meshes: Vec<String>,
+    /// Time of each row, s.
+    pub t_s: Vec<f64>,
+    /// Engine torque with harmonics, N·m.
+    pub engine_torque_nm: Vec<f64>,
+    /// Mean engine torque, N·m.
+    pub mean_torque_nm: Vec<f64>,
+    /// Absolute angles, row-major (rows × coordinates), rad.
+    pub theta_rad: Vec<f64>,
+    /// Speeds, row-major, rad/s.
+    pub omega_rad_s: Vec<f64>,
+    /// Mesh relative displacement, row-major (rows × meshes), m.
+    pub x_rel_m: Vec<f64>,
+    /// Mesh contact codes (−1 coast, 0 free, 1 drive), row-major.
+    pub contact: Vec<i8>,
+}
+
+impl Trace {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    /// True when no row was kept.
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+
+    /// Speed of coordinate `c` in every row, rad/s.
+    pub fn omega_of(&self, c: usize) -> impl Iterator<Item = f64> + '_ {
+        let n = self.coordinates.len();
+        self.omega_rad_s.iter().skip(c).step_by(n).copied()
+    }
+
+    /// Angle of coordinate `c` in every row, rad.
+    pub fn theta_of(&self, c: usize) -> impl Iterator<Item = f64> + '_ {
+        let n = self.coordinates.len();
+        self.theta_rad.iter().skip(c).step_by(n).copied()
+    }
+
+    /// Relative displacement of mesh `m` in every row, m.
+    pub fn x_rel_of(&self, m: usize) -> impl Iterator<Item = f64> + '_ {
+        let k = self.meshes.len();
+        self.x_rel_m.iter().skip(m).step_by(k).copied()
+    }
+
+    fn push(&mut self, st: &Stepper) {
+        self.t_s.push(st.time_s());
+        self.engine_torque_nm.push(st.engine_torque_nm());
+        self.mean_torque_nm.push(st.mean_torque_nm());
+        for i in 0..st.dof() {
+            self.theta_rad.push(st.theta_abs(i));
+        }
+        self.omega_rad_s.extend_from_slice(st.omega());
+        for (m, c) in st.contact().iter().enumerate() {
+            self.x_rel_m.push(st.x_rel_m(m));
+            self.contact.push(c.code());
+        }
+    }
+}
+
+/// Clunk events of one mesh by kind.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ImpactCounts {
+    /// Single-sided events.
+    pub single: u32,
+    /// Double-sided events.
+    pub double: u32,
+}
+
+impl ImpactCounts {
+    /// All events.
+    pub fn total(&self) -> u32 {
+        self.single + self.double
+    }
+}
+
+/// The outcome of an offline run.
+#[derive(Debug, Clone)]
+pub struct SimResult {
+    /// Config name.
+    pub name: String,
+    /// Mesh names, in mesh index order.
+    pub mesh_names: Vec<String>,
+    /// Clunk events in order of their first impact.
+    pub events: Vec<ClunkEvent>,
+    /// Raw contact re-entries per mesh.
+    pub raw_impacts: Vec<u64>,
+    /// Solver work counts.
+    pub counts: SolverCounts,
+    /// Simulated time, s.
+    pub simulated_time_s: f64,
+    /// Wall-clock time of the stepping loop, s.
+    pub wall_time_s: f64,
+    /// The decimated trace, when asked for.
+    pub trace: Option<Trace>,
+    /// Shuffle amplitude: peak-to-peak, after the first change of the mean torque,
+    /// of the engine speed less the vehicle speed referred to the engine
+    /// (the driveline's wind-up rate, in which the rigid-body acceleration cancels), rad/s.
+    pub shuffle_peak_to_peak_rad_s: f64,
+}
+
+impl SimResult {
+    /// Clunk events per mesh and kind.
+    pub fn impacts_per_mesh(&self) -> Vec<ImpactCounts> {
+        let mut out = vec![ImpactCounts::default(); self.mesh_names.len()];
+        for ev in &self.events {
+            match ev.sided {
+                Sided::Single => out[ev.mesh].single += 1,
+                Sided::Double => out[ev.mesh].double += 1,
+            }
+        }
+        out
+    }
+
+    /// Largest impact velocity over all events, m/s (0 without events).
+    pub fn max_impact_velocity_m_s(&self) -> f64 {
+        self.events
+            .iter()
+            .map(|e| e.impact_velocity_m_s)
+            .fold(0.0, f64::max)
+    }
+
+    /// Largest severity over all events, J (0 without events).
+    pub fn max_severity_j(&self) -> f64 {
+        self.events.iter().map(|e| e.severity_j).fold(0.0, f64::max)
+    }
+
+    /// Time of the first event, s.
+    pub fn first_impact_s(&self) -> Option<f64> {
+        self.events.first().map(|e| e.t_s)
+    }
+
+    /// Simulated time per wall-clock time.
+    pub fn realtime_factor(&self) -> f64 {
+        if self.wall_time_s > 0.0 {
+            self.simulated_time_s / self.wall_time_s
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// Runs a config's scenario offline.
+pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
+    let model = &cfg.model;
+    let mut st = Stepper::new(model, cfg.solver)?;
+    let profile = &cfg.scenario.mean_torque;
+    let (theta, omega) = model.steady_state(profile.at(0.0), cfg.initial_engine_speed_rad_s)?;
+    st.set_state(&theta, &omega, profile.at(0.0), 0)?;
+    let mut det = ClunkDetector::new(model, cfg.clunk);
+    let h = cfg.solver.step_s;
+    let steps = (cfg.scenario.duration_s / h).round() as u64;
+    let mut trace = (opts.decimate > 0).then(|| {
+        let rows = steps as usize / opts.decimate + 2;
+        let n = model.dof();
+        let m = model.powertrain.meshes.len();
+        Trace {
+            coordinates: model
+                .powertrain
+                .coordinates
+                .iter()
+                .map(|c| c.name.clone())
+                .collect(),
+            meshes: model
+                .powertrain
+                .meshes
+                .iter()
+                .map(|c| c.name.clone())
+                .collect(),
+            t_s: Vec::with_capacity(rows),
+            engine_torque_nm: Vec::with_capacity(rows),
+            mean_torque_nm: Vec::with_capacity(rows),
+            theta_rad: Vec::with_capacity(rows * n),
+            omega_rad_s: Vec::with_capacity(rows * n),
+            x_rel_m: Vec::with_capacity(rows * m),
+            contact: Vec::with_capacity(rows * m),
+        }
+    });
+    if let Some(tr) = trace.as_mut() {
+        tr.push(&st);
+    }
+    let mut events = Vec::new();
+    let mut collect = |n: ClunkNotice| {
+        if let ClunkNotice::Closed(ev) = n {
+            events.push(ev);
+        }
+    };
+    let e = model.powertrain.engine_coordinate;
+    let road = model.powertrain.road_load_coordinate;
+    let road_ratio = model.rigid_shape[road];
+    let shuffle_from = profile.points().get(1).map_or(0.0, |p| p.0);
+    let (mut w_min, mut w_max) = (f64::INFINITY, f64::NEG_INFINITY);
+    let started = Instant::now();
+    for k in 1..=steps {
+        let t_end = k as f64 * h;
+        let report = st.step(profile.at(t_end));
+        det.process(&report, st.time_s(), &mut collect);
+        if !st.is_finite() {
+            return Err(SimError::NonFinite { t_s: t_end });
+        }
+        if t_end >= shuffle_from {
+            let w = st.omega()[e] - st.omega()[road] / road_ratio;
+            w_min = w_min.min(w);
+            w_max = w_max.max(w);
+        }
+        if let Some(tr) = trace.as_mut() {
+            if (k as usize).is_multiple_of(opts.decimate) {
+                tr.push(&st);
+            }
+        }
+    }
+    let wall_time_s = started.elapsed().as_secs_f64();
+    det.finish(&mut collect);
+    events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    Ok(SimResult {
+        name: cfg.name.clone(),
+        mesh_names: model
+            .powertrain
+            .meshes
+            .iter()
+            .map(|m| m.name.clone())
+            .collect(),
+        events,
+        raw_impacts: det.raw_impacts().to_vec(),
+        counts: st.counts(),
+        simulated_time_s: st.time_s(),
+        wall_time_s,
+        trace,
+        shuffle_peak_to_peak_rad_s: if w_max >= w_min { w_max - w_min } else { 0.0 },
+    })
+}
+
+/// A short human summary of a run: events and speed.
+pub fn describe(r: &SimResult) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{}: {:.3} s simulated in {:.3} s ({:.0}x real time), {} steps, {} contact switches",
+        r.name,
+        r.simulated_time_s,
+        r.wall_time_s,
+        r.realtime_factor(),
+        r.counts.steps,
+        r.counts.contact_switches
+    );
+    for (m, c) in r.mesh_names.iter().zip(r.impacts_per_mesh()) {
+        let raw = r.raw_impacts[r.mesh_names.iter().position(|n| n == m).unwrap_or(0)];
+        let _ = writeln!(
+            s,
+            "  {m}: {} clunk events ({} single, {} double), {raw} raw re-entries",
+            c.total(),
+            c.single,
+            c.double
+        );
+    }
+    for ev in &r.events {
+        let _ = writeln!(
+            s,
+            "  t = {:.5} s  {:<13} {:<5} {:<6} v = {:.4} m/s  rebounds {:>3}  severity {:.3e} J",
+            ev.t_s,
+            r.mesh_names[ev.mesh],
+            ev.flank.name(),
+            ev.sided.name(),
+            ev.impact_velocity_m_s,
+            ev.rebounds,
+            ev.severity_j
+        );
+    }
+    s
+}

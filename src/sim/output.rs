@@ -1,0 +1,191 @@
+//! The files of an offline run: `trace.csv`, `events.csv` and `summary.json`.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::{ImpactCounts, SimResult, Trace};
+use crate::solver::SolverCounts;
+
+/// Errors while writing run outputs.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// A file or directory could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path.
+        path: std::path::PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// CSV writing failed.
+    #[error("{path}: {source}")]
+    Csv {
+        /// The path.
+        path: std::path::PathBuf,
+        /// Cause.
+        source: csv::Error,
+    },
+    /// A plot could not be drawn.
+    #[error("{path}: plotting failed: {message}")]
+    Plot {
+        /// The path.
+        path: std::path::PathBuf,
+        /// The plotting backend's message.
+        message: String,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+    move |source| OutputError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+fn csv_err(path: &Path) -> impl Fn(csv::Error) -> OutputError + '_ {
+    move |source| OutputError::Csv {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Config name.
+    pub name: String,
+    /// Clunk events per mesh and kind.
+    pub impacts: indexmap::IndexMap<String, ImpactCounts>,
+    /// Raw contact re-entries per mesh.
+    pub raw_impacts: indexmap::IndexMap<String, u64>,
+    /// Number of clunk events.
+    pub events: usize,
+    /// Time of the first clunk event, s.
+    pub first_impact_s: Option<f64>,
+    /// Largest impact velocity, m/s.
+    pub max_impact_velocity_m_s: f64,
+    /// Largest severity, J.
+    pub max_severity_j: f64,
+    /// Shuffle amplitude (peak-to-peak wind-up rate), rad/s.
+    pub shuffle_peak_to_peak_rad_s: f64,
+    /// Simulated time, s.
+    pub simulated_time_s: f64,
+    /// Wall-clock time of the stepping loop, s.
+    pub wall_time_s: f64,
+    /// Simulated over wall-clock time.
+    pub realtime_factor: f64,
+    /// Scheme name.
+    pub scheme: String,
+    /// Step, s.
+    pub step_s: f64,
+    /// Solver work counts.
+    pub solver: SolverCounts,
+}
+
+impl Summary {
+    /// The summary of a run.
+    pub fn new(r: &SimResult, scheme: &str, step_s: f64) -> Self {
+        let per = r.impacts_per_mesh();
+        Self {
+            name: r.name.clone(),
+            impacts: r.mesh_names.iter().cloned().zip(per).collect(),
+            raw_impacts: r
+                .mesh_names
+                .iter()
+                .cloned()
+                .zip(r.raw_impacts.iter().copied())
+                .collect(),
+            events: r.events.len(),
+            first_impact_s: r.first_impact_s(),
+            max_impact_velocity_m_s: r.max_impact_velocity_m_s(),
+            max_severity_j: r.max_severity_j(),
+            shuffle_peak_to_peak_rad_s: r.shuffle_peak_to_peak_rad_s,
+            simulated_time_s: r.simulated_time_s,
+            wall_time_s: r.wall_time_s,
+            realtime_factor: r.realtime_factor(),
+            scheme: scheme.to_owned(),
+            step_s,
+            solver: r.counts,
+        }
+    }
+}
+
+/// Writes `trace.csv`, `events.csv` and `summary.json` into `dir` (created if missing).
+pub fn write_run(dir: &Path, r: &SimResult, scheme: &str, step_s: f64) -> Result<(), OutputError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    if let Some(tr) = &r.trace {
+        write_trace(&dir.join("trace.csv"), tr)?;
+    }
+    write_events(&dir.join("events.csv"), r)?;
+    let path = dir.join("summary.json");
+    let json =
+        serde_json::to_string_pretty(&Summary::new(r, scheme, step_s)).expect("summary serialises");
+    std::fs::write(&path, json + "\n").map_err(io(&path))?;
+    Ok(())
+}
+
+/// `t_s,engine_torque_nm,mean_torque_nm,theta_<c>_rad…,omega_<c>_rad_s…,xrel_<m>_m,contact_<m>…`.
+pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
+    let mut header = vec![
+        "t_s".to_owned(),
+        "engine_torque_nm".into(),
+        "mean_torque_nm".into(),
+    ];
+    header.extend(tr.coordinates.iter().map(|c| format!("theta_{c}_rad")));
+    header.extend(tr.coordinates.iter().map(|c| format!("omega_{c}_rad_s")));
+    for m in &tr.meshes {
+        header.push(format!("xrel_{m}_m"));
+        header.push(format!("contact_{m}"));
+    }
+    w.write_record(&header).map_err(csv_err(path))?;
+    let (n, k) = (tr.coordinates.len(), tr.meshes.len());
+    let mut rec: Vec<String> = Vec::with_capacity(header.len());
+    // `Display` for f64 prints the shortest string that round-trips.
+    let f = |v: f64| format!("{v}");
+    for row in 0..tr.len() {
+        rec.clear();
+        rec.push(f(tr.t_s[row]));
+        rec.push(f(tr.engine_torque_nm[row]));
+        rec.push(f(tr.mean_torque_nm[row]));
+        rec.extend(tr.theta_rad[row * n..(row + 1) * n].iter().map(|&v| f(v)));
+        rec.extend(tr.omega_rad_s[row * n..(row + 1) * n].iter().map(|&v| f(v)));
+        for m in 0..k {
+            rec.push(f(tr.x_rel_m[row * k + m]));
+            rec.push(tr.contact[row * k + m].to_string());
+        }
+        w.write_record(&rec).map_err(csv_err(path))?;
+    }
+    w.flush().map_err(io(path))?;
+    Ok(())
+}
+
+/// `t_s,mesh,flank,sided,impact_velocity_m_s,rebounds,severity`.
+pub fn write_events(path: &Path, r: &SimResult) -> Result<(), OutputError> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
+    w.write_record([
+        "t_s",
+        "mesh",
+        "flank",
+        "sided",
+        "impact_velocity_m_s",
+        "rebounds",
+        "severity",
+    ])
+    .map_err(csv_err(path))?;
+    for ev in &r.events {
+        w.write_record([
+            format!("{}", ev.t_s),
+            r.mesh_names[ev.mesh].clone(),
+            ev.flank.name().to_owned(),
+            ev.sided.name().to_owned(),
+            format!("{}", ev.impact_velocity_m_s),
+            ev.rebounds.to_string(),
+            format!("{}", ev.severity_j),
+        ])
+        .map_err(csv_err(path))?;
+    }
+    w.flush().map_err(io(path))?;
+    Ok(())
+}

@@ -1,0 +1,172 @@
+//! `driveline study DIR`: every config in a directory, in parallel, with a comparison table.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use super::output::{write_run, OutputError};
+use super::{plots, run, SimError, SimOptions, SimResult};
+use crate::config::{self, ConfigError};
+
+/// Errors of a study.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    /// The directory could not be listed.
+    #[error("{path}: {source}")]
+    Io {
+        /// Directory.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The directory holds no `.toml` file.
+    #[error("{0}: no .toml configs found")]
+    Empty(PathBuf),
+    /// A config did not load.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A run failed.
+    #[error("{name}: {source}")]
+    Sim {
+        /// Scenario name.
+        name: String,
+        /// Cause.
+        source: SimError,
+    },
+    /// Outputs could not be written.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+}
+
+/// One scenario's row of the study.
+#[derive(Debug, Clone)]
+pub struct StudyRow {
+    /// File stem (the output sub-directory).
+    pub scenario: String,
+    /// The run.
+    pub result: SimResult,
+}
+
+/// The `.toml` files of a directory, sorted, baseline first.
+pub fn configs_in(dir: &Path) -> Result<Vec<PathBuf>, StudyError> {
+    let io = |source| StudyError::Io {
+        path: dir.to_owned(),
+        source,
+    };
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort_by_key(|p| (p.file_stem().is_none_or(|s| s != "baseline"), p.clone()));
+    if files.is_empty() {
+        return Err(StudyError::Empty(dir.to_owned()));
+    }
+    Ok(files)
+}
+
+/// Runs every config of `dir` on all cores, writes `out/<name>/…`, `out/study.csv` and `out/study.md`.
+pub fn run_study(dir: &Path, out: &Path, opts: SimOptions) -> Result<Vec<StudyRow>, StudyError> {
+    let files = configs_in(dir)?;
+    let configs = files
+        .iter()
+        .map(|f| config::load(f, &[]))
+        .collect::<Result<Vec<_>, _>>()?;
+    let rows = files
+        .par_iter()
+        .zip(configs.par_iter())
+        .map(|(file, cfg)| {
+            let scenario = file
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let result = run(cfg, opts).map_err(|source| StudyError::Sim {
+                name: scenario.clone(),
+                source,
+            })?;
+            let sub = out.join(&scenario);
+            write_run(&sub, &result, cfg.solver.scheme.name(), cfg.solver.step_s)?;
+            plots::write_plots(&sub, &result, cfg)?;
+            Ok(StudyRow { scenario, result })
+        })
+        .collect::<Result<Vec<_>, StudyError>>()?;
+    write_tables(out, &rows)?;
+    Ok(rows)
+}
+
+fn mesh_names(rows: &[StudyRow]) -> Vec<String> {
+    let mut names: Vec<String> = Vec::new();
+    for r in rows {
+        for m in &r.result.mesh_names {
+            if !names.contains(m) {
+                names.push(m.clone());
+            }
+        }
+    }
+    names
+}
+
+fn write_tables(out: &Path, rows: &[StudyRow]) -> Result<(), OutputError> {
+    let meshes = mesh_names(rows);
+    let mut csv_text = String::from("scenario");
+    for m in &meshes {
+        let _ = write!(csv_text, ",{m}_single,{m}_double,{m}_raw");
+    }
+    csv_text.push_str(
+        ",events,first_impact_s,max_impact_velocity_m_s,max_severity_j,shuffle_p2p_rad_s\n",
+    );
+    let mut md = String::from("# Study\n\nClunk events per mesh (single/double-sided; raw contact re-entries in brackets).\n\n| scenario |");
+    for m in &meshes {
+        let _ = write!(md, " {m} |");
+    }
+    md.push_str(" first impact (s) | max impact velocity (m/s) | max severity (J) | shuffle p-p (rad/s) |\n|---|");
+    for _ in &meshes {
+        md.push_str("---|");
+    }
+    md.push_str("---|---|---|---|\n");
+    for row in rows {
+        let r = &row.result;
+        let per = r.impacts_per_mesh();
+        let _ = write!(csv_text, "{}", row.scenario);
+        let _ = write!(md, "| {} |", row.scenario);
+        for m in &meshes {
+            let (c, raw) = r
+                .mesh_names
+                .iter()
+                .position(|n| n == m)
+                .map_or((Default::default(), 0), |i| (per[i], r.raw_impacts[i]));
+            let _ = write!(csv_text, ",{},{},{}", c.single, c.double, raw);
+            let _ = write!(md, " {}/{} ({}) |", c.single, c.double, raw);
+        }
+        let first = r
+            .first_impact_s()
+            .map_or(String::new(), |t| format!("{t:.5}"));
+        let _ = writeln!(
+            csv_text,
+            ",{},{},{},{},{}",
+            r.events.len(),
+            first,
+            r.max_impact_velocity_m_s(),
+            r.max_severity_j(),
+            r.shuffle_peak_to_peak_rad_s
+        );
+        let _ = writeln!(
+            md,
+            " {} | {:.4} | {:.3e} | {:.2} |",
+            if first.is_empty() {
+                "–".into()
+            } else {
+                first
+            },
+            r.max_impact_velocity_m_s(),
+            r.max_severity_j(),
+            r.shuffle_peak_to_peak_rad_s
+        );
+    }
+    let io = |path: PathBuf| move |source| OutputError::Io { path, source };
+    std::fs::create_dir_all(out).map_err(io(out.to_owned()))?;
+    std::fs::write(out.join("study.csv"), csv_text).map_err(io(out.join("study.csv")))?;
+    std::fs::write(out.join("study.md"), md).map_err(io(out.join("study.md")))?;
+    Ok(())
+}
