@@ -188,7 +188,14 @@ fn read_merged(path: &Path, chain: &mut Vec<PathBuf>) -> Result<toml::Value, Con
     };
     if let Some(base_name) = extends {
         let base_path = path.parent().unwrap_or(Path::new(".")).join(&base_name);
-        let mut base = read_merged(&base_path, chain)?;
+        let mut base = read_merged(&base_path, chain).map_err(|e| match e {
+            ConfigError::Io { file, source } => ConfigError::Field {
+                file: path.to_owned(),
+                field: "extends".into(),
+                reason: format!("cannot read {}: {source}", file.display()),
+            },
+            other => other,
+        })?;
         if let Some(t) = doc.as_table_mut() {
             t.remove("extends");
         }

@@ -116,7 +116,14 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             } else {
                 path
             },
-            reason: e.into_inner().to_string(),
+            // The TOML layer appends its own "in `path`" line; the field is named already.
+            reason: e
+                .into_inner()
+                .to_string()
+                .lines()
+                .filter(|l| !l.starts_with("in `"))
+                .collect::<Vec<_>>()
+                .join(" "),
         }
     })?;
     let ck = Check { file };

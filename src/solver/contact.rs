@@ -53,6 +53,32 @@ pub struct RawImpact {
     pub velocity_m_s: f64,
 }
 
+/// Where inside a step teeth in free flight reach `edge`: the first root in
+/// `[0, h]` of `x₀ + v₀ s + ½ a s² = edge`, with `a` the free-flight relative
+/// acceleration. This uses only the free side of the step: the end-of-step
+/// state already carries the stiff contact force, which acts only after the
+/// crossing. Returns the step fraction and the velocity there, or `None` when
+/// the parabola does not reach the edge inside the step.
+pub fn free_flight_crossing(x0: f64, v0: f64, a: f64, h: f64, edge: f64) -> Option<(f64, f64)> {
+    let c = x0 - edge;
+    // Roots of ½a s² + v₀ s + c, in the cancellation-free form.
+    let s = if a.abs() * h < 1e-9 * v0.abs() {
+        (v0 != 0.0).then(|| -c / v0)?
+    } else {
+        let disc = v0 * v0 - 2.0 * a * c;
+        if disc < 0.0 {
+            return None;
+        }
+        let q = -0.5 * (v0 + v0.signum() * disc.sqrt());
+        let roots = [q / (0.5 * a), if q != 0.0 { c / q } else { f64::NAN }];
+        roots
+            .into_iter()
+            .filter(|r| (0.0..=h).contains(r))
+            .fold(f64::NAN, f64::min)
+    };
+    (0.0..=h).contains(&s).then(|| (s / h, v0 + a * s))
+}
+
 /// Where inside a step the mesh displacement crosses `edge`, by cubic Hermite
 /// interpolation of `x` from the displacements and velocities at both ends.
 ///
@@ -93,6 +119,20 @@ pub fn hermite_crossing(x0: f64, v0: f64, x1: f64, v1: f64, h: f64, edge: f64) -
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn free_flight_crossing_is_exact_for_a_parabola() {
+        let (x0, v0, a, h) = (-1e-3, 0.2, -30.0, 1e-4);
+        let s = 0.6 * h;
+        let edge = x0 + v0 * s + 0.5 * a * s * s;
+        let (tau, v) = free_flight_crossing(x0, v0, a, h, edge).unwrap();
+        assert!((tau - 0.6).abs() < 1e-9, "tau {tau}");
+        assert!((v - (v0 + a * 0.6e-4)).abs() < 1e-12);
+        assert!(
+            free_flight_crossing(0.0, 0.1, 0.0, 1e-4, 1.0).is_none(),
+            "edge out of reach"
+        );
+    }
 
     #[test]
     fn hermite_crossing_is_exact_for_a_cubic_path() {

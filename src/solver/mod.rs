@@ -44,7 +44,7 @@ pub use contact::{Contact, RawImpact};
 
 use crate::model::forcing::engine_torque_nm;
 use crate::model::{Harmonic, Model};
-use contact::hermite_crossing;
+use contact::{free_flight_crossing, hermite_crossing};
 
 /// Largest number of meshes a model may have (all per-step buffers are fixed arrays of this size).
 pub const MAX_MESHES: usize = 4;
@@ -219,6 +219,9 @@ pub struct Stepper {
     have_history: bool,
     contact: [Contact; MAX_MESHES],
     left_flank: [Contact; MAX_MESHES],
+    /// Mesh relative velocity at the start of the previous step, and whether that step started free.
+    v_rel_prev: [f64; MAX_MESHES],
+    prev_started_free: [bool; MAX_MESHES],
     step_index: u64,
     turns: i64,
     mean_torque_nm: f64,
@@ -324,6 +327,8 @@ impl Stepper {
             have_history: false,
             contact: [Contact::Free; MAX_MESHES],
             left_flank: [Contact::Drive; MAX_MESHES],
+            v_rel_prev: [0.0; MAX_MESHES],
+            prev_started_free: [false; MAX_MESHES],
             step_index: 0,
             turns: 0,
             mean_torque_nm: 0.0,
@@ -358,6 +363,7 @@ impl Stepper {
         self.turns = 0;
         self.rebase();
         self.have_history = false;
+        self.prev_started_free = [false; MAX_MESHES];
         self.step_index = step_index;
         self.mean_torque_nm = mean_torque_nm;
         for (im, me) in self.meshes.iter().enumerate() {
@@ -494,6 +500,14 @@ impl Stepper {
         let mut report = StepReport::default();
         for (im, me) in self.meshes.iter().enumerate() {
             let (old, new) = (self.contact[im], guess[im]);
+            // Free-flight acceleration of the teeth, from the previous step when it too was free.
+            let a0 = if self.prev_started_free[im] && old == Contact::Free {
+                (v0[im] - self.v_rel_prev[im]) / h
+            } else {
+                0.0
+            };
+            self.v_rel_prev[im] = v0[im];
+            self.prev_started_free[im] = old == Contact::Free;
             if old == new {
                 continue;
             }
@@ -508,8 +522,15 @@ impl Stepper {
                     old
                 };
                 let edge = new.sign() * me.half_lash;
-                let (x1, v1) = (me.x(&self.theta), me.x(&self.omega));
-                let (tau, v) = hermite_crossing(x0[im], v0[im], x1, v1, h, edge);
+                let (tau, v) = if old == Contact::Free {
+                    free_flight_crossing(x0[im], v0[im], a0, h, edge)
+                } else {
+                    None
+                }
+                .unwrap_or_else(|| {
+                    let (x1, v1) = (me.x(&self.theta), me.x(&self.omega));
+                    hermite_crossing(x0[im], v0[im], x1, v1, h, edge)
+                });
                 report.impacts[im] = Some(RawImpact {
                     mesh: im,
                     t_s: t0 + tau * h,

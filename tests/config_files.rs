@@ -1,0 +1,79 @@
+//! Every file under `hil-configs/` loads into a checked, assembled config.
+
+use std::path::{Path, PathBuf};
+
+fn toml_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).expect("hil-configs is readable") {
+        let path = entry.expect("directory entry").path();
+        if path.is_dir() {
+            toml_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "toml") {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+fn every_file_under_hil_configs_loads() {
+    let mut files = Vec::new();
+    toml_files(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs"),
+        &mut files,
+    );
+    assert!(
+        files.len() >= 9,
+        "expected the paper study at least, found {files:?}"
+    );
+    for f in &files {
+        let cfg = driveline_hil::config::load(f, &[]).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!cfg.name.is_empty());
+        assert_eq!(cfg.model.modes.rigid_body_modes, 1, "{}", f.display());
+    }
+}
+
+#[test]
+fn embedded_default_is_the_paper_baseline_file() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/paper/baseline.toml");
+    let a = driveline_hil::config::load(&file, &[]).unwrap();
+    let b = driveline_hil::config::load_embedded(&[]).unwrap();
+    assert_eq!(a.model.powertrain, b.model.powertrain);
+    assert_eq!(a.scenario, b.scenario);
+}
+
+#[test]
+fn variations_change_only_what_the_paper_changed() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/paper");
+    let base = driveline_hil::config::load(&dir.join("baseline.toml"), &[]).unwrap();
+    let lash = driveline_hil::config::load(&dir.join("lash-x2.toml"), &[]).unwrap();
+    for (a, b) in base
+        .model
+        .powertrain
+        .meshes
+        .iter()
+        .zip(&lash.model.powertrain.meshes)
+    {
+        assert_eq!(b.lash_m, 2.0 * a.lash_m);
+        assert_eq!(a.stiffness_n_per_m, b.stiffness_n_per_m);
+    }
+    assert_eq!(
+        base.model.powertrain.coordinates,
+        lash.model.powertrain.coordinates
+    );
+    assert_eq!(base.scenario, lash.scenario);
+    let damp = driveline_hil::config::load(&dir.join("damping-10.toml"), &[]).unwrap();
+    assert_eq!(damp.model.powertrain.damping_ratios[0], 0.10);
+    assert_eq!(
+        damp.model.powertrain.damping_ratios[1..],
+        base.model.powertrain.damping_ratios[1..]
+    );
+    let tip = driveline_hil::config::load(&dir.join("tip-period-x2.toml"), &[]).unwrap();
+    let (bp, tp) = (
+        base.scenario.mean_torque.points(),
+        tip.scenario.mean_torque.points(),
+    );
+    assert_eq!(bp.len(), tp.len());
+    for (b, t) in bp.iter().zip(tp) {
+        assert_eq!(b.1, t.1, "same torque levels");
+        assert!((t.0 - (0.1 + 2.0 * (b.0 - 0.1).max(0.0))).abs() < 1e-12 || b.0 <= 0.1);
+    }
+}
