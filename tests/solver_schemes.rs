@@ -148,7 +148,9 @@ fn every_scheme_converges_to_the_exact_modal_solution_at_its_order() {
 
 fn energy(cfg: &RunConfig, st: &Stepper) -> f64 {
     let m = &cfg.model;
-    let (th, w) = (st.theta(), st.omega());
+    let (mut th, mut w) = (vec![0.0; st.dof()], vec![0.0; st.dof()]);
+    st.state_into(&mut th, &mut w);
+    let th = &th[..];
     let mut e = 0.0;
     for (i, wi) in w.iter().enumerate() {
         e += 0.5 * m.inertia[i] * wi * wi;

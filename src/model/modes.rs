@@ -95,6 +95,17 @@ impl ModalAnalysis {
         })
     }
 
+    /// Every mode shape ψ (rigid-body modes first), mass-normalised: `ψᵀ I ψ = 1`, `ψᵀ K ψ = diag(ω²)`.
+    pub fn shapes(&self, inertia: &DVector<f64>) -> DMatrix<f64> {
+        let n = inertia.len();
+        DMatrix::from_fn(n, n, |r, c| self.phi[(r, c)] / inertia[r].sqrt())
+    }
+
+    /// Natural angular frequency of every mode, rigid-body modes (exactly 0) first, rad/s.
+    pub fn omega_rad_s(&self) -> &[f64] {
+        &self.omega
+    }
+
     /// Eq. (4): `C = I ψ diag(2ξω) ψ⁻¹ = I^{1/2} Φ diag(2ξω) Φᵀ I^{1/2}`, rigid-body modes undamped.
     ///
     /// `ratios` holds one damping ratio per flexible mode, ascending.

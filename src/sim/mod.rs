@@ -103,8 +103,8 @@ impl Trace {
         self.mean_torque_nm.push(st.mean_torque_nm());
         for i in 0..st.dof() {
             self.theta_rad.push(st.theta_abs(i));
+            self.omega_rad_s.push(st.omega(i));
         }
-        self.omega_rad_s.extend_from_slice(st.omega());
         for (m, c) in st.contact().iter().enumerate() {
             self.x_rel_m.push(st.x_rel_m(m));
             self.contact.push(c.code());
@@ -253,7 +253,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             return Err(SimError::NonFinite { t_s: t_end });
         }
         if t_end >= shuffle_from {
-            let w = st.omega()[e] - st.omega()[road] / road_ratio;
+            let w = st.omega(e) - st.omega(road) / road_ratio;
             w_min = w_min.min(w);
             w_max = w_max.max(w);
         }

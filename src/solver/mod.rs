@@ -5,45 +5,59 @@
 //! and a [`StepReport`] of contact changes and raw impacts. The solver knows
 //! nothing about scenarios, clunk events, CAN or files.
 //!
-//! # Schemes
-//! All three schemes share one form. With `θ_end = θ̂ + β ω_end` the step
-//! solves `S(c) ω_end = a + β (T_end − K_s θ̂) − β Σ_m g_m F_m(x̂_m)` where
-//! `S(c) = I + βC + β²K(c)`, `K(c)` holds the shafts and the meshes in contact
-//! (`c`), and `F_m(x̂)` is mesh m's dead-zone force linearised on the flank it
-//! is assumed to be on:
+//! # Formulation
+//! The stepper works in the modal coordinates `q` of the all-in-contact model
+//! (`θ = ψ q`, ψ mass-normalised, eq. 3), where **I** is the identity, the modal
+//! damping of eq. (4) is exactly `diag(2ξω)` and `K` is `diag(ω²)`. A mesh's
+//! dead zone then enters as the *defect* from a linear spring,
+//! `f̃(x) = F(x) − k x`, which is the constant `−k·sign·lash/2` on a flank and
+//! `−k x` in the lash: a constant or a rank-one term along the mesh direction
+//! `ĝ = ψᵀ g` (`x = ĝᵀ q`). The schemes are invariant under this linear change
+//! of variables, so this is the same integration as in physical coordinates, at
+//! a fraction of the cost: every product is diagonal or along the few `ĝ`.
 //!
-//! | scheme | β | θ̂ | a |
+//! # Schemes
+//! All three share one form. With `q_end = q̂ + β ω_end` the step solves
+//! `(1 + βd + β²λ) ω_end − β² Σ_free k ĝ ĝᵀ ω_end = a + β (ψᵀT_end − λ q̂) − β Σ_m ĝ f̃ₘ(x̂ₘ)`
+//! (`d = 2ξω`, `λ = ω²`, `x̂ = ĝᵀ q̂`, `f̃` linearised on the assumed state):
+//!
+//! | scheme | β | q̂ | a |
 //! |---|---|---|---|
-//! | implicit Euler | h | θₙ | I ωₙ |
-//! | BDF2 | 2h/3 | (4θₙ − θₙ₋₁)/3 | I (4ωₙ − ωₙ₋₁)/3 |
-//! | trapezoidal | h/2 | θₙ + h/2 ωₙ | I ωₙ + h/2 R(θₙ, ωₙ) |
+//! | implicit Euler | h | qₙ | ωₙ |
+//! | BDF2 | 2h/3 | (4qₙ − qₙ₋₁)/3 | (4ωₙ − ωₙ₋₁)/3 |
+//! | trapezoidal | h/2 | qₙ + h/2 ωₙ | ωₙ + h/2 R(qₙ, ωₙ) |
 //!
 //! # Exact contact states
-//! Every `S(c)` (one per subset of meshes in contact, per β) is inverted once in
-//! [`Stepper::new`]. A step then runs an active-set iteration: guess each mesh's
+//! For every β and every subset of free meshes, the Woodbury matrix
+//! `W = ((β²k)⁻¹ − ĝᵀD⁻¹ĝ)⁻¹` (|free|×|free|) is inverted once in
+//! [`Stepper::new`]. A step runs an active-set iteration: guess each mesh's
 //! state (drive flank, free, coast flank), compute the end-of-step mesh
-//! displacements through the small precomputed projections `G S(c)⁻¹` and
-//! `G S(c)⁻¹ Gᵀ` (a few dozen multiplications), reclassify, and repeat until the
-//! guess reproduces itself. The step's equation is the gradient of a strictly
-//! convex piecewise-quadratic function (the dead-zone energy is convex), so the
+//! displacements through M×M products, reclassify, and repeat until the guess
+//! reproduces itself. The step's equation is the gradient of a strictly convex
+//! piecewise-quadratic function (the dead-zone energy is convex), so the
 //! consistent state is unique; if the iteration has not found it within the
 //! configured number of iterations, an exhaustive pass over all 3^M states does
 //! (counted as a fallback). No factorisation or allocation happens per step.
 //!
 //! # Long runs
-//! Shifting every angle by the rigid-body shape (each coordinate's geared
-//! ratio) changes no twist and no mesh displacement, and shifting it by whole
-//! engine turns changes no harmonic. The stepper does exactly that whenever the
-//! engine angle passes a full turn, and counts the turns, so its working angles
-//! stay small and a mesh displacement is as precise after ten hours as after
-//! ten seconds. [`Stepper::theta_abs`] adds the turns back for output.
+//! Shifting every angle along the rigid-body mode changes no twist and no mesh
+//! displacement, and shifting it by whole engine turns changes no harmonic. In
+//! modal coordinates that shift touches the rigid-body coordinate alone, so the
+//! stepper removes whole engine turns from it whenever the engine passes one,
+//! and counts them: its working angles stay small, and a mesh displacement is as
+//! precise after ten hours as after ten seconds. [`Stepper::theta_abs`] adds the
+//! turns back for output.
+
+// Index loops over coordinates and meshes mirror the equations they implement;
+// iterator chains over three parallel arrays would hide them.
+#![allow(clippy::needless_range_loop)]
 
 mod contact;
 
 pub use contact::{Contact, RawImpact};
 
-use crate::model::forcing::engine_torque_nm;
-use crate::model::{Harmonic, Model};
+use crate::model::forcing::EngineHarmonics;
+use crate::model::Model;
 use contact::{free_flight_crossing, hermite_crossing};
 
 /// Largest number of meshes a model may have (all per-step buffers are fixed arrays of this size).
@@ -149,28 +163,11 @@ pub struct StepReport {
 
 #[derive(Debug, Clone, Copy)]
 struct MeshK {
-    i: usize,
-    j: usize,
-    ri: f64,
-    rj: f64,
     k: f64,
     half_lash: f64,
 }
 
 impl MeshK {
-    #[inline]
-    fn x(&self, theta: &[f64]) -> f64 {
-        self.ri * theta[self.i] - self.rj * theta[self.j]
-    }
-    /// Force linearised on contact state `s`: `k |s| (x − s·lash/2)`.
-    #[inline]
-    fn force_lin(&self, s: Contact, x: f64) -> f64 {
-        match s {
-            Contact::Free => 0.0,
-            Contact::Drive => self.k * (x - self.half_lash),
-            Contact::Coast => self.k * (x + self.half_lash),
-        }
-    }
     #[inline]
     fn classify(&self, x: f64) -> Contact {
         if x >= self.half_lash {
@@ -181,18 +178,58 @@ impl MeshK {
             Contact::Free
         }
     }
+
+    /// `r` of the step equation: `−f̃` for the state's linearisation, with the
+    /// free mesh's `k x̂` part (its `−k β ĝᵀω` part is in the Woodbury matrix).
+    #[inline]
+    fn r(&self, s: Contact, x_hat: f64) -> f64 {
+        match s {
+            Contact::Free => self.k * x_hat,
+            Contact::Drive => self.k * self.half_lash,
+            Contact::Coast => -self.k * self.half_lash,
+        }
+    }
+
+    /// The defect `f̃(x) = F(x) − k x` at the actual displacement.
+    #[inline]
+    fn defect(&self, x: f64) -> f64 {
+        -self.r(self.classify(x), x)
+    }
 }
 
-/// `S(c)⁻¹` and its projections on the mesh directions, for one β and one contact set.
+/// What one β needs: `D⁻¹`, `H = ĝᵀD⁻¹ĝ`, and the Woodbury matrix per free set.
 #[derive(Debug, Clone)]
-struct StepSystem {
-    /// `S⁻¹`, row-major n×n.
-    s_inv: Vec<f64>,
-    /// `G S⁻¹`, row-major m×n.
-    p: Vec<f64>,
-    /// `G S⁻¹ Gᵀ`, m×m.
-    q: [[f64; MAX_MESHES]; MAX_MESHES],
+struct Variant {
+    beta: f64,
+    inv_d: Vec<f64>,
+    h: [[f64; MAX_MESHES]; MAX_MESHES],
+    /// Per contact-bit pattern (bit set = in contact): W over the free meshes, zero elsewhere.
+    w: Vec<[[f64; MAX_MESHES]; MAX_MESHES]>,
 }
+
+/// `Σ a b` with four independent partial sums (a single sum is one long dependency chain).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Rows of the projection matrix: the meshes, then the engine and road coordinates.
+const PROJ: usize = MAX_MESHES + 2;
+const ROW_ENGINE: usize = MAX_MESHES;
+const ROW_ROAD: usize = MAX_MESHES + 1;
 
 /// The fixed-step integrator with its state. Sized entirely in [`Stepper::new`].
 #[derive(Debug, Clone)]
@@ -200,22 +237,29 @@ pub struct Stepper {
     settings: SolverSettings,
     n: usize,
     meshes: Vec<MeshK>,
-    inertia: Vec<f64>,
-    c: Vec<f64>,
-    shafts: Vec<(usize, usize, f64)>,
-    harmonics: Vec<Harmonic>,
-    engine: usize,
-    road: usize,
+    /// ψ, row-major (row i: coordinate i's participation in every mode).
+    psi: Vec<f64>,
+    /// `ψᵀ I` row-major (modal projection of a physical state).
+    psi_inv: Vec<f64>,
+    /// Modal damping `2ξω` and stiffness `ω²`.
+    d: Vec<f64>,
+    lambda: Vec<f64>,
+    /// Projections, one column of [`PROJ`] values per coordinate: the mesh
+    /// directions `ĝ` (rows `0..M`, zero where no mesh), then ψ's engine and road rows.
+    proj: Vec<f64>,
+    variants: Vec<Variant>,
+    harmonics: EngineHarmonics,
     road_nm: f64,
+    /// Physical rigid-body shape (geared ratios, engine = 1).
     rigid_shape: Vec<f64>,
-    /// Systems indexed `variant * 2^M + contact bits`; variant 0 is β = h (or h/2), 1 is BDF2's 2h/3.
-    systems: Vec<StepSystem>,
-    betas: [f64; 2],
-    // State.
-    theta: Vec<f64>,
-    omega: Vec<f64>,
-    theta_prev: Vec<f64>,
-    omega_prev: Vec<f64>,
+    /// Index of the rigid-body mode and the modal shift of one engine turn.
+    rigid_mode: usize,
+    turn_q: f64,
+    // State (modal).
+    q: Vec<f64>,
+    w: Vec<f64>,
+    q_prev: Vec<f64>,
+    w_prev: Vec<f64>,
     have_history: bool,
     contact: [Contact; MAX_MESHES],
     left_flank: [Contact; MAX_MESHES],
@@ -225,10 +269,15 @@ pub struct Stepper {
     step_index: u64,
     turns: i64,
     mean_torque_nm: f64,
+    /// Engine torque the last step used at its end, N·m.
+    engine_torque_end_nm: f64,
+    /// `proj · q` and `proj · ω` of the current state, and `proj · q` of the previous one.
+    pq: [f64; PROJ],
+    pw: [f64; PROJ],
+    pq_prev: [f64; PROJ],
     // Scratch, sized once.
-    theta_hat: Vec<f64>,
-    base: Vec<f64>,
-    rhs: Vec<f64>,
+    q_hat: Vec<f64>,
+    y: Vec<f64>,
     counts: SolverCounts,
 }
 
@@ -242,88 +291,122 @@ impl Stepper {
         if m > MAX_MESHES {
             return Err(SolverError::TooManyMeshes(m));
         }
+        let psi_m = model.modes.shapes(&model.inertia);
+        let omega = model.modes.omega_rad_s();
+        let rigid = model.modes.rigid_body_modes;
+        let mut d = vec![0.0; n];
+        for (k, &xi) in p.damping_ratios.iter().enumerate() {
+            d[rigid + k] = 2.0 * xi * omega[rigid + k];
+        }
+        let lambda: Vec<f64> = omega.iter().map(|w| w * w).collect();
+        let psi: Vec<f64> = (0..n * n).map(|k| psi_m[(k / n, k % n)]).collect();
+        // ψ⁻¹ = ψᵀ I.
+        let psi_inv: Vec<f64> = (0..n * n)
+            .map(|k| psi_m[(k % n, k / n)] * model.inertia[k % n])
+            .collect();
         let meshes: Vec<MeshK> = p
             .meshes
             .iter()
             .map(|me| MeshK {
-                i: me.driving,
-                j: me.driven,
-                ri: me.r_driving_m,
-                rj: me.r_driven_m,
                 k: me.stiffness_n_per_m,
                 half_lash: 0.5 * me.lash_m,
             })
             .collect();
-        let h = settings.step_s;
-        let betas = match settings.scheme {
-            Scheme::ImplicitEuler => [h, h],
-            Scheme::Bdf2 => [h, 2.0 * h / 3.0],
-            Scheme::Trapezoidal => [0.5 * h, 0.5 * h],
-        };
-        let variants = if settings.scheme == Scheme::Bdf2 {
-            2
-        } else {
-            1
-        };
-        let mut systems = Vec::with_capacity(variants << m);
-        for &beta in &betas[..variants] {
-            for bits in 0..(1usize << m) {
-                let mut k = model.k_shafts.clone();
-                for (im, me) in p.meshes.iter().enumerate() {
-                    if bits & (1 << im) != 0 {
-                        crate::model::assembly::add_mesh_stiffness(&mut k, me, 1.0);
-                    }
-                }
-                let mut s = &model.damping * beta + k * (beta * beta);
-                for i in 0..n {
-                    s[(i, i)] += model.inertia[i];
-                }
-                let s_inv = s
-                    .cholesky()
-                    .ok_or(SolverError::NotPositiveDefinite(bits))?
-                    .inverse();
-                let mut pm = vec![0.0; m * n];
-                for (im, me) in meshes.iter().enumerate() {
-                    for c in 0..n {
-                        pm[im * n + c] = me.ri * s_inv[(me.i, c)] - me.rj * s_inv[(me.j, c)];
-                    }
-                }
-                let mut q = [[0.0; MAX_MESHES]; MAX_MESHES];
-                for a in 0..m {
-                    for (b, mb) in meshes.iter().enumerate() {
-                        q[a][b] = mb.ri * pm[a * n + mb.i] - mb.rj * pm[a * n + mb.j];
-                    }
-                }
-                systems.push(StepSystem {
-                    s_inv: s_inv.transpose().as_slice().to_vec(),
-                    p: pm,
-                    q,
-                });
+        let rigid_mode = 0;
+        let mut g = vec![0.0; m * n];
+        for (im, me) in p.meshes.iter().enumerate() {
+            for c in 0..n {
+                g[im * n + c] =
+                    me.r_driving_m * psi_m[(me.driving, c)] - me.r_driven_m * psi_m[(me.driven, c)];
             }
+            // Rigid motion moves no mesh (r₁u₁ = r₂u₂); make that exact rather than 1e-17,
+            // so that removing engine turns leaves every mesh displacement bit for bit.
+            g[im * n + rigid_mode] = 0.0;
         }
-        let c = model.damping.transpose().as_slice().to_vec();
+        let mut proj = vec![0.0; n * PROJ];
+        for c in 0..n {
+            for im in 0..m {
+                proj[c * PROJ + im] = g[im * n + c];
+            }
+            proj[c * PROJ + ROW_ENGINE] = psi_m[(p.engine_coordinate, c)];
+            proj[c * PROJ + ROW_ROAD] = psi_m[(p.road_load_coordinate, c)];
+        }
+        let h = settings.step_s;
+        let betas: &[f64] = match settings.scheme {
+            Scheme::ImplicitEuler => &[h],
+            Scheme::Bdf2 => &[h, 2.0 * h / 3.0],
+            Scheme::Trapezoidal => &[0.5 * h],
+        };
+        let mut variants = Vec::with_capacity(betas.len());
+        for &beta in betas {
+            let inv_d: Vec<f64> = (0..n)
+                .map(|i| 1.0 / (1.0 + beta * d[i] + beta * beta * lambda[i]))
+                .collect();
+            let mut u = vec![0.0; m * n];
+            for k in 0..m * n {
+                u[k] = inv_d[k % n] * g[k];
+            }
+            let mut hm = [[0.0; MAX_MESHES]; MAX_MESHES];
+            for a in 0..m {
+                for b in 0..m {
+                    hm[a][b] = dot(&g[a * n..(a + 1) * n], &u[b * n..(b + 1) * n]);
+                }
+            }
+            let mut w = Vec::with_capacity(1 << m);
+            for bits in 0..(1usize << m) {
+                let free: Vec<usize> = (0..m).filter(|&i| bits & (1 << i) == 0).collect();
+                let f = free.len();
+                let mut out = [[0.0; MAX_MESHES]; MAX_MESHES];
+                if f > 0 {
+                    let a = nalgebra::DMatrix::from_fn(f, f, |r, c| {
+                        let diag = if r == c {
+                            1.0 / (beta * beta * meshes[free[r]].k)
+                        } else {
+                            0.0
+                        };
+                        diag - hm[free[r]][free[c]]
+                    });
+                    let inv = a
+                        .cholesky()
+                        .ok_or(SolverError::NotPositiveDefinite(bits))?
+                        .inverse();
+                    for r in 0..f {
+                        for c in 0..f {
+                            out[free[r]][free[c]] = inv[(r, c)];
+                        }
+                    }
+                }
+                w.push(out);
+            }
+            variants.push(Variant {
+                beta,
+                inv_d,
+                h: hm,
+                w,
+            });
+        }
+        let engine = p.engine_coordinate;
+        // The rigid-body mode: ψ₀ ∝ u, so one engine turn is 2π / ψ(engine, 0) in q₀.
+        let turn_q = TWO_PI / psi_m[(engine, 0)];
         Ok(Self {
             settings,
             n,
             meshes,
-            inertia: model.inertia.as_slice().to_vec(),
-            c,
-            shafts: p
-                .shafts
-                .iter()
-                .map(|s| (s.a, s.b, s.stiffness_nm_per_rad))
-                .collect(),
-            harmonics: p.harmonics.clone(),
-            engine: p.engine_coordinate,
-            road: p.road_load_coordinate,
+            psi,
+            psi_inv,
+            d,
+            lambda,
+            proj,
+            variants,
+            harmonics: EngineHarmonics::new(&p.harmonics),
             road_nm: p.road_load_nm,
             rigid_shape: model.rigid_shape.as_slice().to_vec(),
-            systems,
-            betas,
-            theta: vec![0.0; n],
-            omega: vec![0.0; n],
-            theta_prev: vec![0.0; n],
-            omega_prev: vec![0.0; n],
+            rigid_mode,
+            turn_q,
+            q: vec![0.0; n],
+            w: vec![0.0; n],
+            q_prev: vec![0.0; n],
+            w_prev: vec![0.0; n],
             have_history: false,
             contact: [Contact::Free; MAX_MESHES],
             left_flank: [Contact::Drive; MAX_MESHES],
@@ -332,9 +415,12 @@ impl Stepper {
             step_index: 0,
             turns: 0,
             mean_torque_nm: 0.0,
-            theta_hat: vec![0.0; n],
-            base: vec![0.0; n],
-            rhs: vec![0.0; n],
+            engine_torque_end_nm: 0.0,
+            pq: [0.0; PROJ],
+            pw: [0.0; PROJ],
+            pq_prev: [0.0; PROJ],
+            q_hat: vec![0.0; n],
+            y: vec![0.0; n],
             counts: SolverCounts::default(),
         })
     }
@@ -350,24 +436,34 @@ impl Stepper {
         mean_torque_nm: f64,
         step_index: u64,
     ) -> Result<(), SolverError> {
+        let n = self.n;
         for len in [theta.len(), omega.len()] {
-            if len != self.n {
+            if len != n {
                 return Err(SolverError::StateLength {
-                    expected: self.n,
+                    expected: n,
                     got: len,
                 });
             }
         }
-        self.theta.copy_from_slice(theta);
-        self.omega.copy_from_slice(omega);
+        for i in 0..n {
+            let row = &self.psi_inv[i * n..(i + 1) * n];
+            self.q[i] = dot(row, theta);
+            self.w[i] = dot(row, omega);
+        }
         self.turns = 0;
+        self.project();
         self.rebase();
+        self.pq_prev = self.pq;
         self.have_history = false;
         self.prev_started_free = [false; MAX_MESHES];
         self.step_index = step_index;
         self.mean_torque_nm = mean_torque_nm;
-        for (im, me) in self.meshes.iter().enumerate() {
-            self.contact[im] = me.classify(me.x(&self.theta));
+        self.engine_torque_end_nm = self
+            .harmonics
+            .torque_nm(mean_torque_nm, self.pq[ROW_ENGINE]);
+        for im in 0..self.meshes.len() {
+            let me = self.meshes[im];
+            self.contact[im] = me.classify(self.x_rel_m(im));
             self.left_flank[im] = match self.contact[im] {
                 Contact::Free => Contact::Drive,
                 s => s,
@@ -376,129 +472,172 @@ impl Stepper {
         Ok(())
     }
 
+    /// Recomputes `pq` and `pw` from the state.
+    fn project(&mut self) {
+        self.pq = [0.0; PROJ];
+        self.pw = [0.0; PROJ];
+        for (i, col) in self.proj.chunks_exact(PROJ).enumerate() {
+            let (qi, wi) = (self.q[i], self.w[i]);
+            for r in 0..PROJ {
+                self.pq[r] += col[r] * qi;
+                self.pw[r] += col[r] * wi;
+            }
+        }
+    }
+
+    #[inline]
+    fn psi_row(&self, i: usize) -> &[f64] {
+        &self.psi[i * self.n..(i + 1) * self.n]
+    }
+
     /// Advances one step with the mean engine torque `mean_torque_nm` at the end of the step.
+    ///
+    /// Two passes over the coordinates: one builds the right-hand side (and its
+    /// mesh projections), one writes the end state (and its projections); the
+    /// active-set iteration between them works on M-vectors alone.
     pub fn step(&mut self, mean_torque_nm: f64) -> StepReport {
         let n = self.n;
         let m = self.meshes.len();
         let h = self.settings.step_s;
         let t0 = self.time_s();
-        let bdf2_full = self.settings.scheme == Scheme::Bdf2 && self.have_history;
-        let variant = usize::from(bdf2_full);
-        let beta = self.betas[variant];
-        if self.settings.scheme == Scheme::Bdf2 && !bdf2_full {
+        let scheme = self.settings.scheme;
+        let bdf2_full = scheme == Scheme::Bdf2 && self.have_history;
+        let vi = usize::from(bdf2_full);
+        let beta = self.variants[vi].beta;
+        if scheme == Scheme::Bdf2 && !bdf2_full {
             self.counts.order_one_steps += 1;
         }
 
-        // Engine torque at the end of the step: harmonics at the predicted engine angle,
-        // so that the forcing keeps the scheme's order.
-        let theta_e_end = self.theta[self.engine] + h * self.omega[self.engine];
-        let road_t = -crate::model::assembly::signum0(self.omega[self.road]) * self.road_nm;
-        let te_end = engine_torque_nm(&self.harmonics, mean_torque_nm, theta_e_end);
-
-        // a, θ̂ and base = a + β (T_end − K_s θ̂).
-        match (self.settings.scheme, bdf2_full) {
-            (Scheme::Bdf2, true) => {
-                for i in 0..n {
-                    self.theta_hat[i] = (4.0 * self.theta[i] - self.theta_prev[i]) / 3.0;
-                    self.base[i] =
-                        self.inertia[i] * (4.0 * self.omega[i] - self.omega_prev[i]) / 3.0;
-                }
-            }
-            (Scheme::Trapezoidal, _) => {
-                // a = I ωₙ + h/2 R(θₙ, ωₙ), R = T − C ω − K_s θ − Σ g F(x).
-                let te0 = engine_torque_nm(
-                    &self.harmonics,
-                    self.mean_torque_nm,
-                    self.theta[self.engine],
-                );
-                for i in 0..n {
-                    let row = &self.c[i * n..(i + 1) * n];
-                    let cw: f64 = row.iter().zip(&self.omega).map(|(a, b)| a * b).sum();
-                    self.rhs[i] = -cw;
-                }
-                self.rhs[self.engine] += te0;
-                self.rhs[self.road] += road_t;
-                Self::sub_shafts(&self.shafts, &self.theta, &mut self.rhs);
-                for me in &self.meshes {
-                    let f = me.force_lin(me.classify(me.x(&self.theta)), me.x(&self.theta));
-                    self.rhs[me.i] -= me.ri * f;
-                    self.rhs[me.j] += me.rj * f;
-                }
-                for i in 0..n {
-                    self.base[i] = self.inertia[i] * self.omega[i] + 0.5 * h * self.rhs[i];
-                    self.theta_hat[i] = self.theta[i] + 0.5 * h * self.omega[i];
-                }
-            }
-            _ => {
-                for i in 0..n {
-                    self.theta_hat[i] = self.theta[i];
-                    self.base[i] = self.inertia[i] * self.omega[i];
-                }
-            }
+        // Start of the step, from the projections kept from the last one.
+        let (x0, v0) = (self.pq, self.pw);
+        let theta_e = self.pq[ROW_ENGINE];
+        let road_t = -crate::model::assembly::signum0(self.pw[ROW_ROAD]) * self.road_nm;
+        // Engine torque at the end: harmonics at the predicted engine angle, so
+        // that the forcing keeps the scheme's order.
+        let te_end = self
+            .harmonics
+            .torque_nm(mean_torque_nm, theta_e + h * self.pw[ROW_ENGINE]);
+        // x̂ = ĝᵀ q̂, exactly linear in the kept projections.
+        let mut x_hat = [0.0; MAX_MESHES];
+        for im in 0..m {
+            x_hat[im] = match (scheme, bdf2_full) {
+                (Scheme::Bdf2, true) => (4.0 * x0[im] - self.pq_prev[im]) / 3.0,
+                (Scheme::Trapezoidal, _) => x0[im] + 0.5 * h * v0[im],
+                _ => x0[im],
+            };
         }
-        // T_end − K_s θ̂, scaled by β, into base.
-        self.rhs.iter_mut().for_each(|r| *r = 0.0);
-        self.rhs[self.engine] += te_end;
-        self.rhs[self.road] += road_t;
-        Self::sub_shafts(&self.shafts, &self.theta_hat, &mut self.rhs);
-        for i in 0..n {
-            self.base[i] += beta * self.rhs[i];
+
+        // Pass 1: q̂, a, and y = D⁻¹ (a + β (ψᵀT_end − λ q̂)), with z = ĝᵀ y.
+        let mut z = [0.0; PROJ];
+        {
+            let var = &self.variants[vi];
+            let (q, w, qp, wp) = (
+                &self.q[..n],
+                &self.w[..n],
+                &self.q_prev[..n],
+                &self.w_prev[..n],
+            );
+            let (q_hat, y) = (&mut self.q_hat[..n], &mut self.y[..n]);
+            let (d, lambda, inv_d) = (&self.d[..n], &self.lambda[..n], &var.inv_d[..n]);
+            // Trapezoidal: R(qₙ, ωₙ) needs the engine torque now and each mesh's defect f̃(x₀).
+            // The torque now is the one the last step used at its end (harmonics at the
+            // predicted angle, which differs from the reached one by O(h²)): one
+            // harmonic evaluation per step instead of two, and the order is kept.
+            let te0 = self.engine_torque_end_nm;
+            let mut defect = [0.0; PROJ];
+            for im in 0..m {
+                defect[im] = self.meshes[im].defect(x0[im]);
+            }
+            for (i, col) in self.proj.chunks_exact(PROJ).enumerate().take(n) {
+                let (a, qh) = match (scheme, bdf2_full) {
+                    (Scheme::Bdf2, true) => {
+                        ((4.0 * w[i] - wp[i]) / 3.0, (4.0 * q[i] - qp[i]) / 3.0)
+                    }
+                    (Scheme::Trapezoidal, _) => {
+                        let mut mesh = 0.0;
+                        for r in 0..MAX_MESHES {
+                            mesh += col[r] * defect[r];
+                        }
+                        let r = te0 * col[ROW_ENGINE] + road_t * col[ROW_ROAD]
+                            - d[i] * w[i]
+                            - lambda[i] * q[i]
+                            - mesh;
+                        (w[i] + 0.5 * h * r, q[i] + 0.5 * h * w[i])
+                    }
+                    _ => (w[i], q[i]),
+                };
+                q_hat[i] = qh;
+                let t = te_end * col[ROW_ENGINE] + road_t * col[ROW_ROAD] - lambda[i] * qh;
+                let yi = inv_d[i] * (a + beta * t);
+                y[i] = yi;
+                for r in 0..MAX_MESHES {
+                    z[r] += col[r] * yi;
+                }
+            }
         }
 
         // Active-set iteration on the end-of-step contact states.
-        let mut x_hat = [0.0; MAX_MESHES];
         let mut guess = [Contact::Free; MAX_MESHES];
-        for (im, me) in self.meshes.iter().enumerate() {
-            x_hat[im] = me.x(&self.theta_hat);
-            let x_pred =
-                me.x(&self.theta) + h * (me.ri * self.omega[me.i] - me.rj * self.omega[me.j]);
-            guess[im] = me.classify(x_pred);
+        for im in 0..m {
+            guess[im] = self.meshes[im].classify(x0[im] + h * v0[im]);
         }
+        let mut z4 = [0.0; MAX_MESHES];
+        z4.copy_from_slice(&z[..MAX_MESHES]);
         let mut settled = false;
+        let mut end = EndState::default();
         for _ in 0..self.settings.max_active_set_iterations.max(1) {
             self.counts.active_set_iterations += 1;
-            let next = self.classify_end(variant, &guess, &x_hat, beta);
-            if next[..m] == guess[..m] {
+            end = self.end_state(vi, &guess, &x_hat, &z4);
+            if end.next[..m] == guess[..m] {
                 settled = true;
                 break;
             }
-            guess = next;
+            guess = end.next;
         }
         if !settled {
             self.counts.active_set_fallbacks += 1;
-            guess = self.exhaustive(variant, &x_hat, beta).unwrap_or(guess);
+            if let Some((g, e)) = self.exhaustive(vi, &x_hat, &z4) {
+                guess = g;
+                end = e;
+            } else {
+                end = self.end_state(vi, &guess, &x_hat, &z4);
+            }
         }
 
-        // The end state for the consistent contact set.
-        let sys = &self.systems[(variant << m) | Self::bits(&guess, m)];
-        self.rhs.copy_from_slice(&self.base);
-        for (im, me) in self.meshes.iter().enumerate() {
-            let f = me.force_lin(guess[im], x_hat[im]);
-            self.rhs[me.i] -= beta * me.ri * f;
-            self.rhs[me.j] += beta * me.rj * f;
-        }
-        // x₀ and v₀ of each mesh before the state moves on, for impact interpolation.
-        let mut x0 = [0.0; MAX_MESHES];
-        let mut v0 = [0.0; MAX_MESHES];
-        for (im, me) in self.meshes.iter().enumerate() {
-            x0[im] = me.x(&self.theta);
-            v0[im] = me.x(&self.omega);
-        }
-        std::mem::swap(&mut self.theta, &mut self.theta_prev);
-        std::mem::swap(&mut self.omega, &mut self.omega_prev);
-        for i in 0..n {
-            let row = &sys.s_inv[i * n..(i + 1) * n];
-            let w: f64 = row.iter().zip(&self.rhs).map(|(a, b)| a * b).sum();
-            self.omega[i] = w;
-            self.theta[i] = self.theta_hat[i] + beta * w;
+        // Pass 2: ω_end = y + D⁻¹ Σ ĝ coef, q_end = q̂ + β ω_end, and their projections.
+        std::mem::swap(&mut self.q, &mut self.q_prev);
+        std::mem::swap(&mut self.w, &mut self.w_prev);
+        self.pq_prev = self.pq;
+        {
+            let var = &self.variants[vi];
+            let (q, w) = (&mut self.q[..n], &mut self.w[..n]);
+            let (q_hat, y, inv_d) = (&self.q_hat[..n], &self.y[..n], &var.inv_d[..n]);
+            let (mut pq, mut pw) = ([0.0; PROJ], [0.0; PROJ]);
+            for (i, col) in self.proj.chunks_exact(PROJ).enumerate().take(n) {
+                let mut mesh = 0.0;
+                for r in 0..MAX_MESHES {
+                    mesh += col[r] * end.coef[r];
+                }
+                let wi = y[i] + inv_d[i] * mesh;
+                let qi = q_hat[i] + beta * wi;
+                w[i] = wi;
+                q[i] = qi;
+                for r in 0..PROJ {
+                    pq[r] += col[r] * qi;
+                    pw[r] += col[r] * wi;
+                }
+            }
+            self.pq = pq;
+            self.pw = pw;
         }
         self.step_index += 1;
         self.counts.steps += 1;
         self.mean_torque_nm = mean_torque_nm;
+        self.engine_torque_end_nm = te_end;
 
         // Contact changes and raw impacts.
         let mut report = StepReport::default();
-        for (im, me) in self.meshes.iter().enumerate() {
+        for im in 0..m {
             let (old, new) = (self.contact[im], guess[im]);
             // Free-flight acceleration of the teeth, from the previous step when it too was free.
             let a0 = if self.prev_started_free[im] && old == Contact::Free {
@@ -521,15 +660,14 @@ impl Stepper {
                 } else {
                     old
                 };
-                let edge = new.sign() * me.half_lash;
+                let edge = new.sign() * self.meshes[im].half_lash;
                 let (tau, v) = if old == Contact::Free {
                     free_flight_crossing(x0[im], v0[im], a0, h, edge)
                 } else {
                     None
                 }
                 .unwrap_or_else(|| {
-                    let (x1, v1) = (me.x(&self.theta), me.x(&self.omega));
-                    hermite_crossing(x0[im], v0[im], x1, v1, h, edge)
+                    hermite_crossing(x0[im], v0[im], self.pq[im], self.pw[im], h, edge)
                 });
                 report.impacts[im] = Some(RawImpact {
                     mesh: im,
@@ -543,35 +681,53 @@ impl Stepper {
             self.contact[im] = new;
         }
         // BDF2 lowers its order right after a contact change: the history spans a kink.
-        self.have_history = self.settings.scheme == Scheme::Bdf2 && !report.switched;
+        self.have_history = scheme == Scheme::Bdf2 && !report.switched;
         self.rebase();
         report
     }
 
-    /// End-of-step contact states implied by a guess, through the precomputed projections.
+    /// End-of-step mesh states implied by a guess, with M×M products only.
     #[inline]
-    fn classify_end(
+    fn end_state(
         &self,
-        variant: usize,
+        vi: usize,
         guess: &[Contact; MAX_MESHES],
         x_hat: &[f64; MAX_MESHES],
-        beta: f64,
-    ) -> [Contact; MAX_MESHES] {
-        let n = self.n;
+        z: &[f64; MAX_MESHES],
+    ) -> EndState {
         let m = self.meshes.len();
-        let sys = &self.systems[(variant << m) | Self::bits(guess, m)];
-        let mut f = [0.0; MAX_MESHES];
-        for (im, me) in self.meshes.iter().enumerate() {
-            f[im] = me.force_lin(guess[im], x_hat[im]);
+        let var = &self.variants[vi];
+        let beta = var.beta;
+        let w = &var.w[Self::bits(guess, m)];
+        let mut br = [0.0; MAX_MESHES];
+        for im in 0..m {
+            br[im] = beta * self.meshes[im].r(guess[im], x_hat[im]);
         }
-        let mut out = [Contact::Free; MAX_MESHES];
-        for (im, me) in self.meshes.iter().enumerate() {
-            let row = &sys.p[im * n..(im + 1) * n];
-            let mut y: f64 = row.iter().zip(&self.base).map(|(a, b)| a * b).sum();
-            for (jm, fj) in f.iter().enumerate().take(m) {
-                y -= beta * sys.q[im][jm] * fj;
+        // v = ĝᵀ D⁻¹ RHS = z + H β r.
+        let mut v = [0.0; MAX_MESHES];
+        for a in 0..m {
+            v[a] = z[a];
+            for b in 0..m {
+                v[a] += var.h[a][b] * br[b];
             }
-            out[im] = me.classify(x_hat[im] + beta * y);
+        }
+        // Woodbury correction over the free meshes: ω = D⁻¹RHS + U W v (W is zero off the free set).
+        let mut out = EndState::default();
+        for a in 0..m {
+            let mut wa = 0.0;
+            for b in 0..m {
+                wa += w[a][b] * v[b];
+            }
+            out.coef[a] = br[a] + wa;
+        }
+        for a in 0..m {
+            let mut gw = v[a];
+            for b in 0..m {
+                gw += var.h[a][b] * (out.coef[b] - br[b]);
+            }
+            out.v[a] = gw;
+            out.x[a] = x_hat[a] + beta * gw;
+            out.next[a] = self.meshes[a].classify(out.x[a]);
         }
         out
     }
@@ -579,10 +735,10 @@ impl Stepper {
     /// The unique self-consistent contact set, by trying all 3^M.
     fn exhaustive(
         &self,
-        variant: usize,
+        vi: usize,
         x_hat: &[f64; MAX_MESHES],
-        beta: f64,
-    ) -> Option<[Contact; MAX_MESHES]> {
+        z: &[f64; MAX_MESHES],
+    ) -> Option<([Contact; MAX_MESHES], EndState)> {
         let m = self.meshes.len();
         let total = 3usize.pow(m as u32);
         (0..total).find_map(|mut code| {
@@ -591,8 +747,8 @@ impl Stepper {
                 *gi = [Contact::Coast, Contact::Free, Contact::Drive][code % 3];
                 code /= 3;
             }
-            let next = self.classify_end(variant, &g, x_hat, beta);
-            (next[..m] == g[..m]).then_some(g)
+            let e = self.end_state(vi, &g, x_hat, z);
+            (e.next[..m] == g[..m]).then_some((g, e))
         })
     }
 
@@ -603,24 +759,18 @@ impl Stepper {
             .fold(0, |acc, i| acc | (1 << i))
     }
 
-    #[inline]
-    fn sub_shafts(shafts: &[(usize, usize, f64)], theta: &[f64], out: &mut [f64]) {
-        for &(a, b, k) in shafts {
-            let t = k * (theta[a] - theta[b]);
-            out[a] -= t;
-            out[b] += t;
-        }
-    }
-
-    /// Removes whole engine turns along the rigid-body shape (see the module docs).
+    /// Removes whole engine turns from the rigid-body coordinate (see the module docs).
     fn rebase(&mut self) {
-        let turns = (self.theta[self.engine] / TWO_PI).floor();
+        let turns = (self.pq[ROW_ENGINE] / TWO_PI).floor();
         if turns != 0.0 {
-            for i in 0..self.n {
-                let d = TWO_PI * turns * self.rigid_shape[i];
-                self.theta[i] -= d;
-                self.theta_prev[i] -= d;
-            }
+            let r = self.rigid_mode;
+            let dq = turns * self.turn_q;
+            self.q[r] -= dq;
+            self.q_prev[r] -= dq;
+            // Only the engine row sees the rigid coordinate (the mesh rows are exactly zero there).
+            let de = self.proj[r * PROJ + ROW_ENGINE] * dq;
+            self.pq[ROW_ENGINE] -= de;
+            self.pq_prev[ROW_ENGINE] -= de;
             self.turns += turns as i64;
         }
     }
@@ -636,19 +786,29 @@ impl Stepper {
         self.step_index
     }
 
-    /// Working angles, rad: the absolute angles less whole engine turns along the rigid-body shape.
-    pub fn theta(&self) -> &[f64] {
-        &self.theta
+    /// Working angle of coordinate `i`, rad: the absolute angle less whole engine turns along the rigid-body shape.
+    #[inline]
+    pub fn theta(&self, i: usize) -> f64 {
+        dot(self.psi_row(i), &self.q)
     }
 
     /// Absolute angle of coordinate `i`, rad.
     pub fn theta_abs(&self, i: usize) -> f64 {
-        self.theta[i] + TWO_PI * self.turns as f64 * self.rigid_shape[i]
+        self.theta(i) + TWO_PI * self.turns as f64 * self.rigid_shape[i]
     }
 
-    /// Speeds, rad/s.
-    pub fn omega(&self) -> &[f64] {
-        &self.omega
+    /// Speed of coordinate `i`, rad/s.
+    #[inline]
+    pub fn omega(&self, i: usize) -> f64 {
+        dot(self.psi_row(i), &self.w)
+    }
+
+    /// Working angles and speeds of every coordinate, written in place (no allocation).
+    pub fn state_into(&self, theta: &mut [f64], omega: &mut [f64]) {
+        for i in 0..self.n.min(theta.len()).min(omega.len()) {
+            theta[i] = self.theta(i);
+            omega[i] = self.omega(i);
+        }
     }
 
     /// Current contact state of each mesh.
@@ -658,12 +818,12 @@ impl Stepper {
 
     /// Mesh relative displacement, m.
     pub fn x_rel_m(&self, mesh: usize) -> f64 {
-        self.meshes[mesh].x(&self.theta)
+        self.pq[mesh]
     }
 
     /// Mesh relative velocity, m/s.
     pub fn v_rel_m_s(&self, mesh: usize) -> f64 {
-        self.meshes[mesh].x(&self.omega)
+        self.pw[mesh]
     }
 
     /// Mean engine torque of the last step, N·m.
@@ -673,11 +833,8 @@ impl Stepper {
 
     /// Engine torque with harmonics at the current state, N·m.
     pub fn engine_torque_nm(&self) -> f64 {
-        engine_torque_nm(
-            &self.harmonics,
-            self.mean_torque_nm,
-            self.theta[self.engine],
-        )
+        self.harmonics
+            .torque_nm(self.mean_torque_nm, self.pq[ROW_ENGINE])
     }
 
     /// Work counts so far.
@@ -695,8 +852,20 @@ impl Stepper {
         self.n
     }
 
-    /// True when every coordinate's angle and speed is finite.
+    /// True when every modal angle and speed is finite (then so is every physical one).
     pub fn is_finite(&self) -> bool {
-        self.theta.iter().chain(&self.omega).all(|v| v.is_finite())
+        self.q.iter().chain(&self.w).all(|v| v.is_finite())
     }
+}
+
+/// The end of a step under one contact guess.
+#[derive(Debug, Clone, Copy, Default)]
+struct EndState {
+    /// Weight of `U_m` in ω_end.
+    coef: [f64; MAX_MESHES],
+    /// Mesh displacement and velocity at the end.
+    x: [f64; MAX_MESHES],
+    v: [f64; MAX_MESHES],
+    /// Contact states they imply.
+    next: [Contact; MAX_MESHES],
 }
