@@ -12,5 +12,6 @@ pub mod config;
 pub mod export;
 pub mod model;
 pub mod report;
+pub mod rt;
 pub mod sim;
 pub mod solver;

@@ -1,0 +1,134 @@
+//! Real-time process setup as cyclictest does it: `mlockall`, stack prefault,
+//! SCHED_FIFO at a priority, CPU affinity. Each step is tried; what is not
+//! permitted is reported (one clear warning at the edge) and the node carries on.
+
+use serde::Serialize;
+
+/// What to ask for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RtRequest {
+    /// SCHED_FIFO priority (1–99); `None` leaves the scheduler alone.
+    pub priority: Option<i32>,
+    /// Pin the calling thread to this CPU.
+    pub cpu: Option<usize>,
+    /// Lock current and future memory (`mlockall(MCL_CURRENT | MCL_FUTURE)`).
+    pub lock_memory: bool,
+    /// Touch this much stack so that its pages are resident before the loop.
+    pub prefault_stack_bytes: usize,
+}
+
+impl Default for RtRequest {
+    fn default() -> Self {
+        Self {
+            priority: Some(80),
+            cpu: None,
+            lock_memory: true,
+            prefault_stack_bytes: 512 * 1024,
+        }
+    }
+}
+
+/// What was obtained, for the log, the stats and the status service.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct RtReport {
+    /// SCHED_FIFO priority in force, if any.
+    pub fifo_priority: Option<i32>,
+    /// CPU the loop is pinned to, if any.
+    pub cpu: Option<usize>,
+    /// Memory locked.
+    pub memory_locked: bool,
+    /// Stack bytes prefaulted.
+    pub stack_prefaulted_bytes: usize,
+    /// One line per request that was refused, with the OS's reason.
+    pub refused: Vec<String>,
+}
+
+impl RtReport {
+    /// A single warning line, when anything was refused.
+    pub fn warning(&self) -> Option<String> {
+        (!self.refused.is_empty()).then(|| {
+            format!(
+                "real-time settings not fully available ({}); running without them, latency will be worse",
+                self.refused.join("; ")
+            )
+        })
+    }
+}
+
+fn last_os_error() -> String {
+    std::io::Error::last_os_error().to_string()
+}
+
+/// Applies the request to the calling thread (and, for memory, the process).
+pub fn apply(req: &RtRequest) -> RtReport {
+    let mut rep = RtReport::default();
+    if req.lock_memory {
+        // SAFETY: mlockall takes flags only.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            rep.memory_locked = true;
+        } else {
+            rep.refused.push(format!("mlockall: {}", last_os_error()));
+        }
+    }
+    if req.prefault_stack_bytes > 0 {
+        prefault_stack(req.prefault_stack_bytes);
+        rep.stack_prefaulted_bytes = req.prefault_stack_bytes;
+    }
+    if let Some(cpu) = req.cpu {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it.
+        let ok = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+        };
+        if ok {
+            rep.cpu = Some(cpu);
+        } else {
+            rep.refused
+                .push(format!("affinity to CPU {cpu}: {}", last_os_error()));
+        }
+    }
+    if let Some(prio) = req.priority {
+        let param = libc::sched_param {
+            sched_priority: prio,
+        };
+        // SAFETY: `param` is valid for the call; pid 0 is the calling thread.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+            rep.fifo_priority = Some(prio);
+        } else {
+            rep.refused
+                .push(format!("SCHED_FIFO priority {prio}: {}", last_os_error()));
+        }
+    }
+    rep
+}
+
+/// Touches `bytes` of stack (cyclictest's stack prefault), so the loop never page-faults on it.
+#[inline(never)]
+fn prefault_stack(bytes: usize) {
+    const CHUNK: usize = 16 * 1024;
+    fn touch(remaining: usize) {
+        let mut buf = [0u8; CHUNK];
+        // Volatile so that the writes are not optimised away.
+        for i in (0..CHUNK).step_by(4096) {
+            // SAFETY: `i` is inside `buf`.
+            unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+        }
+        if remaining > CHUNK {
+            touch(remaining - CHUNK);
+        }
+        std::hint::black_box(&buf);
+    }
+    touch(bytes);
+}
+
+/// The policy and priority the calling thread actually runs at (for the start-up check).
+pub fn current_policy() -> (i32, i32) {
+    // SAFETY: plain queries about the calling thread.
+    unsafe {
+        let policy = libc::sched_getscheduler(0);
+        let mut param = libc::sched_param { sched_priority: 0 };
+        libc::sched_getparam(0, &mut param);
+        (policy, param.sched_priority)
+    }
+}
