@@ -96,6 +96,33 @@ pub struct RunConfig {
     pub throttle: ThrottleMap,
     /// Engine speed at t = 0, rad/s.
     pub initial_engine_speed_rad_s: f64,
+    /// The real-time node's settings.
+    pub node: NodeSettings,
+}
+
+/// Checked settings of the real-time node.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeSettings {
+    /// Instance name (letters, digits, `_`, `-`).
+    pub instance: String,
+    /// SocketCAN interface; `None` runs on the in-process bus.
+    pub can: Option<String>,
+    /// Frame period, s.
+    pub frame_period_s: f64,
+    /// Solver steps per frame (`frame_period_s / solver.step_s`, a whole number).
+    pub steps_per_frame: u32,
+    /// DBC file, resolved against the config's directory; `None`: the built-in DBC.
+    pub dbc: Option<PathBuf>,
+    /// Command timeout, s; `None`: the DBC's `GenSigTimeoutTime`.
+    pub command_timeout_s: Option<f64>,
+    /// Throttle ramp to zero in command timeout, %/s.
+    pub timeout_ramp_pct_per_s: f64,
+    /// Record directory, resolved against the working directory; `None`: no recording.
+    pub record_dir: Option<PathBuf>,
+    /// Tyre rolling radius, m.
+    pub tyre_radius_m: f64,
+    /// Coordinate indices behind TurbineSpeed, OutputShaftSpeed, PropShaftSpeed, WheelSpeed, VehicleSpeed.
+    pub speed_coordinates: [usize; 5],
 }
 
 /// One `NAME=VALUE` override.

@@ -38,6 +38,77 @@ pub struct FileSpec {
     pub clunk: ClunkSpec,
     /// Offline scenario: the mean engine torque over time.
     pub scenario: ScenarioSpec,
+    /// The real-time node (frame timing, CAN, which coordinates feed which speed signals).
+    #[serde(default)]
+    pub node: NodeSpec,
+}
+
+/// The real-time node's settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeSpec {
+    /// Instance name: picks the telemetry services and the default record directory.
+    pub instance: String,
+    /// SocketCAN interface (`vcan0`, `can0`); empty means the in-process bus.
+    pub can: String,
+    /// Frame period of the real-time loop, s.
+    pub frame_period_s: f64,
+    /// DBC file (relative to the config file); empty means the built-in `dbc/driveline-hil.dbc`.
+    pub dbc: String,
+    /// Command timeout, s; 0 takes `GenSigTimeoutTime` of the throttle signal from the DBC.
+    pub command_timeout_s: f64,
+    /// Throttle ramp towards zero in command timeout, %/s (the safe behaviour).
+    pub timeout_ramp_pct_per_s: f64,
+    /// Where the node records accepted commands and sent frames; empty: no recording.
+    pub record_dir: String,
+    /// Rolling radius of the tyre for the vehicle speed, m.
+    pub tyre_radius_m: f64,
+    /// Coordinates behind each speed signal.
+    pub speeds: SpeedSourcesSpec,
+}
+
+impl Default for NodeSpec {
+    fn default() -> Self {
+        Self {
+            instance: "default".into(),
+            can: String::new(),
+            frame_period_s: 1e-3,
+            dbc: String::new(),
+            command_timeout_s: 0.0,
+            timeout_ramp_pct_per_s: 100.0,
+            record_dir: String::new(),
+            tyre_radius_m: 0.31,
+            speeds: SpeedSourcesSpec::default(),
+        }
+    }
+}
+
+/// Which coordinate feeds each speed signal of `HIL_ShaftSpeeds`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpeedSourcesSpec {
+    /// `TurbineSpeed`.
+    pub turbine: String,
+    /// `OutputShaftSpeed`.
+    pub output_shaft: String,
+    /// `PropShaftSpeed`.
+    pub propshaft: String,
+    /// `WheelSpeed`.
+    pub wheel: String,
+    /// `VehicleSpeed` (times the tyre radius).
+    pub vehicle: String,
+}
+
+impl Default for SpeedSourcesSpec {
+    fn default() -> Self {
+        Self {
+            turbine: "turbine".into(),
+            output_shaft: "output_shaft".into(),
+            propshaft: "propshaft".into(),
+            wheel: "wheel_hub".into(),
+            vehicle: "vehicle".into(),
+        }
+    }
 }
 
 /// One lumped inertia.

@@ -1,9 +1,9 @@
 //! Schema → checked [`RunConfig`]: every range and every name reference, with the field's path.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::schema::{ElementSpec, FileSpec};
-use super::{ConfigError, RunConfig, Scenario};
+use super::{ConfigError, NodeSettings, RunConfig, Scenario};
 use crate::clunk::ClunkSettings;
 use crate::model::forcing::PiecewiseLinear;
 use crate::model::{
@@ -344,6 +344,65 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         }
     };
 
+    let nd = &spec.node;
+    if nd.instance.is_empty()
+        || !nd
+            .instance
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return ck.fail(
+            "node.instance",
+            format!(
+                "`{}` must be non-empty letters, digits, `_` or `-`",
+                nd.instance
+            ),
+        );
+    }
+    let frame_period_s = ck.positive("node.frame_period_s", nd.frame_period_s)?;
+    let ratio = frame_period_s / solver.step_s;
+    if (ratio - ratio.round()).abs() > 1e-6 * ratio || ratio.round() < 1.0 || ratio.round() > 1e6 {
+        return ck.fail(
+            "node.frame_period_s",
+            format!(
+                "{frame_period_s} s is not a whole number (1..1e6) of solver steps of {} s",
+                solver.step_s
+            ),
+        );
+    }
+    let command_timeout_s = match ck.non_negative("node.command_timeout_s", nd.command_timeout_s)? {
+        0.0 => None,
+        t => Some(t),
+    };
+    let sp = &nd.speeds;
+    let mut speed_coordinates = [0; 5];
+    for (slot, (field, name)) in speed_coordinates.iter_mut().zip([
+        ("node.speeds.turbine", &sp.turbine),
+        ("node.speeds.output_shaft", &sp.output_shaft),
+        ("node.speeds.propshaft", &sp.propshaft),
+        ("node.speeds.wheel", &sp.wheel),
+        ("node.speeds.vehicle", &sp.vehicle),
+    ]) {
+        *slot = ck.coordinate(field, &coordinates, name)?;
+    }
+    let base_dir = file
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty() && p.exists());
+    let node = NodeSettings {
+        instance: nd.instance.clone(),
+        can: (!nd.can.is_empty()).then(|| nd.can.clone()),
+        frame_period_s,
+        steps_per_frame: ratio.round() as u32,
+        dbc: (!nd.dbc.is_empty())
+            .then(|| base_dir.map_or_else(|| PathBuf::from(&nd.dbc), |d| d.join(&nd.dbc))),
+        command_timeout_s,
+        timeout_ramp_pct_per_s: ck
+            .positive("node.timeout_ramp_pct_per_s", nd.timeout_ramp_pct_per_s)?,
+        record_dir: (!nd.record_dir.is_empty()).then(|| PathBuf::from(&nd.record_dir)),
+        tyre_radius_m: ck.positive("node.tyre_radius_m", nd.tyre_radius_m)?,
+        speed_coordinates,
+    };
+
     let powertrain = Powertrain {
         coordinates,
         shafts,
@@ -387,5 +446,6 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         },
         throttle,
         initial_engine_speed_rad_s,
+        node,
     })
 }
