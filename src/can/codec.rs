@@ -1,0 +1,615 @@
+//! The compiled codec: signal and message layouts resolved from a DBC at
+//! start-up, and the typed encode/decode calls the real-time loop makes.
+//!
+//! Data enters as a physical value struct ([`ShaftSpeeds`], …) plus an
+//! [`AliveCounter`] and leaves as a sealed [`CanFrame`] (signals written, then
+//! counter and CRC); or enters as a received frame plus that stream's
+//! [`E2eReceiver`] and leaves as the physical values or a [`RejectKind`].
+//!
+//! Signals are Intel (little-endian, `@1`) bit fields of up to 32 bits. The
+//! scaling is DBC's: `physical = raw · factor + offset`. Encoding computes
+//! `raw = (physical − offset) / factor`, rounds half to even (as Python's
+//! `round`, so cantools produces the same bytes, ties included) and
+//! saturates to the DBC `[min|max]` range and to what the bits hold; NaN
+//! encodes as the raw value nearest physical 0. Decoding rejects a raw value
+//! outside that range as [`RejectKind::OutOfRange`]; the range test is on
+//! integers, so no float tolerance is involved.
+//!
+//! Nothing here allocates: a [`Codec`] is plain data built once by
+//! [`Codec::from_dbc_str`](crate::can::Codec::from_dbc_str) and friends
+//! (`dbc.rs`), and every call works on an 8-byte stack buffer.
+
+use super::e2e::{AliveCounter, E2eLayout, E2eReceiver, RejectKind};
+use super::frame::{CanFrame, MAX_DATA_LEN};
+use super::messages::{ClunkEventMsg, NodeStatus, RawEnum, ShaftSpeeds, ThrottleCmd, WheelSpeeds};
+
+/// The widest signal the codec takes, bits: keeps every raw value exact in
+/// an `f64` and an `i64`.
+pub const MAX_SIGNAL_BITS: u8 = 32;
+
+/// The bits `start..start + len` of the little-endian word `data`.
+pub(crate) fn read_bits(data: &[u8; 8], start: u8, len: u8) -> u64 {
+    let word = u64::from_le_bytes(*data);
+    word.checked_shr(u32::from(start)).unwrap_or(0) & mask(len)
+}
+
+/// Overwrites bits `start..start + len` of `data` with the low bits of `raw`.
+pub(crate) fn write_bits(data: &mut [u8; 8], start: u8, len: u8, raw: u64) {
+    let m = mask(len).checked_shl(u32::from(start)).unwrap_or(0);
+    let v = (raw & mask(len)).checked_shl(u32::from(start)).unwrap_or(0);
+    let word = (u64::from_le_bytes(*data) & !m) | v;
+    *data = word.to_le_bytes();
+}
+
+const fn mask(len: u8) -> u64 {
+    if len >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << len) - 1
+    }
+}
+
+/// A signal as a DBC states it, before it is checked and compiled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SignalSpec {
+    /// Intel start bit: the bit number of the least significant bit.
+    pub start_bit: u64,
+    /// Length, bits.
+    pub bit_len: u64,
+    /// Two's-complement signed (`-`) or unsigned (`+`).
+    pub signed: bool,
+    /// Physical units per raw step.
+    pub factor: f64,
+    /// Physical value of raw 0.
+    pub offset: f64,
+    /// Smallest physical value; `min == max == 0` means "the raw type's range".
+    pub min: f64,
+    /// Largest physical value.
+    pub max: f64,
+}
+
+/// Why a [`SignalSpec`] cannot be compiled.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum LayoutError {
+    /// Zero bits, or more than [`MAX_SIGNAL_BITS`].
+    #[error("{bit_len} bits; the codec takes 1..=32")]
+    BadLength {
+        /// The length given.
+        bit_len: u64,
+    },
+    /// The bits reach past the end of the message.
+    #[error("bits {start_bit}..{end} do not fit in a {frame_len}-byte message")]
+    OutOfFrame {
+        /// The start bit.
+        start_bit: u64,
+        /// One past the last bit.
+        end: u64,
+        /// The message length, bytes.
+        frame_len: u8,
+    },
+    /// A factor of zero or a non-finite factor, offset or range.
+    #[error("factor {factor}, offset {offset}: need a finite non-zero factor and finite offset and range")]
+    BadScaling {
+        /// The factor.
+        factor: f64,
+        /// The offset.
+        offset: f64,
+    },
+    /// No raw value lies in `[min, max]`.
+    #[error("no raw value lies in the range [{min}, {max}]")]
+    EmptyRange {
+        /// The minimum.
+        min: f64,
+        /// The maximum.
+        max: f64,
+    },
+}
+
+/// A compiled signal: where its bits are, how to scale them, which raw values
+/// are valid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SignalLayout {
+    start_bit: u8,
+    bit_len: u8,
+    signed: bool,
+    factor: f64,
+    offset: f64,
+    raw_min: i64,
+    raw_max: i64,
+}
+
+impl SignalLayout {
+    /// Checks `spec` against a `frame_len`-byte message and compiles it.
+    pub fn new(spec: &SignalSpec, frame_len: u8) -> Result<Self, LayoutError> {
+        let bit_len = match u8::try_from(spec.bit_len) {
+            Ok(n) if (1..=MAX_SIGNAL_BITS).contains(&n) => n,
+            _ => {
+                return Err(LayoutError::BadLength {
+                    bit_len: spec.bit_len,
+                })
+            }
+        };
+        let end = spec.start_bit.saturating_add(spec.bit_len);
+        if end > 8 * u64::from(frame_len) || usize::from(frame_len) > MAX_DATA_LEN {
+            return Err(LayoutError::OutOfFrame {
+                start_bit: spec.start_bit,
+                end,
+                frame_len,
+            });
+        }
+        // end <= 64 was just checked, so the start bit fits in a u8.
+        let start_bit = spec.start_bit as u8;
+        let finite = spec.offset.is_finite() && spec.min.is_finite() && spec.max.is_finite();
+        if spec.factor == 0.0 || !spec.factor.is_finite() || !finite {
+            return Err(LayoutError::BadScaling {
+                factor: spec.factor,
+                offset: spec.offset,
+            });
+        }
+        let (type_min, type_max) = if spec.signed {
+            (-(1i64 << (bit_len - 1)), (1i64 << (bit_len - 1)) - 1)
+        } else {
+            (0, (1i64 << bit_len) - 1)
+        };
+        let (raw_min, raw_max) = if spec.min == 0.0 && spec.max == 0.0 {
+            (type_min, type_max)
+        } else {
+            if spec.min > spec.max {
+                return Err(LayoutError::EmptyRange {
+                    min: spec.min,
+                    max: spec.max,
+                });
+            }
+            let a = (spec.min - spec.offset) / spec.factor;
+            let b = (spec.max - spec.offset) / spec.factor;
+            let (lo, hi) = if spec.factor > 0.0 { (a, b) } else { (b, a) };
+            let lo = snap(lo, f64::ceil).max(type_min as f64);
+            let hi = snap(hi, f64::floor).min(type_max as f64);
+            (lo as i64, hi as i64)
+        };
+        if raw_min > raw_max {
+            return Err(LayoutError::EmptyRange {
+                min: spec.min,
+                max: spec.max,
+            });
+        }
+        Ok(Self {
+            start_bit,
+            bit_len,
+            signed: spec.signed,
+            factor: spec.factor,
+            offset: spec.offset,
+            raw_min,
+            raw_max,
+        })
+    }
+
+    /// Intel start bit (LSB).
+    pub const fn start_bit(&self) -> u8 {
+        self.start_bit
+    }
+
+    /// Length, bits.
+    pub const fn bit_len(&self) -> u8 {
+        self.bit_len
+    }
+
+    /// Signed raw value.
+    pub const fn is_signed(&self) -> bool {
+        self.signed
+    }
+
+    /// Physical units per raw step.
+    pub const fn factor(&self) -> f64 {
+        self.factor
+    }
+
+    /// Physical value of raw 0.
+    pub const fn offset(&self) -> f64 {
+        self.offset
+    }
+
+    /// Smallest valid raw value.
+    pub const fn raw_min(&self) -> i64 {
+        self.raw_min
+    }
+
+    /// Largest valid raw value.
+    pub const fn raw_max(&self) -> i64 {
+        self.raw_max
+    }
+
+    /// The bits this signal occupies in the 64-bit little-endian payload word.
+    pub const fn bit_mask(&self) -> u64 {
+        mask(self.bit_len) << self.start_bit
+    }
+
+    /// The raw value for `physical`: rounded half to even, saturated to the
+    /// valid raw range; NaN gives the raw value nearest physical 0.
+    pub fn raw_from_physical(&self, physical: f64) -> i64 {
+        let p = if physical.is_nan() { 0.0 } else { physical };
+        let raw = ((p - self.offset) / self.factor).round_ties_even();
+        // The raw bounds are within 32 bits, so after the clamp the cast is exact.
+        raw.clamp(self.raw_min as f64, self.raw_max as f64) as i64
+    }
+
+    /// The physical value of `raw`.
+    pub fn physical_from_raw(&self, raw: i64) -> f64 {
+        raw as f64 * self.factor + self.offset
+    }
+
+    /// The raw value in `data`, sign-extended if signed (not range-checked).
+    pub fn read_raw(&self, data: &[u8; 8]) -> i64 {
+        let bits = read_bits(data, self.start_bit, self.bit_len);
+        if self.signed {
+            let shift = 64 - u32::from(self.bit_len);
+            ((bits << shift) as i64) >> shift
+        } else {
+            bits as i64
+        }
+    }
+
+    /// Writes `raw`, saturated to the valid raw range, into `data`.
+    pub fn write_raw(&self, data: &mut [u8; 8], raw: i64) {
+        let raw = raw.clamp(self.raw_min, self.raw_max);
+        write_bits(data, self.start_bit, self.bit_len, raw as u64);
+    }
+
+    /// Encodes `physical` into `data` (saturating).
+    pub fn encode(&self, data: &mut [u8; 8], physical: f64) {
+        self.write_raw(data, self.raw_from_physical(physical));
+    }
+
+    /// The raw value in `data`, or [`RejectKind::OutOfRange`].
+    pub fn decode_raw(&self, data: &[u8; 8]) -> Result<i64, RejectKind> {
+        let raw = self.read_raw(data);
+        if (self.raw_min..=self.raw_max).contains(&raw) {
+            Ok(raw)
+        } else {
+            Err(RejectKind::OutOfRange)
+        }
+    }
+
+    /// The physical value in `data`, or [`RejectKind::OutOfRange`].
+    pub fn decode(&self, data: &[u8; 8]) -> Result<f64, RejectKind> {
+        self.decode_raw(data).map(|raw| self.physical_from_raw(raw))
+    }
+
+    fn encode_enum<T: RawEnum>(&self, data: &mut [u8; 8], value: T) {
+        self.write_raw(data, i64::from(value.raw()));
+    }
+
+    fn decode_enum<T: RawEnum>(&self, data: &[u8; 8]) -> Result<T, RejectKind> {
+        let raw = self.decode_raw(data)?;
+        u8::try_from(raw)
+            .ok()
+            .and_then(T::from_raw)
+            .ok_or(RejectKind::OutOfRange)
+    }
+
+    fn encode_count(&self, data: &mut [u8; 8], count: u32) {
+        self.encode(data, f64::from(count));
+    }
+
+    fn decode_count(&self, data: &[u8; 8]) -> Result<u32, RejectKind> {
+        // `as` saturates; the range check already bounded the value.
+        self.decode(data).map(|v| v.round() as u32)
+    }
+}
+
+/// Rounds `x` to the nearest integer when it is within 1e-6 of one (the DBC's
+/// decimal range bounds rarely divide exactly in binary), else applies `dir`.
+fn snap(x: f64, dir: fn(f64) -> f64) -> f64 {
+    let r = x.round();
+    if (x - r).abs() < 1e-6 {
+        r
+    } else {
+        dir(x)
+    }
+}
+
+/// A compiled message: id, length, cycle time and E2E layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MessageLayout {
+    pub(crate) id: u16,
+    pub(crate) len: u8,
+    pub(crate) cycle_time_ms: u32,
+    pub(crate) e2e: E2eLayout,
+}
+
+impl MessageLayout {
+    /// The 11-bit CAN id.
+    pub const fn id(&self) -> u16 {
+        self.id
+    }
+
+    /// The data length, bytes.
+    pub const fn dlc(&self) -> u8 {
+        self.len
+    }
+
+    /// `GenMsgCycleTime`, ms; 0 for an event message.
+    pub const fn cycle_time_ms(&self) -> u32 {
+        self.cycle_time_ms
+    }
+
+    /// Data id, CRC and counter placement.
+    pub const fn e2e(&self) -> &E2eLayout {
+        &self.e2e
+    }
+
+    /// Writes counter and CRC into `data` and makes the frame.
+    fn seal(&self, mut data: [u8; 8], counter: AliveCounter) -> CanFrame {
+        self.e2e.protect(&mut data, self.len, counter);
+        CanFrame::from_checked_parts(self.id, self.len, data)
+    }
+
+    /// Id, length, CRC and counter checks; the payload if they pass.
+    fn open<'f>(
+        &self,
+        frame: &'f CanFrame,
+        rx: &mut E2eReceiver,
+    ) -> Result<&'f [u8; 8], RejectKind> {
+        if frame.id() != self.id {
+            return Err(RejectKind::WrongId);
+        }
+        if frame.dlc() != self.len {
+            return Err(RejectKind::WrongLength);
+        }
+        let counter = self.e2e.verify(frame.padded_data(), self.len)?;
+        rx.check_counter(counter)?;
+        Ok(frame.padded_data())
+    }
+}
+
+/// The messages the node speaks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MessageKind {
+    /// `TCU_ThrottleCmd`, controller → node.
+    ThrottleCmd,
+    /// `HIL_ShaftSpeeds`, node → controller.
+    ShaftSpeeds,
+    /// `HIL_WheelSpeeds`, node → controller.
+    WheelSpeeds,
+    /// `HIL_ClunkEvent`, node → controller, on event.
+    ClunkEvent,
+    /// `HIL_NodeStatus`, node → controller.
+    NodeStatus,
+}
+
+impl MessageKind {
+    /// Every message.
+    pub const ALL: [MessageKind; 5] = [
+        MessageKind::ThrottleCmd,
+        MessageKind::ShaftSpeeds,
+        MessageKind::WheelSpeeds,
+        MessageKind::ClunkEvent,
+        MessageKind::NodeStatus,
+    ];
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ThrottleCmdLayout {
+    pub(crate) msg: MessageLayout,
+    pub(crate) throttle_req: SignalLayout,
+    pub(crate) timeout_ms: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ShaftSpeedsLayout {
+    pub(crate) msg: MessageLayout,
+    pub(crate) turbine_speed: SignalLayout,
+    pub(crate) output_shaft_speed: SignalLayout,
+    pub(crate) prop_shaft_speed: SignalLayout,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct WheelSpeedsLayout {
+    pub(crate) msg: MessageLayout,
+    pub(crate) wheel_speed: SignalLayout,
+    pub(crate) vehicle_speed: SignalLayout,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ClunkEventLayout {
+    pub(crate) msg: MessageLayout,
+    pub(crate) mesh: SignalLayout,
+    pub(crate) flank: SignalLayout,
+    pub(crate) sided: SignalLayout,
+    pub(crate) event_counter: SignalLayout,
+    pub(crate) impact_velocity: SignalLayout,
+    pub(crate) severity: SignalLayout,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct NodeStatusLayout {
+    pub(crate) msg: MessageLayout,
+    pub(crate) state: SignalLayout,
+    pub(crate) overrun_count: SignalLayout,
+    pub(crate) e2e_error_count: SignalLayout,
+    pub(crate) cmd_timeout_count: SignalLayout,
+    pub(crate) max_compute_time: SignalLayout,
+}
+
+/// The fixed codec of the node's messages, compiled from a DBC (see
+/// [`Codec::from_dbc_str`]). Plain `Copy` data: build it before the loop,
+/// then every call is allocation-free.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Codec {
+    pub(crate) throttle_cmd: ThrottleCmdLayout,
+    pub(crate) shaft_speeds: ShaftSpeedsLayout,
+    pub(crate) wheel_speeds: WheelSpeedsLayout,
+    pub(crate) clunk_event: ClunkEventLayout,
+    pub(crate) node_status: NodeStatusLayout,
+}
+
+impl Codec {
+    /// The layout of message `kind`.
+    pub const fn message(&self, kind: MessageKind) -> &MessageLayout {
+        match kind {
+            MessageKind::ThrottleCmd => &self.throttle_cmd.msg,
+            MessageKind::ShaftSpeeds => &self.shaft_speeds.msg,
+            MessageKind::WheelSpeeds => &self.wheel_speeds.msg,
+            MessageKind::ClunkEvent => &self.clunk_event.msg,
+            MessageKind::NodeStatus => &self.node_status.msg,
+        }
+    }
+
+    /// The message with CAN id `id`, if it is one of ours.
+    pub fn kind_of(&self, id: u16) -> Option<MessageKind> {
+        MessageKind::ALL
+            .into_iter()
+            .find(|&k| self.message(k).id == id)
+    }
+
+    /// The throttle command's `GenSigTimeoutTime`, ms: how long the node
+    /// holds the last command before it enters command timeout.
+    pub const fn throttle_timeout_ms(&self) -> u32 {
+        self.throttle_cmd.timeout_ms
+    }
+
+    /// `TCU_ThrottleCmd` (the controller's side; for tests, replays and a
+    /// controller stand-in).
+    pub fn encode_throttle(&self, cmd: &ThrottleCmd, counter: AliveCounter) -> CanFrame {
+        let l = &self.throttle_cmd;
+        let mut data = [0u8; 8];
+        l.throttle_req.encode(&mut data, cmd.throttle_req_pct);
+        l.msg.seal(data, counter)
+    }
+
+    /// Checks and decodes a `TCU_ThrottleCmd` frame; counts the outcome in `rx`.
+    pub fn decode_throttle(
+        &self,
+        frame: &CanFrame,
+        rx: &mut E2eReceiver,
+    ) -> Result<ThrottleCmd, RejectKind> {
+        let l = &self.throttle_cmd;
+        let outcome = l.msg.open(frame, rx).and_then(|d| {
+            Ok(ThrottleCmd {
+                throttle_req_pct: l.throttle_req.decode(d)?,
+            })
+        });
+        rx.record(outcome)
+    }
+
+    /// `HIL_ShaftSpeeds`.
+    pub fn encode_shaft_speeds(&self, v: &ShaftSpeeds, counter: AliveCounter) -> CanFrame {
+        let l = &self.shaft_speeds;
+        let mut data = [0u8; 8];
+        l.turbine_speed.encode(&mut data, v.turbine_speed_rpm);
+        l.output_shaft_speed
+            .encode(&mut data, v.output_shaft_speed_rpm);
+        l.prop_shaft_speed.encode(&mut data, v.prop_shaft_speed_rpm);
+        l.msg.seal(data, counter)
+    }
+
+    /// Checks and decodes a `HIL_ShaftSpeeds` frame; counts the outcome in `rx`.
+    pub fn decode_shaft_speeds(
+        &self,
+        frame: &CanFrame,
+        rx: &mut E2eReceiver,
+    ) -> Result<ShaftSpeeds, RejectKind> {
+        let l = &self.shaft_speeds;
+        let outcome = l.msg.open(frame, rx).and_then(|d| {
+            Ok(ShaftSpeeds {
+                turbine_speed_rpm: l.turbine_speed.decode(d)?,
+                output_shaft_speed_rpm: l.output_shaft_speed.decode(d)?,
+                prop_shaft_speed_rpm: l.prop_shaft_speed.decode(d)?,
+            })
+        });
+        rx.record(outcome)
+    }
+
+    /// `HIL_WheelSpeeds`.
+    pub fn encode_wheel_speeds(&self, v: &WheelSpeeds, counter: AliveCounter) -> CanFrame {
+        let l = &self.wheel_speeds;
+        let mut data = [0u8; 8];
+        l.wheel_speed.encode(&mut data, v.wheel_speed_rpm);
+        l.vehicle_speed.encode(&mut data, v.vehicle_speed_km_h);
+        l.msg.seal(data, counter)
+    }
+
+    /// Checks and decodes a `HIL_WheelSpeeds` frame; counts the outcome in `rx`.
+    pub fn decode_wheel_speeds(
+        &self,
+        frame: &CanFrame,
+        rx: &mut E2eReceiver,
+    ) -> Result<WheelSpeeds, RejectKind> {
+        let l = &self.wheel_speeds;
+        let outcome = l.msg.open(frame, rx).and_then(|d| {
+            Ok(WheelSpeeds {
+                wheel_speed_rpm: l.wheel_speed.decode(d)?,
+                vehicle_speed_km_h: l.vehicle_speed.decode(d)?,
+            })
+        });
+        rx.record(outcome)
+    }
+
+    /// `HIL_ClunkEvent`.
+    pub fn encode_clunk_event(&self, v: &ClunkEventMsg, counter: AliveCounter) -> CanFrame {
+        let l = &self.clunk_event;
+        let mut data = [0u8; 8];
+        l.mesh.encode_enum(&mut data, v.mesh);
+        l.flank.encode_enum(&mut data, v.flank);
+        l.sided.encode_enum(&mut data, v.sided);
+        l.event_counter
+            .write_raw(&mut data, i64::from(v.event_counter));
+        l.impact_velocity.encode(&mut data, v.impact_velocity_m_s);
+        l.severity.encode(&mut data, v.severity_j);
+        l.msg.seal(data, counter)
+    }
+
+    /// Checks and decodes a `HIL_ClunkEvent` frame; counts the outcome in `rx`.
+    pub fn decode_clunk_event(
+        &self,
+        frame: &CanFrame,
+        rx: &mut E2eReceiver,
+    ) -> Result<ClunkEventMsg, RejectKind> {
+        let l = &self.clunk_event;
+        let outcome = l.msg.open(frame, rx).and_then(|d| {
+            Ok(ClunkEventMsg {
+                mesh: l.mesh.decode_enum(d)?,
+                flank: l.flank.decode_enum(d)?,
+                sided: l.sided.decode_enum(d)?,
+                event_counter: u8::try_from(l.event_counter.decode_raw(d)?)
+                    .map_err(|_| RejectKind::OutOfRange)?,
+                impact_velocity_m_s: l.impact_velocity.decode(d)?,
+                severity_j: l.severity.decode(d)?,
+            })
+        });
+        rx.record(outcome)
+    }
+
+    /// `HIL_NodeStatus` (counts saturate at their signal's maximum).
+    pub fn encode_node_status(&self, v: &NodeStatus, counter: AliveCounter) -> CanFrame {
+        let l = &self.node_status;
+        let mut data = [0u8; 8];
+        l.state.encode_enum(&mut data, v.state);
+        l.overrun_count.encode_count(&mut data, v.overrun_count);
+        l.e2e_error_count.encode_count(&mut data, v.e2e_error_count);
+        l.cmd_timeout_count
+            .encode_count(&mut data, v.cmd_timeout_count);
+        l.max_compute_time
+            .encode_count(&mut data, v.max_compute_time_us);
+        l.msg.seal(data, counter)
+    }
+
+    /// Checks and decodes a `HIL_NodeStatus` frame; counts the outcome in `rx`.
+    pub fn decode_node_status(
+        &self,
+        frame: &CanFrame,
+        rx: &mut E2eReceiver,
+    ) -> Result<NodeStatus, RejectKind> {
+        let l = &self.node_status;
+        let outcome = l.msg.open(frame, rx).and_then(|d| {
+            Ok(NodeStatus {
+                state: l.state.decode_enum(d)?,
+                overrun_count: l.overrun_count.decode_count(d)?,
+                e2e_error_count: l.e2e_error_count.decode_count(d)?,
+                cmd_timeout_count: l.cmd_timeout_count.decode_count(d)?,
+                max_compute_time_us: l.max_compute_time.decode_count(d)?,
+            })
+        });
+        rx.record(outcome)
+    }
+}

@@ -1,0 +1,53 @@
+//! CAN interface to the transmission controller: frames, the DBC-driven
+//! codec and end-to-end protection. No sockets yet: this is the codec the
+//! SocketCAN transport will carry.
+//!
+//! ## How data moves
+//!
+//! At start-up, [`Codec::from_dbc_file`] (or [`Codec::builtin`] for
+//! `dbc/driveline-hil.dbc`) parses a DBC with `can-dbc` and resolves, by the
+//! names in [`DbcNames`], every message and signal the node uses into fixed
+//! layouts ([`dbc`]). Then, in the loop, with no allocation:
+//!
+//! - **out**: physical values ([`ShaftSpeeds`], [`WheelSpeeds`],
+//!   [`ClunkEventMsg`], [`NodeStatus`]) plus that message's [`AliveCounter`]
+//!   → [`Codec::encode_shaft_speeds`] and friends → a sealed [`CanFrame`];
+//! - **in**: a received [`CanFrame`] plus that stream's [`E2eReceiver`] →
+//!   [`Codec::decode_throttle`] → a [`ThrottleCmd`] or a [`RejectKind`],
+//!   counted per kind in the receiver.
+//!
+//! The codec knows nothing of the model: the real-time executive converts
+//! between solver outputs (rad/s, mesh indices) and these message structs.
+//!
+//! ## Messages (`dbc/driveline-hil.dbc`)
+//!
+//! Classic CAN, 11-bit ids, Intel byte order. Every message starts with the
+//! E2E header: byte 0 CRC, bits 8…11 alive counter (see [`e2e`]).
+//!
+//! | id | message | dir | cycle | DLC | signals (start bit \| length, scaling) |
+//! |---|---|---|---|---|---|
+//! | 0x100 | `TCU_ThrottleCmd` | TCU → HIL | 10 ms, timeout 100 ms | 4 | `ThrottleReq` 16\|16 u, 0.1 %, 0…100 |
+//! | 0x210 | `HIL_ShaftSpeeds` | HIL → TCU | 10 ms | 8 | `TurbineSpeed`, `OutputShaftSpeed`, `PropShaftSpeed` 16/32/48\|16 s, 0.25 rpm, ±8192 |
+//! | 0x211 | `HIL_WheelSpeeds` | HIL → TCU | 10 ms | 6 | `WheelSpeed` 16\|16 s, 0.125 rpm, ±4096; `VehicleSpeed` 32\|16 s, 0.01 km/h, ±327.68 |
+//! | 0x220 | `HIL_ClunkEvent` | HIL → TCU | on event | 8 | `Mesh` 12\|2, `Flank` 14\|1, `Sided` 15\|1, `EventCounter` 16\|8, `ImpactVelocity` 24\|16 u 0.1 mm/s, `Severity` 40\|24 u 1 µJ |
+//! | 0x230 | `HIL_NodeStatus` | HIL → TCU | 100 ms | 8 | `State` 12\|4, `OverrunCount` 16\|12, `E2EErrorCount` 28\|12, `CmdTimeoutCount` 40\|8, `MaxComputeTime` 48\|16 µs |
+//!
+//! Shaft speeds are signed: near standstill, shuffle can turn them briefly
+//! backwards. Wheel and vehicle speed have their own message because five
+//! 16-bit speeds and the 12-bit E2E header (76 bits) do not fit in 8 bytes,
+//! and 0.25 rpm over thousands of rpm needs 16 bits.
+
+pub mod codec;
+pub mod dbc;
+pub mod e2e;
+pub mod frame;
+pub mod messages;
+
+pub use codec::{Codec, MessageKind, MessageLayout, SignalLayout};
+pub use dbc::{DbcLoadError, DbcNames, BUILTIN_DBC};
+pub use e2e::{AliveCounter, E2eReceiver, RejectCounts, RejectKind};
+pub use frame::{CanFrame, CandumpLine, CandumpParseError, FrameError};
+pub use messages::{
+    ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, NodeState, NodeStatus, ShaftSpeeds,
+    ThrottleCmd, WheelSpeeds,
+};
