@@ -12,6 +12,7 @@ pub mod clunk;
 pub mod config;
 pub mod export;
 pub mod model;
+pub mod node;
 pub mod report;
 pub mod rt;
 pub mod sim;

@@ -37,12 +37,14 @@
 //! 16-bit speeds and the 12-bit E2E header (76 bits) do not fit in 8 bytes,
 //! and 0.25 rpm over thousands of rpm needs 16 bits.
 
+pub mod bus;
 pub mod codec;
 pub mod dbc;
 pub mod e2e;
 pub mod frame;
 pub mod messages;
 
+pub use bus::{Bus, BusCounters, InProcessBus, TxError};
 pub use codec::{Codec, MessageKind, MessageLayout, SignalLayout};
 pub use dbc::{DbcLoadError, DbcNames, BUILTIN_DBC};
 pub use e2e::{AliveCounter, E2eReceiver, RejectCounts, RejectKind};

@@ -1,0 +1,290 @@
+//! The record of a bench run, and reading it back for replay.
+//!
+//! A record directory holds two text files, written by a recorder thread from
+//! a queue the loop fills without blocking:
+//! - `commands.log`: a header, then every accepted command frame with the frame
+//!   index at which it took effect: `<frame> <id>#<hex data>`; a trailer
+//!   `# end frames <N>` says how many frames the run computed. This is what
+//!   `driveline replay` re-runs.
+//! - `tx.log`: every frame the node sent, in candump log format with the
+//!   *simulated* time as the timestamp (`(0.010000) vcan0 210#…`), so a replay's
+//!   output compares with it line for line, and candump tools can read it.
+
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+
+use crate::can::{CanFrame, CandumpLine};
+
+/// Errors reading or writing a record.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// File I/O.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// A line that is not what the format says.
+    #[error("{path}:{line}: {reason}")]
+    Malformed {
+        /// File.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// The header of `commands.log`: what a replay must match.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordHeader {
+    /// Config name.
+    pub config: String,
+    /// Solver steps per frame.
+    pub steps_per_frame: u32,
+    /// Frame period, s.
+    pub frame_period_s: f64,
+    /// Solver step, s.
+    pub step_s: f64,
+    /// Scheme name.
+    pub scheme: String,
+}
+
+impl RecordHeader {
+    fn line(&self) -> String {
+        format!(
+            "# driveline-hil commands v1 config={} steps_per_frame={} frame_period_s={} step_s={} scheme={}",
+            self.config, self.steps_per_frame, self.frame_period_s, self.step_s, self.scheme
+        )
+    }
+
+    fn parse(text: &str) -> Option<Self> {
+        let rest = text.strip_prefix("# driveline-hil commands v1 ")?;
+        let mut h = RecordHeader {
+            config: String::new(),
+            steps_per_frame: 0,
+            frame_period_s: 0.0,
+            step_s: 0.0,
+            scheme: String::new(),
+        };
+        for kv in rest.split_whitespace() {
+            let (k, v) = kv.split_once('=')?;
+            match k {
+                "config" => h.config = v.to_owned(),
+                "steps_per_frame" => h.steps_per_frame = v.parse().ok()?,
+                "frame_period_s" => h.frame_period_s = v.parse().ok()?,
+                "step_s" => h.step_s = v.parse().ok()?,
+                "scheme" => h.scheme = v.to_owned(),
+                _ => return None,
+            }
+        }
+        (h.steps_per_frame > 0 && h.frame_period_s > 0.0).then_some(h)
+    }
+}
+
+/// A recorded run's commands.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandLog {
+    /// The header.
+    pub header: RecordHeader,
+    /// `(frame index, frame)`, frame indices non-decreasing.
+    pub commands: Vec<(u64, CanFrame)>,
+    /// Frames the run computed (from the trailer), if it ended cleanly.
+    pub frames: Option<u64>,
+}
+
+fn malformed(path: &Path, line: usize, reason: impl Into<String>) -> RecordError {
+    RecordError::Malformed {
+        path: path.to_owned(),
+        line,
+        reason: reason.into(),
+    }
+}
+
+/// Parses a `commands.log` from text (`path` names it in errors).
+pub fn parse_command_log(text: &str, path: &Path) -> Result<CommandLog, RecordError> {
+    let mut lines = text.lines().enumerate();
+    let header = match lines.next() {
+        Some((_, l)) => RecordHeader::parse(l).ok_or_else(|| malformed(path, 1, "not a driveline-hil commands v1 header"))?,
+        None => return Err(malformed(path, 1, "empty file: no header")),
+    };
+    let mut commands = Vec::new();
+    let mut frames = None;
+    for (i, l) in lines {
+        let n = i + 1;
+        if frames.is_some() {
+            return Err(malformed(path, n, "text after the `# end` trailer"));
+        }
+        if let Some(rest) = l.strip_prefix("# end frames ") {
+            frames = Some(rest.trim().parse::<u64>().map_err(|e| malformed(path, n, format!("frame count: {e}")))?);
+            continue;
+        }
+        if l.starts_with('#') || l.trim().is_empty() {
+            continue;
+        }
+        let (idx, frame) = l
+            .split_once(' ')
+            .ok_or_else(|| malformed(path, n, "expected `<frame> <id>#<data>`"))?;
+        let idx: u64 = idx.parse().map_err(|e| malformed(path, n, format!("frame index: {e}")))?;
+        let frame = CanFrame::parse_candump(frame.trim()).map_err(|e| malformed(path, n, e.to_string()))?;
+        if commands.last().is_some_and(|&(last, _)| idx < last) {
+            return Err(malformed(path, n, format!("frame index {idx} goes backwards")));
+        }
+        commands.push((idx, frame));
+    }
+    if let Some(total) = frames {
+        if commands.last().is_some_and(|&(last, _)| last >= total) {
+            return Err(malformed(path, text.lines().count(), "a command after the last frame"));
+        }
+    }
+    Ok(CommandLog {
+        header,
+        commands,
+        frames,
+    })
+}
+
+/// Reads `commands.log` from a record directory (or the file itself).
+pub fn read_command_log(path: &Path) -> Result<CommandLog, RecordError> {
+    let file = if path.is_dir() { path.join("commands.log") } else { path.to_owned() };
+    let text = std::fs::read_to_string(&file).map_err(|source| RecordError::Io {
+        path: file.clone(),
+        source,
+    })?;
+    parse_command_log(&text, &file)
+}
+
+/// Reads a candump log (`(time) iface id#data` per line) into `(time, iface, frame)`.
+pub fn read_candump_log(path: &Path) -> Result<Vec<(f64, String, CanFrame)>, RecordError> {
+    let f = std::fs::File::open(path).map_err(|source| RecordError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut out = Vec::new();
+    for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
+        let line = line.map_err(|source| RecordError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        if line.trim().is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let c = CandumpLine::parse(&line).map_err(|e| malformed(path, i + 1, e.to_string()))?;
+        out.push((c.timestamp_us as f64 * 1e-6, c.interface.to_owned(), c.frame));
+    }
+    Ok(out)
+}
+
+/// Formats one candump log line with a simulated timestamp.
+pub fn candump_log_line(time_s: f64, iface: &str, frame: &CanFrame) -> String {
+    CandumpLine {
+        timestamp_us: (time_s * 1e6).round() as u64,
+        interface: iface,
+        frame: *frame,
+    }
+    .to_string()
+}
+
+/// The writing side of a record directory (used off the real-time path).
+#[derive(Debug)]
+pub struct RecordWriter {
+    dir: PathBuf,
+    commands: std::io::BufWriter<std::fs::File>,
+    tx: std::io::BufWriter<std::fs::File>,
+    iface: String,
+    frame_period_s: f64,
+}
+
+impl RecordWriter {
+    /// Creates `dir` (and parents) and both files, writing the header.
+    pub fn create(dir: &Path, header: &RecordHeader, iface: &str) -> Result<Self, RecordError> {
+        let io = |path: &Path| {
+            let path = path.to_owned();
+            move |source| RecordError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let cpath = dir.join("commands.log");
+        let tpath = dir.join("tx.log");
+        let mut commands = std::io::BufWriter::new(std::fs::File::create(&cpath).map_err(io(&cpath))?);
+        let tx = std::io::BufWriter::new(std::fs::File::create(&tpath).map_err(io(&tpath))?);
+        writeln!(commands, "{}", header.line()).map_err(io(&cpath))?;
+        Ok(Self {
+            dir: dir.to_owned(),
+            commands,
+            tx,
+            iface: iface.to_owned(),
+            frame_period_s: header.frame_period_s,
+        })
+    }
+
+    fn io_err(&self, name: &str) -> impl FnOnce(std::io::Error) -> RecordError {
+        let path = self.dir.join(name);
+        move |source| RecordError::Io { path, source }
+    }
+
+    /// Appends an accepted command.
+    pub fn command(&mut self, frame_index: u64, frame: &CanFrame) -> Result<(), RecordError> {
+        let e = self.io_err("commands.log");
+        writeln!(self.commands, "{frame_index} {}", frame.candump().as_str()).map_err(e)
+    }
+
+    /// Appends a sent frame, stamped with the simulated end time of its frame.
+    pub fn sent(&mut self, frame_index: u64, frame: &CanFrame) -> Result<(), RecordError> {
+        let e = self.io_err("tx.log");
+        let t = (frame_index + 1) as f64 * self.frame_period_s;
+        writeln!(self.tx, "{}", candump_log_line(t, &self.iface, frame)).map_err(e)
+    }
+
+    /// Writes the trailer and flushes both files.
+    pub fn finish(mut self, frames: u64) -> Result<(), RecordError> {
+        let e = self.io_err("commands.log");
+        writeln!(self.commands, "# end frames {frames}").map_err(e)?;
+        let e = self.io_err("commands.log");
+        self.commands.flush().map_err(e)?;
+        let e = self.io_err("tx.log");
+        self.tx.flush().map_err(e)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> RecordHeader {
+        RecordHeader {
+            config: "x".into(),
+            steps_per_frame: 100,
+            frame_period_s: 0.001,
+            step_s: 1e-5,
+            scheme: "trapezoidal".into(),
+        }
+    }
+
+    #[test]
+    fn command_log_round_trips_and_reports_positions() {
+        let p = Path::new("commands.log");
+        let text = format!("{}\n3 100#AB01C800\n7 100#CD02C800\n# end frames 10\n", header().line());
+        let log = parse_command_log(&text, p).unwrap();
+        assert_eq!(log.header, header());
+        assert_eq!(log.commands.len(), 2);
+        assert_eq!(log.commands[1].0, 7);
+        assert_eq!(log.frames, Some(10));
+        for (bad, line) in [
+            ("garbage\n", 1),
+            (&*format!("{}\n3 100#AB0\n", header().line()), 2),
+            (&*format!("{}\n9 100#AB\n3 100#AB\n", header().line()), 3),
+            (&*format!("{}\nx 100#AB\n", header().line()), 2),
+            (&*format!("{}\n# end frames 2\n3 100#AB\n", header().line()), 3),
+            (&*format!("{}\n5 100#AB\n# end frames 2\n", header().line()), 3),
+        ] {
+            match parse_command_log(bad, p) {
+                Err(RecordError::Malformed { line: l, .. }) => assert_eq!(l, line, "{bad}"),
+                other => panic!("{bad:?}: {other:?}"),
+            }
+        }
+        assert!(parse_command_log("", p).is_err());
+    }
+}

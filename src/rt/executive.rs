@@ -1,0 +1,219 @@
+//! The fixed-step real-time executive: absolute deadlines, non-blocking CAN,
+//! one [`NodeCore`] frame per deadline, and a documented catch-up policy.
+//!
+//! # The loop (per deadline)
+//! 1. sleep until the absolute deadline (`Clock::sleep_until`); wake-up
+//!    latency = wake − deadline goes into a histogram;
+//! 2. drain every received frame without blocking (commands take effect in the
+//!    frame computed next);
+//! 3. compute the frame(s) (see below), sending clunk frames at once and the
+//!    periodic frames on their cycle, through a non-blocking bus;
+//! 4. compute time = end − wake goes into a second histogram; the next deadline
+//!    is the previous one plus whole periods, so timing never drifts.
+//!
+//! # Overruns and catch-up
+//! A wake-up later than the *next* deadline means deadlines were missed; each
+//! is counted as an overrun (never a panic). The simulation stays locked to
+//! the wall clock by **catching up**: the missed frames are computed back to
+//! back at once (a frame costs a small fraction of a period), with their clunk
+//! frames sent, but the periodic speed and status frames sent only for the
+//! last of them, so the controller never gets a burst of stale speeds. If more
+//! than `catch_up_max` frames were missed (a stall of the whole machine), only
+//! that many are computed and the rest are **skipped**: counted, and the
+//! simulation falls behind the wall clock by that much instead of spending
+//! seconds catching up. Skipped frames do not change the simulation itself (it
+//! still advances one frame per computed frame), so a record replays exactly.
+//!
+//! Nothing in the loop allocates, locks or blocks: the bus is non-blocking,
+//! outputs for logging go into a fixed-capacity lock-free queue ([`Outbox`])
+//! whose overflow is counted, and the histograms are sized before the loop.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use crossbeam::queue::ArrayQueue;
+use serde::Serialize;
+
+use super::clock::{Clock, Nanos};
+use super::stats::{Histogram, LatencySummary};
+use crate::can::{Bus, BusCounters, CanFrame};
+use crate::clunk::ClunkNotice;
+use crate::node::{NodeCore, NodeCounters, NodeSink};
+
+/// Settings of the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ExecSettings {
+    /// Frame period.
+    pub period: Nanos,
+    /// Stop after this many deadlines (`None`: until stopped).
+    pub duration_frames: Option<u64>,
+    /// Most missed frames computed in one catch-up; the rest are skipped.
+    pub catch_up_max: u64,
+    /// Histogram buckets, µs (cyclictest's `-h`); larger values count as overflow.
+    pub histogram_us: usize,
+}
+
+impl Default for ExecSettings {
+    fn default() -> Self {
+        Self {
+            period: Nanos::from_micros(1000),
+            duration_frames: None,
+            catch_up_max: 100,
+            histogram_us: 20_000,
+        }
+    }
+}
+
+/// Something the loop hands to the logging side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outgoing {
+    /// A command accepted, taking effect at this frame.
+    Command(u64, CanFrame),
+    /// A frame sent during this frame.
+    Sent(u64, CanFrame),
+    /// A clunk event opened or closed.
+    Clunk(ClunkNotice),
+}
+
+/// The fixed-capacity, lock-free queue from the loop to the logging side.
+pub type Outbox = Arc<ArrayQueue<Outgoing>>;
+
+/// Timing statistics of a run, in the shape `--stats-json` writes.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunStats {
+    /// Frames computed.
+    pub frames: u64,
+    /// Deadlines missed.
+    pub overruns: u64,
+    /// Frames skipped by the catch-up limit.
+    pub skipped_frames: u64,
+    /// Frame period, µs.
+    pub frame_period_us: f64,
+    /// Wake-up latency, µs.
+    pub wake_latency_us: LatencySummary,
+    /// Compute time per wake-up (all frames computed in it), µs.
+    pub compute_us: LatencySummary,
+    /// Node counters.
+    pub node: NodeCounters,
+    /// Bus counters.
+    pub bus: BusCounters,
+    /// Items the outbox could not take (would be lost from the record).
+    pub outbox_dropped: u64,
+}
+
+struct LoopSink<'a, B: Bus> {
+    bus: &'a mut B,
+    outbox: &'a ArrayQueue<Outgoing>,
+    frame: u64,
+    dropped: &'a mut u64,
+}
+
+impl<B: Bus> LoopSink<'_, B> {
+    fn push(&mut self, item: Outgoing) {
+        if self.outbox.push(item).is_err() {
+            *self.dropped += 1;
+        }
+    }
+}
+
+impl<B: Bus> NodeSink for LoopSink<'_, B> {
+    fn send(&mut self, frame: CanFrame) {
+        // Failures are counted by the bus; the loop never waits for it.
+        let _ = self.bus.send(&frame);
+        self.push(Outgoing::Sent(self.frame, frame));
+    }
+    fn clunk(&mut self, notice: ClunkNotice) {
+        self.push(Outgoing::Clunk(notice));
+    }
+    fn accepted(&mut self, frame_index: u64, frame: &CanFrame) {
+        self.push(Outgoing::Command(frame_index, *frame));
+    }
+}
+
+/// The executive: owns the histograms, borrows everything else.
+pub struct Executive {
+    settings: ExecSettings,
+    wake: Histogram,
+    compute: Histogram,
+    overruns: u64,
+    skipped: u64,
+    outbox_dropped: u64,
+}
+
+impl Executive {
+    /// Sizes everything the loop touches.
+    pub fn new(settings: ExecSettings) -> Self {
+        Self {
+            settings,
+            wake: Histogram::new(settings.histogram_us),
+            compute: Histogram::new(settings.histogram_us),
+            overruns: 0,
+            skipped: 0,
+            outbox_dropped: 0,
+        }
+    }
+
+    /// Runs until `stop` is set or the duration is reached (checked every frame).
+    pub fn run<C: Clock, B: Bus>(
+        &mut self,
+        clock: &mut C,
+        bus: &mut B,
+        core: &mut NodeCore,
+        outbox: &ArrayQueue<Outgoing>,
+        stop: &AtomicBool,
+    ) -> RunStats {
+        let period = self.settings.period.0;
+        let mut deadline = clock.now().0 + period;
+        let mut deadlines = 0u64;
+        while !stop.load(Ordering::Relaxed) && self.settings.duration_frames.is_none_or(|d| deadlines < d) {
+            clock.sleep_until(Nanos(deadline));
+            let wake = clock.now().0;
+            let late = wake.saturating_sub(deadline);
+            self.wake.record_ns(late);
+            // Deadlines after this one that have passed as well.
+            let missed = late / period;
+            self.overruns += missed;
+            let catch_up = missed.min(self.settings.catch_up_max);
+            self.skipped += missed - catch_up;
+            let mut sink = LoopSink {
+                bus,
+                outbox,
+                frame: core.frame_index(),
+                dropped: &mut self.outbox_dropped,
+            };
+            while let Some(frame) = sink.bus.recv() {
+                core.receive(&frame, &mut sink);
+            }
+            for k in 0..=catch_up {
+                sink.frame = core.frame_index();
+                core.run_frame(k == catch_up, &mut sink);
+            }
+            let compute_ns = clock.now().0.saturating_sub(wake);
+            self.compute.record_ns(compute_ns);
+            core.note_timing(self.overruns, u32::try_from(compute_ns / 1_000).unwrap_or(u32::MAX));
+            deadline += period * (1 + missed);
+            deadlines += 1 + missed;
+        }
+        self.stats(core, bus)
+    }
+
+    /// The statistics so far.
+    pub fn stats<B: Bus>(&self, core: &NodeCore, bus: &B) -> RunStats {
+        RunStats {
+            frames: core.counters().frames,
+            overruns: self.overruns,
+            skipped_frames: self.skipped,
+            frame_period_us: self.settings.period.0 as f64 / 1e3,
+            wake_latency_us: self.wake.summary(),
+            compute_us: self.compute.summary(),
+            node: core.counters(),
+            bus: bus.counters(),
+            outbox_dropped: self.outbox_dropped,
+        }
+    }
+
+    /// The wake-up latency histogram (for a cyclictest-style dump).
+    pub fn wake_histogram(&self) -> &Histogram {
+        &self.wake
+    }
+}
