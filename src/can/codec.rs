@@ -432,9 +432,14 @@ pub(crate) struct NodeStatusLayout {
 }
 
 /// The fixed codec of the node's messages, compiled from a DBC (see
-/// [`Codec::from_dbc_str`]). Plain `Copy` data: build it before the loop,
-/// then every call is allocation-free.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// [`Codec::from_dbc_str`]). Plain data (about 1 KiB, so `Clone` but not
+/// `Copy`: hold it by reference): build it before the loop, then every call
+/// is allocation-free.
+///
+/// Decoding takes the stream's [`E2eReceiver`] besides the frame, because
+/// the counter check needs the last counter, and the receiver is where the
+/// rejects are counted.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Codec {
     pub(crate) throttle_cmd: ThrottleCmdLayout,
     pub(crate) shaft_speeds: ShaftSpeedsLayout,
