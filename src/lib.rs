@@ -17,3 +17,4 @@ pub mod report;
 pub mod rt;
 pub mod sim;
 pub mod solver;
+pub mod tcu;

@@ -27,7 +27,9 @@ impl std::str::FromStr for Window {
     type Err = String;
     /// `FROM:TO` in seconds.
     fn from_str(s: &str) -> Result<Self, String> {
-        let (a, b) = s.split_once(':').ok_or_else(|| format!("`{s}` is not FROM:TO (seconds)"))?;
+        let (a, b) = s
+            .split_once(':')
+            .ok_or_else(|| format!("`{s}` is not FROM:TO (seconds)"))?;
         let parse = |x: &str| x.trim().parse::<f64>().map_err(|e| format!("`{x}`: {e}"));
         let w = Window {
             from_s: parse(a)?,
@@ -107,7 +109,12 @@ impl TcuStandIn {
             frame = CanFrame::from_parts(frame.id(), frame.dlc(), data).unwrap_or(frame);
         }
         if any(&self.faults.wrong_length, t_s) {
-            frame = CanFrame::from_parts(frame.id(), frame.dlc().saturating_sub(1), *frame.padded_data()).unwrap_or(frame);
+            frame = CanFrame::from_parts(
+                frame.id(),
+                frame.dlc().saturating_sub(1),
+                *frame.padded_data(),
+            )
+            .unwrap_or(frame);
         }
         self.sent += 1;
         Some(frame)

@@ -43,6 +43,7 @@ pub mod dbc;
 pub mod e2e;
 pub mod frame;
 pub mod messages;
+pub mod socket;
 
 pub use bus::{Bus, BusCounters, InProcessBus, TxError};
 pub use codec::{Codec, MessageKind, MessageLayout, SignalLayout};

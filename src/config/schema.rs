@@ -2,7 +2,7 @@
 //!
 //! These are the low-level, unchecked types (ripgrep's "low-level arguments"):
 //! `serde` fills them from the merged TOML document and
-//! [`super::validate`] turns them into a run-ready [`crate::config::RunConfig`].
+//! `validate` turns them into a run-ready [`crate::config::RunConfig`].
 //! Every table rejects unknown keys so that a typo is an error, not a silently
 //! ignored setting.
 

@@ -26,8 +26,8 @@
 pub mod record;
 
 use crate::can::{
-    AliveCounter, CanFrame, ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, Codec, E2eReceiver, NodeState,
-    NodeStatus, RejectCounts, RejectKind, ShaftSpeeds, ThrottleCmd, WheelSpeeds,
+    AliveCounter, CanFrame, ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, Codec, E2eReceiver,
+    NodeState, NodeStatus, RejectCounts, RejectKind, ShaftSpeeds, ThrottleCmd, WheelSpeeds,
 };
 use crate::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
 use crate::config::RunConfig;
@@ -62,6 +62,8 @@ pub trait NodeSink {
     fn clunk(&mut self, _notice: ClunkNotice) {}
     /// A command frame accepted, taking effect at `frame_index`.
     fn accepted(&mut self, _frame_index: u64, _frame: &CanFrame) {}
+    /// Frame `frame_index` was computed without its periodic frames (catch-up).
+    fn quiet(&mut self, _frame_index: u64) {}
 }
 
 /// What became of a received frame.
@@ -118,7 +120,8 @@ impl NodeCounters {
         let g = |k| u64::from(r.get(k));
         self.rejected_wrong_length = g(RejectKind::WrongLength);
         self.rejected_bad_crc = g(RejectKind::BadCrc);
-        self.rejected_repeated_counter = g(RejectKind::RepeatedCounter) + g(RejectKind::InvalidCounter);
+        self.rejected_repeated_counter =
+            g(RejectKind::RepeatedCounter) + g(RejectKind::InvalidCounter);
         self.rejected_skipped_counter = g(RejectKind::SkippedCounter);
         self.rejected_out_of_range = g(RejectKind::OutOfRange);
         self
@@ -196,7 +199,9 @@ impl NodeCore {
         let node = &cfg.node;
         let timeout_s = match node.command_timeout_s {
             Some(t) => t,
-            None if codec.throttle_timeout_ms() > 0 => f64::from(codec.throttle_timeout_ms()) * 1e-3,
+            None if codec.throttle_timeout_ms() > 0 => {
+                f64::from(codec.throttle_timeout_ms()) * 1e-3
+            }
             None => return Err(NodeError::NoTimeout),
         };
         let h = cfg.solver.step_s;
@@ -206,8 +211,18 @@ impl NodeCore {
             1.0
         };
         let mut core = Self {
-            speeds_cycle_frames: cycle_frames(codec.message(crate::can::MessageKind::ShaftSpeeds).cycle_time_ms(), node.frame_period_s),
-            status_cycle_frames: cycle_frames(codec.message(crate::can::MessageKind::NodeStatus).cycle_time_ms(), node.frame_period_s),
+            speeds_cycle_frames: cycle_frames(
+                codec
+                    .message(crate::can::MessageKind::ShaftSpeeds)
+                    .cycle_time_ms(),
+                node.frame_period_s,
+            ),
+            status_cycle_frames: cycle_frames(
+                codec
+                    .message(crate::can::MessageKind::NodeStatus)
+                    .cycle_time_ms(),
+                node.frame_period_s,
+            ),
             codec,
             stepper,
             detector: ClunkDetector::new(model, cfg.clunk),
@@ -236,7 +251,12 @@ impl NodeCore {
 
     /// Takes one received frame; a valid command is in force from the next frame computed.
     pub fn receive(&mut self, frame: &CanFrame, sink: &mut impl NodeSink) -> RxOutcome {
-        if frame.id() != self.codec.message(crate::can::MessageKind::ThrottleCmd).id() {
+        if frame.id()
+            != self
+                .codec
+                .message(crate::can::MessageKind::ThrottleCmd)
+                .id()
+        {
             self.counters.ignored_unknown_id += 1;
             return RxOutcome::Ignored;
         }
@@ -310,6 +330,9 @@ impl NodeCore {
             }
         }
         self.counters.frames += 1;
+        if !periodic {
+            sink.quiet(self.frame);
+        }
         if periodic && self.frame.is_multiple_of(self.speeds_cycle_frames) {
             self.send_speeds(sink);
         }
@@ -331,8 +354,12 @@ impl NodeCore {
             wheel_speed_rpm: s.shaft_rpm[3],
             vehicle_speed_km_h: s.vehicle_km_h,
         };
-        let f1 = self.codec.encode_shaft_speeds(&shaft, self.tx_counter[TX_SHAFT]);
-        let f2 = self.codec.encode_wheel_speeds(&wheel, self.tx_counter[TX_WHEEL]);
+        let f1 = self
+            .codec
+            .encode_shaft_speeds(&shaft, self.tx_counter[TX_SHAFT]);
+        let f2 = self
+            .codec
+            .encode_wheel_speeds(&wheel, self.tx_counter[TX_WHEEL]);
         self.tx_counter[TX_SHAFT] = self.tx_counter[TX_SHAFT].next();
         self.tx_counter[TX_WHEEL] = self.tx_counter[TX_WHEEL].next();
         self.counters.frames_sent += 2;
@@ -350,7 +377,9 @@ impl NodeCore {
             cmd_timeout_count: sat(c.command_timeouts),
             max_compute_time_us: self.max_compute_us,
         };
-        let f = self.codec.encode_node_status(&status, self.tx_counter[TX_STATUS]);
+        let f = self
+            .codec
+            .encode_node_status(&status, self.tx_counter[TX_STATUS]);
         self.tx_counter[TX_STATUS] = self.tx_counter[TX_STATUS].next();
         self.counters.frames_sent += 1;
         sink.send(f);
@@ -430,9 +459,21 @@ impl NodeCore {
 /// The bus form of a clunk event.
 pub fn clunk_msg(ev: &ClunkEvent) -> ClunkEventMsg {
     ClunkEventMsg {
-        mesh: if ev.mesh == 0 { ClunkMesh::Transmission } else { ClunkMesh::FinalDrive },
-        flank: if ev.flank == Contact::Coast { ClunkFlank::Coast } else { ClunkFlank::Drive },
-        sided: if ev.sided == Sided::Double { ClunkSided::Double } else { ClunkSided::Single },
+        mesh: if ev.mesh == 0 {
+            ClunkMesh::Transmission
+        } else {
+            ClunkMesh::FinalDrive
+        },
+        flank: if ev.flank == Contact::Coast {
+            ClunkFlank::Coast
+        } else {
+            ClunkFlank::Drive
+        },
+        sided: if ev.sided == Sided::Double {
+            ClunkSided::Double
+        } else {
+            ClunkSided::Single
+        },
         event_counter: (ev.index % 256) as u8,
         impact_velocity_m_s: ev.impact_velocity_m_s,
         severity_j: ev.severity_j,

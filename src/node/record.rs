@@ -4,8 +4,9 @@
 //! a queue the loop fills without blocking:
 //! - `commands.log`: a header, then every accepted command frame with the frame
 //!   index at which it took effect: `<frame> <id>#<hex data>`; a trailer
-//!   `# end frames <N>` says how many frames the run computed. This is what
-//!   `driveline replay` re-runs.
+//!   `# end frames <N>` says how many frames the run computed; `<frame> quiet`
+//!   marks a frame computed in a catch-up burst without its periodic frames.
+//!   This is what `driveline replay` re-runs.
 //! - `tx.log`: every frame the node sent, in candump log format with the
 //!   *simulated* time as the timestamp (`(0.010000) vcan0 210#…`), so a replay's
 //!   output compares with it line for line, and candump tools can read it.
@@ -92,6 +93,8 @@ pub struct CommandLog {
     pub header: RecordHeader,
     /// `(frame index, frame)`, frame indices non-decreasing.
     pub commands: Vec<(u64, CanFrame)>,
+    /// Frames computed without their periodic frames, ascending.
+    pub quiet: Vec<u64>,
     /// Frames the run computed (from the trailer), if it ended cleanly.
     pub frames: Option<u64>,
 }
@@ -108,10 +111,12 @@ fn malformed(path: &Path, line: usize, reason: impl Into<String>) -> RecordError
 pub fn parse_command_log(text: &str, path: &Path) -> Result<CommandLog, RecordError> {
     let mut lines = text.lines().enumerate();
     let header = match lines.next() {
-        Some((_, l)) => RecordHeader::parse(l).ok_or_else(|| malformed(path, 1, "not a driveline-hil commands v1 header"))?,
+        Some((_, l)) => RecordHeader::parse(l)
+            .ok_or_else(|| malformed(path, 1, "not a driveline-hil commands v1 header"))?,
         None => return Err(malformed(path, 1, "empty file: no header")),
     };
     let mut commands = Vec::new();
+    let mut quiet: Vec<u64> = Vec::new();
     let mut frames = None;
     for (i, l) in lines {
         let n = i + 1;
@@ -119,7 +124,11 @@ pub fn parse_command_log(text: &str, path: &Path) -> Result<CommandLog, RecordEr
             return Err(malformed(path, n, "text after the `# end` trailer"));
         }
         if let Some(rest) = l.strip_prefix("# end frames ") {
-            frames = Some(rest.trim().parse::<u64>().map_err(|e| malformed(path, n, format!("frame count: {e}")))?);
+            frames = Some(
+                rest.trim()
+                    .parse::<u64>()
+                    .map_err(|e| malformed(path, n, format!("frame count: {e}")))?,
+            );
             continue;
         }
         if l.starts_with('#') || l.trim().is_empty() {
@@ -128,28 +137,55 @@ pub fn parse_command_log(text: &str, path: &Path) -> Result<CommandLog, RecordEr
         let (idx, frame) = l
             .split_once(' ')
             .ok_or_else(|| malformed(path, n, "expected `<frame> <id>#<data>`"))?;
-        let idx: u64 = idx.parse().map_err(|e| malformed(path, n, format!("frame index: {e}")))?;
-        let frame = CanFrame::parse_candump(frame.trim()).map_err(|e| malformed(path, n, e.to_string()))?;
+        let idx: u64 = idx
+            .parse()
+            .map_err(|e| malformed(path, n, format!("frame index: {e}")))?;
+        if frame.trim() == "quiet" {
+            if quiet.last().is_some_and(|&q| idx <= q) {
+                return Err(malformed(
+                    path,
+                    n,
+                    format!("quiet frame {idx} not ascending"),
+                ));
+            }
+            quiet.push(idx);
+            continue;
+        }
+        let frame =
+            CanFrame::parse_candump(frame.trim()).map_err(|e| malformed(path, n, e.to_string()))?;
         if commands.last().is_some_and(|&(last, _)| idx < last) {
-            return Err(malformed(path, n, format!("frame index {idx} goes backwards")));
+            return Err(malformed(
+                path,
+                n,
+                format!("frame index {idx} goes backwards"),
+            ));
         }
         commands.push((idx, frame));
     }
     if let Some(total) = frames {
         if commands.last().is_some_and(|&(last, _)| last >= total) {
-            return Err(malformed(path, text.lines().count(), "a command after the last frame"));
+            return Err(malformed(
+                path,
+                text.lines().count(),
+                "a command after the last frame",
+            ));
         }
     }
     Ok(CommandLog {
         header,
         commands,
+        quiet,
         frames,
     })
 }
 
 /// Reads `commands.log` from a record directory (or the file itself).
 pub fn read_command_log(path: &Path) -> Result<CommandLog, RecordError> {
-    let file = if path.is_dir() { path.join("commands.log") } else { path.to_owned() };
+    let file = if path.is_dir() {
+        path.join("commands.log")
+    } else {
+        path.to_owned()
+    };
     let text = std::fs::read_to_string(&file).map_err(|source| RecordError::Io {
         path: file.clone(),
         source,
@@ -173,7 +209,11 @@ pub fn read_candump_log(path: &Path) -> Result<Vec<(f64, String, CanFrame)>, Rec
             continue;
         }
         let c = CandumpLine::parse(&line).map_err(|e| malformed(path, i + 1, e.to_string()))?;
-        out.push((c.timestamp_us as f64 * 1e-6, c.interface.to_owned(), c.frame));
+        out.push((
+            c.timestamp_us as f64 * 1e-6,
+            c.interface.to_owned(),
+            c.frame,
+        ));
     }
     Ok(out)
 }
@@ -208,7 +248,8 @@ impl RecordWriter {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let cpath = dir.join("commands.log");
         let tpath = dir.join("tx.log");
-        let mut commands = std::io::BufWriter::new(std::fs::File::create(&cpath).map_err(io(&cpath))?);
+        let mut commands =
+            std::io::BufWriter::new(std::fs::File::create(&cpath).map_err(io(&cpath))?);
         let tx = std::io::BufWriter::new(std::fs::File::create(&tpath).map_err(io(&tpath))?);
         writeln!(commands, "{}", header.line()).map_err(io(&cpath))?;
         Ok(Self {
@@ -229,6 +270,12 @@ impl RecordWriter {
     pub fn command(&mut self, frame_index: u64, frame: &CanFrame) -> Result<(), RecordError> {
         let e = self.io_err("commands.log");
         writeln!(self.commands, "{frame_index} {}", frame.candump().as_str()).map_err(e)
+    }
+
+    /// Marks a frame computed without its periodic frames.
+    pub fn quiet(&mut self, frame_index: u64) -> Result<(), RecordError> {
+        let e = self.io_err("commands.log");
+        writeln!(self.commands, "{frame_index} quiet").map_err(e)
     }
 
     /// Appends a sent frame, stamped with the simulated end time of its frame.
@@ -266,19 +313,29 @@ mod tests {
     #[test]
     fn command_log_round_trips_and_reports_positions() {
         let p = Path::new("commands.log");
-        let text = format!("{}\n3 100#AB01C800\n7 100#CD02C800\n# end frames 10\n", header().line());
+        let text = format!(
+            "{}\n3 100#AB01C800\n4 quiet\n7 100#CD02C800\n# end frames 10\n",
+            header().line()
+        );
         let log = parse_command_log(&text, p).unwrap();
         assert_eq!(log.header, header());
         assert_eq!(log.commands.len(), 2);
         assert_eq!(log.commands[1].0, 7);
         assert_eq!(log.frames, Some(10));
+        assert_eq!(log.quiet, vec![4]);
         for (bad, line) in [
             ("garbage\n", 1),
             (&*format!("{}\n3 100#AB0\n", header().line()), 2),
             (&*format!("{}\n9 100#AB\n3 100#AB\n", header().line()), 3),
             (&*format!("{}\nx 100#AB\n", header().line()), 2),
-            (&*format!("{}\n# end frames 2\n3 100#AB\n", header().line()), 3),
-            (&*format!("{}\n5 100#AB\n# end frames 2\n", header().line()), 3),
+            (
+                &*format!("{}\n# end frames 2\n3 100#AB\n", header().line()),
+                3,
+            ),
+            (
+                &*format!("{}\n5 100#AB\n# end frames 2\n", header().line()),
+                3,
+            ),
         ] {
             match parse_command_log(bad, p) {
                 Err(RecordError::Malformed { line: l, .. }) => assert_eq!(l, line, "{bad}"),

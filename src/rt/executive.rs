@@ -73,6 +73,8 @@ pub enum Outgoing {
     Sent(u64, CanFrame),
     /// A clunk event opened or closed.
     Clunk(ClunkNotice),
+    /// A frame computed without its periodic frames (catch-up).
+    Quiet(u64),
 }
 
 /// The fixed-capacity, lock-free queue from the loop to the logging side.
@@ -128,6 +130,9 @@ impl<B: Bus> NodeSink for LoopSink<'_, B> {
     fn accepted(&mut self, frame_index: u64, frame: &CanFrame) {
         self.push(Outgoing::Command(frame_index, *frame));
     }
+    fn quiet(&mut self, frame_index: u64) {
+        self.push(Outgoing::Quiet(frame_index));
+    }
 }
 
 /// The executive: owns the histograms, borrows everything else.
@@ -165,7 +170,9 @@ impl Executive {
         let period = self.settings.period.0;
         let mut deadline = clock.now().0 + period;
         let mut deadlines = 0u64;
-        while !stop.load(Ordering::Relaxed) && self.settings.duration_frames.is_none_or(|d| deadlines < d) {
+        while !stop.load(Ordering::Relaxed)
+            && self.settings.duration_frames.is_none_or(|d| deadlines < d)
+        {
             clock.sleep_until(Nanos(deadline));
             let wake = clock.now().0;
             let late = wake.saturating_sub(deadline);
@@ -190,7 +197,10 @@ impl Executive {
             }
             let compute_ns = clock.now().0.saturating_sub(wake);
             self.compute.record_ns(compute_ns);
-            core.note_timing(self.overruns, u32::try_from(compute_ns / 1_000).unwrap_or(u32::MAX));
+            core.note_timing(
+                self.overruns,
+                u32::try_from(compute_ns / 1_000).unwrap_or(u32::MAX),
+            );
             deadline += period * (1 + missed);
             deadlines += 1 + missed;
         }

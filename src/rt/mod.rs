@@ -7,6 +7,7 @@
 //! [`clock::MockClock`] in tests and replay.
 
 pub mod clock;
+pub mod executive;
 pub mod sched;
 pub mod stats;
 

@@ -1,0 +1,149 @@
+//! SocketCAN transport (`vcan0`, `can0`) with the `socketcan` crate: a raw
+//! socket in non-blocking mode, error frames enabled, and reconnection when the
+//! interface goes down or disappears.
+//!
+//! Reads and writes never wait. `ENOBUFS`/`EAGAIN` on send (the kernel's
+//! transmit queue is full) drops the frame and counts it. `ENETDOWN`/`ENODEV`
+//! closes the socket and counts an interface-down event; while down, every
+//! `retry_every` calls of [`Bus::recv`] try to reopen (a socket and a bind:
+//! two syscalls, not a wait), so the node keeps simulating and comes back by
+//! itself when the interface does.
+
+use std::io;
+
+use socketcan::{CanFrame as SocketFrame, EmbeddedFrame, Socket, SocketOptions, StandardId};
+
+use super::bus::{Bus, BusCounters, TxError};
+use super::CanFrame;
+
+/// A SocketCAN bus.
+#[derive(Debug)]
+pub struct SocketCanBus {
+    iface: String,
+    socket: Option<socketcan::CanSocket>,
+    counters: BusCounters,
+    retry_every: u32,
+    since_retry: u32,
+}
+
+fn open(iface: &str) -> io::Result<socketcan::CanSocket> {
+    let s = socketcan::CanSocket::open(iface)?;
+    s.set_nonblocking(true)?;
+    s.set_error_filter_accept_all()?;
+    Ok(s)
+}
+
+fn is_down(e: &io::Error) -> bool {
+    matches!(
+        e.raw_os_error(),
+        Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO)
+    )
+}
+
+impl SocketCanBus {
+    /// Opens `iface`; fails at once if the interface does not exist (a clear start-up error).
+    pub fn open(iface: &str) -> io::Result<Self> {
+        Ok(Self {
+            iface: iface.to_owned(),
+            socket: Some(open(iface)?),
+            counters: BusCounters::default(),
+            retry_every: 100,
+            since_retry: 0,
+        })
+    }
+
+    fn went_down(&mut self) {
+        if self.socket.take().is_some() {
+            self.counters.interface_down += 1;
+        }
+    }
+}
+
+impl Bus for SocketCanBus {
+    fn recv(&mut self) -> Option<CanFrame> {
+        let Some(s) = self.socket.as_ref() else {
+            self.since_retry += 1;
+            if self.since_retry >= self.retry_every {
+                self.since_retry = 0;
+                if let Ok(s) = open(&self.iface) {
+                    self.socket = Some(s);
+                    self.counters.reconnects += 1;
+                }
+            }
+            return None;
+        };
+        loop {
+            match s.read_frame() {
+                Ok(SocketFrame::Data(f)) => {
+                    let id = match f.id() {
+                        socketcan::Id::Standard(id) => id.as_raw(),
+                        // The node's messages are all 11-bit: others are not for us.
+                        socketcan::Id::Extended(_) => continue,
+                    };
+                    self.counters.rx_frames += 1;
+                    if let Ok(frame) = CanFrame::new(id, f.data()) {
+                        return Some(frame);
+                    }
+                }
+                Ok(SocketFrame::Remote(_)) => continue,
+                Ok(SocketFrame::Error(e)) => {
+                    self.counters.error_frames += 1;
+                    if e.error_bits() & libc::CAN_ERR_BUSOFF != 0 {
+                        self.counters.bus_off += 1;
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return None,
+                Err(e) if is_down(&e) => {
+                    self.went_down();
+                    return None;
+                }
+                Err(_) => return None,
+            }
+        }
+    }
+
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TxError> {
+        let Some(s) = self.socket.as_ref() else {
+            self.counters.tx_errors += 1;
+            return Err(TxError::Down);
+        };
+        let Some(id) = StandardId::new(frame.id()) else {
+            self.counters.tx_errors += 1;
+            return Err(TxError::Other(libc::EINVAL));
+        };
+        let Some(f) = socketcan::CanDataFrame::new(id, frame.data()) else {
+            self.counters.tx_errors += 1;
+            return Err(TxError::Other(libc::EINVAL));
+        };
+        match s.write_frame(&f) {
+            Ok(()) => {
+                self.counters.tx_frames += 1;
+                Ok(())
+            }
+            Err(e)
+                if e.kind() == io::ErrorKind::WouldBlock
+                    || e.raw_os_error() == Some(libc::ENOBUFS) =>
+            {
+                self.counters.tx_queue_full += 1;
+                Err(TxError::QueueFull)
+            }
+            Err(e) if is_down(&e) => {
+                self.counters.tx_errors += 1;
+                self.went_down();
+                Err(TxError::Down)
+            }
+            Err(e) => {
+                self.counters.tx_errors += 1;
+                Err(TxError::Other(e.raw_os_error().unwrap_or(0)))
+            }
+        }
+    }
+
+    fn counters(&self) -> BusCounters {
+        self.counters
+    }
+
+    fn name(&self) -> &str {
+        &self.iface
+    }
+}
