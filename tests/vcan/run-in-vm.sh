@@ -1,0 +1,101 @@
+#!/usr/bin/env bash
+# Runs a command inside a throwaway QEMU guest whose kernel has SocketCAN,
+# with vcan0 and vcan1 up, and exits with the command's exit status.
+#
+#   tests/vcan/run-in-vm.sh [--timeout SECS] [--cache FILE]... [--] CMD [ARG...]
+#
+# The guest (Debian's own kernel under TCG; see shared/notes/vcan-vm.md)
+# chroots into the host's / shared read-only over 9p, so CMD sees the same
+# files, in the same working directory, with this script's environment plus
+# VCAN_VM_GUEST=1. /tmp, /run and /dev/shm are fresh tmpfs there; nothing the
+# command writes comes back, except through its stdout and stderr, which are
+# streamed to this script's stdout.
+#
+# Options:
+#   --timeout SECS  kill the VM after SECS seconds (default $VCAN_VM_TIMEOUT or
+#                   600); the script then exits 124
+#   --cache FILE    copy FILE into the guest's RAM and bind it over its own
+#                   path before CMD starts. Not needed with the default 9p
+#                   cache=loose, where the guest keeps what it read once (CMD
+#                   is not copied: running a test binary from 9p is faster
+#                   than copying it first); useful with VCAN_VM_9P=cache=none,
+#                   where every file access costs a round trip (~10 ms)
+# Environment: VCAN_VM_DIR (cache of the guest image, see setup.sh),
+#   VCAN_VM_KEEP=1 keeps the run directory (console log) for a post-mortem,
+#   VCAN_VM_9P=OPTS mount options for the host's root in the guest (default
+#   cache=loose: the guest caches what it read, which makes starting a
+#   program 5-10 times faster than cache=none; host files changed while the
+#   guest runs may then look stale to it).
+# Exit status: CMD's; 124 on timeout; 125 when the guest failed before or
+# around CMD (its kernel console is then printed to stderr); 77 when
+# setup.sh finds the guest cannot be set up on this machine.
+set -euo pipefail
+
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+timeout_s=${VCAN_VM_TIMEOUT:-600}
+cache=()
+while (($#)); do
+    case $1 in
+        --timeout) timeout_s=$2; shift 2 ;;
+        --cache) cache+=("$(realpath "$2")"); shift 2 ;;
+        --) shift; break ;;
+        -*) echo "run-in-vm.sh: unknown option $1" >&2; exit 2 ;;
+        *) break ;;
+    esac
+done
+(($#)) || { echo "usage: run-in-vm.sh [--timeout SECS] [--cache FILE]... [--] CMD [ARG...]" >&2; exit 2; }
+
+rc=0
+bash "$here/setup.sh" || rc=$?
+((rc == 0)) || exit "$rc"
+repo=$(cd "$here/../.." && pwd)
+vmdir=$(realpath -m "${VCAN_VM_DIR:-${CARGO_TARGET_DIR:-$repo/target}/vcan-vm}")
+# shellcheck source=/dev/null
+source "$vmdir/vm.env" # KERNEL, INITRD
+
+mkdir -p "$vmdir/runs"
+run=$(mktemp -d "$vmdir/runs/run.XXXXXX")
+[[ ${VCAN_VM_KEEP:-} == 1 ]] || trap 'rm -rf "$run"' EXIT
+io=$run/io
+mkdir "$io"
+cp "$here/guest-run.sh" "$io/"
+printf '%s\0' "$@" >"$io/argv"
+env -0 >"$io/env"
+pwd >"$io/cwd"
+: >"$io/cache"
+((${#cache[@]} == 0)) || printf '%s\0' "${cache[@]}" >"$io/cache"
+
+echo "vcan-vm: booting the guest for: $*" >&2
+t0=$(date +%s.%N)
+qrc=0
+timeout --kill-after=10 "$timeout_s" \
+    qemu-system-x86_64 -accel tcg -cpu max -nographic -no-reboot -m 1024 -smp 2 \
+    -nodefaults -nic none -monitor none -serial "file:$run/console.log" -serial stdio \
+    -kernel "$KERNEL" -initrd "$INITRD" \
+    -append "console=ttyS0 quiet loglevel=3 panic=-1 vcanvm.9p=${VCAN_VM_9P:-cache=loose}" \
+    -virtfs local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap \
+    -virtfs "local,path=$io,mount_tag=vmio,security_model=none,multidevs=remap" \
+    </dev/null || qrc=$?
+t1=$(date +%s.%N)
+
+# The kernel console, without carriage returns and terminal escapes.
+show_console() {
+    tr -d '\r' <"$run/console.log" | sed 's/\x1b\[[0-9;?]*[A-Za-z]//g; s/\x1bc//g' |
+        tail -n 40 >&2 || true
+}
+if [[ -s $io/started ]]; then
+    awk -v t0="$t0" -v t1="$t1" -v ts="$(stat -c %.9Y "$io/started")" \
+        'BEGIN { printf "vcan-vm: boot to command %.1f s, VM wall time %.1f s\n", ts - t0, t1 - t0 }' >&2
+fi
+if ((qrc == 124 || qrc == 137)); then
+    echo "vcan-vm: timed out after $timeout_s s; the guest's console said:" >&2
+    show_console
+    exit 124
+fi
+status=$(cat "$io/rc" 2>/dev/null || true)
+if [[ ! $status =~ ^[0-9]+$ ]]; then
+    echo "vcan-vm: the guest gave no exit status (qemu exited $qrc); its console said:" >&2
+    show_console
+    exit 125
+fi
+exit "$status"
