@@ -62,9 +62,10 @@ const CASES: &[Case] = &[
     },
     Case {
         name: "full_transmit_queue_gives_enobufs",
-        what: "vcan1 with its default noqueue never refuses a frame (a slow reader loses \
-               frames instead); with a tbf qdisc shaping it, a full queue gives ENOBUFS, \
-               on non-blocking and blocking sockets alike, and no accepted frame is lost",
+        what: "vcan1 with its default noqueue, or a one-frame pfifo, never refuses a frame \
+               (a slow reader loses frames instead); with a tbf qdisc shaping it, a full \
+               queue gives ENOBUFS, on non-blocking and blocking sockets alike, and no \
+               accepted frame is lost",
         run: full_transmit_queue_gives_enobufs,
     },
     Case {
@@ -276,6 +277,24 @@ fn full_transmit_queue_gives_enobufs(r: &mut Report) -> Outcome {
         return Err("noqueue vcan refused frames: the finding above no longer holds".into());
     }
     drop((tx, rx));
+
+    // (a2) A one-frame FIFO (what a small txqueuelen gives a real CAN
+    // driver): still never full, because vcan never stops its queue; the
+    // qdisc hands each frame on at once.
+    tc(&[
+        "qdisc", "replace", "dev", iface, "root", "pfifo", "limit", "1",
+    ])?;
+    let tx = open_nonblocking(iface)?;
+    let a2 = blast(&tx, ID, n);
+    r.say(format!(
+        "pfifo limit 1: {n} non-blocking sends: {} accepted, {} ENOBUFS, {} would block, \
+         {} other errors",
+        a2.ok, a2.enobufs, a2.would_block, a2.other
+    ));
+    if a2.enobufs != 0 || a2.ok != n {
+        return Err("a one-frame pfifo on vcan refused frames: the finding no longer holds".into());
+    }
+    drop(tx);
 
     // (b) A shaped queue: about 78 frames/s (16-byte CAN skbs at 10 kbit/s),
     // room for 10 queued. Sends beyond that are dropped by the qdisc, which

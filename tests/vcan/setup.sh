@@ -66,8 +66,14 @@ if ((${#missing[@]})); then
               "qemu-system-common=$utils_version" "qemu-system-data=$utils_version"
               seabios/bookworm-backports)
     fi
-    apt-get "${src_opts[@]}" update -qq
-    apt-get "${src_opts[@]}" install "${apt_opts[@]}" "${want[@]}" >&2
+    # apt's and dpkg's chatter goes to a log, shown only when they fail.
+    if ! { apt-get "${src_opts[@]}" update -qq &&
+           apt-get "${src_opts[@]}" install "${apt_opts[@]}" "${want[@]}"; } >"$out/apt.log" 2>&1; then
+        tail -n 30 "$out/apt.log" >&2
+        log "installing failed; the whole log is $out/apt.log"
+        exit 1
+    fi
+    log "installed (log: $out/apt.log)"
     [[ -z ${bpo:-} ]] || rm -rf "$bpo"
     exec 9>&-
 fi
