@@ -9,7 +9,8 @@
 //!   `vcan_suite` runs `tests/vcan/run-in-vm.sh` on this very test binary,
 //!   asking for `vcan_suite_in_guest` with `DRIVELINE_IN_VM=1`; the guest
 //!   chroots into the host's `/`, so the binary, `ip`, `tc` and Python run
-//!   there unchanged. One boot serves all cases (a boot costs 6–30 s).
+//!   there unchanged. One boot serves all cases (boot to command: 5–20 s
+//!   on these 2-core machines, depending on their load).
 //!
 //! Under CI (`CI=true`) a guest that cannot be set up or booted fails the
 //! test; elsewhere a machine where setup is impossible (not root, packages
@@ -21,8 +22,9 @@
 //! To add a case, write `fn(&mut Report) -> Outcome` and list it in
 //! [`CASES`]. Programs run in the guest from their usual paths: the node is
 //! `Command::new(env!("CARGO_BIN_EXE_driveline"))`, a Python peer
-//! `Command::new("/usr/bin/python3")` (give the interpreter itself: the pyenv
-//! shim on `PATH` costs seconds over 9p). `/tmp`, `/run` and `/dev/shm` are
+//! `Command::new("/usr/bin/python3")` or the interpreter `pyenv which python3`
+//! names (not the pyenv shim on `PATH`: a shell script that costs seconds
+//! over 9p). `/tmp`, `/run` and `/dev/shm` are
 //! the guest's own tmpfs; the rest of `/` is read-only.
 
 use socketcan::{

@@ -67,7 +67,6 @@ pwd >"$io/cwd"
 
 echo "vcan-vm: booting the guest for: $*" >&2
 t0=$(date +%s.%N)
-qrc=0
 timeout --kill-after=10 "$timeout_s" \
     qemu-system-x86_64 -accel tcg -cpu max -nographic -no-reboot -m 1024 -smp 2 \
     -nodefaults -nic none -monitor none -serial "file:$run/console.log" -serial stdio \
@@ -75,8 +74,21 @@ timeout --kill-after=10 "$timeout_s" \
     -append "console=ttyS0 quiet loglevel=3 panic=-1 vcanvm.9p=${VCAN_VM_9P:-cache=loose}" \
     -virtfs local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap \
     -virtfs "local,path=$io,mount_tag=vmio,security_model=none,multidevs=remap" \
-    </dev/null || qrc=$?
+    </dev/null &
+# timeout(1) puts QEMU in a process group of its own, out of reach of a
+# Ctrl-C or of whoever stops this script: pass such a signal on.
+qpid=$!
+interrupted=0
+trap 'interrupted=1; kill -TERM "$qpid" 2>/dev/null || true' INT TERM HUP
+while :; do
+    if wait "$qpid"; then qrc=0; else qrc=$?; fi
+    kill -0 "$qpid" 2>/dev/null || break
+done
 t1=$(date +%s.%N)
+if ((interrupted)); then
+    echo "vcan-vm: interrupted; the guest was stopped" >&2
+    exit 130
+fi
 
 # The kernel console, without carriage returns and terminal escapes.
 show_console() {
