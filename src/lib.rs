@@ -15,6 +15,7 @@ pub mod model;
 pub mod node;
 pub mod report;
 pub mod rt;
+pub mod session;
 pub mod sim;
 pub mod solver;
 pub mod tcu;

@@ -8,7 +8,10 @@ use clap::{Parser, Subcommand};
 
 use driveline_hil::config::{self, Override};
 use driveline_hil::sim::{self, SimOptions};
-use driveline_hil::{export, report};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use driveline_hil::{export, report, session};
 
 #[derive(Parser)]
 #[command(
@@ -58,6 +61,84 @@ enum Command {
         #[arg(long, default_value_t = 10)]
         decimate: usize,
     },
+    /// The real-time node: a fixed-step loop answering a transmission controller over CAN.
+    ///
+    /// Without a CAN interface (flag or config) it runs on an in-process bus against a
+    /// built-in controller stand-in that plays the config's tip-in and tip-out.
+    Run {
+        /// Config file (default: the embedded paper baseline).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// SocketCAN interface (overrides the config's `node.can`).
+        #[arg(long)]
+        can: Option<String>,
+        /// Instance name (overrides the config's `node.instance`).
+        #[arg(long)]
+        instance: Option<String>,
+        /// Stop after this many seconds (default: the scenario's length in-process, until SIGINT on CAN).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// SCHED_FIFO priority of the loop (0: leave the scheduler alone).
+        #[arg(long, default_value_t = 80)]
+        priority: i32,
+        /// Pin the loop to this CPU.
+        #[arg(long)]
+        cpu: Option<usize>,
+        /// Write the timing statistics as JSON.
+        #[arg(long)]
+        stats_json: Option<PathBuf>,
+        /// Record accepted commands and sent frames into this directory (overrides `node.record_dir`).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Override a config field by its dotted path.
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        set: Vec<Override>,
+    },
+    /// Re-run a recorded bench run offline and compare it with what the node sent.
+    Replay {
+        /// Record directory (or its commands.log).
+        log: PathBuf,
+        /// Config of the recorded run (default: the embedded paper baseline).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write the replay's frames as a candump log here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// A transmission-controller stand-in on a CAN interface (for benches and tests).
+    Tcu {
+        /// SocketCAN interface.
+        #[arg(long)]
+        can: String,
+        /// Config whose scenario and throttle map make the default profile.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// `scenario` (the config's tip-in/out), `tip:FROM:TO:AT:RATE:HOLD` (%, %, s, %/s, s),
+        /// `step:FROM:TO:AT`, or `csv:FILE` (t_s,throttle_pct rows).
+        #[arg(long, default_value = "scenario")]
+        profile: String,
+        /// Run this long, s.
+        #[arg(long, default_value_t = 3.0)]
+        duration: f64,
+        /// Send bad CRCs during FROM:TO (s); repeatable.
+        #[arg(long, value_name = "FROM:TO")]
+        bad_crc: Vec<driveline_hil::tcu::Window>,
+        /// Freeze the alive counter during FROM:TO.
+        #[arg(long, value_name = "FROM:TO")]
+        frozen_counter: Vec<driveline_hil::tcu::Window>,
+        /// Skip counter values during FROM:TO.
+        #[arg(long, value_name = "FROM:TO")]
+        skip_counter: Vec<driveline_hil::tcu::Window>,
+        /// Send frames one byte short during FROM:TO.
+        #[arg(long, value_name = "FROM:TO")]
+        wrong_length: Vec<driveline_hil::tcu::Window>,
+        /// Send nothing during FROM:TO.
+        #[arg(long, value_name = "FROM:TO")]
+        silence: Vec<driveline_hil::tcu::Window>,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Model utilities.
     Model {
         #[command(subcommand)]
@@ -84,6 +165,12 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+fn codec_status_id(cfg: &driveline_hil::config::RunConfig) -> Result<u16> {
+    Ok(session::codec_for(cfg)?
+        .message(driveline_hil::can::MessageKind::NodeStatus)
+        .id())
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -117,6 +204,183 @@ fn run(cli: Cli) -> Result<()> {
             let rows = sim::study::run_study(&dir, &out, SimOptions { decimate })?;
             print!("{}", std::fs::read_to_string(out.join("study.md"))?);
             println!("\n{} scenarios; wrote {}", rows.len(), out.display());
+        }
+        Command::Run {
+            config,
+            can,
+            instance,
+            duration,
+            priority,
+            cpu,
+            stats_json,
+            record,
+            set,
+        } => {
+            let mut cfg = config::load_or_embedded(config.as_deref(), &set)?;
+            if let Some(i) = instance {
+                cfg.node.instance = i;
+            }
+            let can = can.or_else(|| cfg.node.can.clone());
+            let duration = duration.or(if can.is_none() {
+                Some(cfg.scenario.duration_s)
+            } else {
+                None
+            });
+            let opts = session::RunOptions {
+                can: can.clone(),
+                duration_s: duration,
+                rt: driveline_hil::rt::sched::RtRequest {
+                    priority: (priority > 0).then_some(priority),
+                    cpu,
+                    ..Default::default()
+                },
+                record_dir: record.or_else(|| cfg.node.record_dir.clone()),
+                print_events: true,
+            };
+            let stop = Arc::new(AtomicBool::new(false));
+            {
+                let stop = stop.clone();
+                // SIGINT and SIGTERM ("termination" feature) stop the loop within a frame.
+                ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
+                    .context("installing the signal handler")?;
+            }
+            println!(
+                "driveline run: `{}` instance `{}` on {}, {} µs frames of {} steps, {}",
+                cfg.name,
+                cfg.node.instance,
+                can.as_deref()
+                    .unwrap_or("the in-process bus with the built-in controller"),
+                cfg.node.frame_period_s * 1e6,
+                cfg.node.steps_per_frame,
+                duration.map_or("until SIGINT/SIGTERM".into(), |d| format!("for {d} s"))
+            );
+            let out = session::run(&cfg, &opts, stop)?;
+            if let Some(w) = out.rt.warning() {
+                eprintln!("warning: {w}");
+            }
+            print!("{}", driveline_hil::rt::executive::describe(&out.stats));
+            if let Some(path) = stats_json {
+                let mut v = serde_json::to_value(&out.stats)?;
+                v["rt"] = serde_json::to_value(&out.rt)?;
+                std::fs::write(&path, serde_json::to_string_pretty(&v)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
+        Command::Replay { log, config, out } => {
+            let cfg = config::load_or_embedded(config.as_deref(), &[])?;
+            let record = driveline_hil::node::record::read_command_log(&log)?;
+            let codec = session::codec_for(&cfg)?;
+            let r = driveline_hil::node::replay::replay(&cfg, codec, &record, None)?;
+            println!(
+                "replayed {} frames, {} commands: {} frames sent, {} clunk events",
+                r.frames,
+                record.commands.len(),
+                r.sent.len(),
+                r.events.len()
+            );
+            for ev in &r.events {
+                println!("  {}", session::clunk_line(&cfg, ev));
+            }
+            let lines: Vec<String> = r
+                .sent
+                .iter()
+                .map(|(k, f)| {
+                    driveline_hil::node::record::candump_log_line(
+                        (k + 1) as f64 * cfg.node.frame_period_s,
+                        "replay",
+                        f,
+                    )
+                })
+                .collect();
+            if let Some(path) = out {
+                std::fs::write(&path, lines.join("\n") + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            let tx = if log.is_dir() {
+                log.join("tx.log")
+            } else {
+                log.with_file_name("tx.log")
+            };
+            if tx.exists() {
+                let live = driveline_hil::node::record::read_candump_log(&tx)?;
+                let live: Vec<(f64, driveline_hil::can::CanFrame)> =
+                    live.into_iter().map(|(t, _, f)| (t, f)).collect();
+                let replayed: Vec<(f64, driveline_hil::can::CanFrame)> = r
+                    .sent
+                    .iter()
+                    .map(|&(k, f)| ((k + 1) as f64 * cfg.node.frame_period_s, f))
+                    .collect();
+                let cmp =
+                    driveline_hil::node::replay::compare(&live, &replayed, codec_status_id(&cfg)?);
+                match cmp {
+                    Ok(n) => println!("identical to the live run: {n} speed and clunk frames in {} (status frames carry wall-clock timing and are not compared)", tx.display()),
+                    Err(e) => anyhow::bail!("replay differs from {}: {e}", tx.display()),
+                }
+            }
+        }
+        Command::Tcu {
+            can,
+            config,
+            profile,
+            duration,
+            bad_crc,
+            frozen_counter,
+            skip_counter,
+            wrong_length,
+            silence,
+            json,
+        } => {
+            let cfg = config::load_or_embedded(config.as_deref(), &[])?;
+            let codec = session::codec_for(&cfg)?;
+            let profile = driveline_hil::tcu::parse_profile(&profile, &cfg)?;
+            let faults = driveline_hil::tcu::FaultPlan {
+                bad_crc,
+                frozen_counter,
+                skipped_counter: skip_counter,
+                wrong_length,
+                silence,
+            };
+            let period_s = f64::from(
+                codec
+                    .message(driveline_hil::can::MessageKind::ThrottleCmd)
+                    .cycle_time_ms()
+                    .max(1),
+            ) * 1e-3;
+            let mut tcu = driveline_hil::tcu::TcuStandIn::new(codec, profile, faults);
+            let mut bus = driveline_hil::can::socket::SocketCanBus::open(&can)
+                .with_context(|| format!("opening CAN interface `{can}`"))?;
+            let stop = Arc::new(AtomicBool::new(false));
+            {
+                let stop = stop.clone();
+                ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
+                    .context("installing the signal handler")?;
+            }
+            let summary = driveline_hil::tcu::run_on_bus(
+                &mut tcu,
+                &mut bus,
+                period_s,
+                duration,
+                &stop,
+                |c| {
+                    if !json {
+                        println!(
+                            "t = {:8.4} s  clunk #{:<3} {} {} {} v = {:.4} m/s severity {:.3e} J",
+                            c.t_s,
+                            c.event_counter,
+                            c.mesh,
+                            c.flank,
+                            c.sided,
+                            c.impact_velocity_m_s,
+                            c.severity_j
+                        );
+                    }
+                },
+            );
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else {
+                println!("{}", driveline_hil::tcu::describe(&summary));
+            }
         }
         Command::Model {
             command: ModelCommand::Export { config },

@@ -150,3 +150,305 @@ pub fn scenario_throttle(cfg: &RunConfig) -> PiecewiseLinear {
         .collect();
     PiecewiseLinear::new(pts)
 }
+
+/// What the controller saw of the node.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct TcuSummary {
+    /// Command frames sent.
+    pub commands_sent: u64,
+    /// Node frames received, valid.
+    pub frames_received: u64,
+    /// Node frames rejected by our E2E checks (CRC, counter, length, range).
+    pub frames_rejected: u64,
+    /// Clunk events received, in order.
+    pub clunks: Vec<ClunkSeen>,
+    /// Last speeds: turbine, output shaft, propshaft, wheel (rpm), vehicle (km/h).
+    pub last_speeds: Option<[f64; 5]>,
+    /// Speed frames received.
+    pub speed_frames: u64,
+    /// Last node status: state, overruns, E2E errors, command timeouts, max compute µs.
+    pub last_status: Option<StatusSeen>,
+    /// Longest gap between our own sends, ms (tells a stalled controller from a node fault).
+    pub max_send_gap_ms: f64,
+}
+
+/// One clunk frame as received.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ClunkSeen {
+    /// Controller time of arrival, s.
+    pub t_s: f64,
+    /// Mesh label.
+    pub mesh: String,
+    /// Flank label.
+    pub flank: String,
+    /// Sided label.
+    pub sided: String,
+    /// Impact velocity, m/s.
+    pub impact_velocity_m_s: f64,
+    /// Severity, J.
+    pub severity_j: f64,
+    /// Event counter (mod 256).
+    pub event_counter: u8,
+}
+
+/// A node status frame as received.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct StatusSeen {
+    /// State label.
+    pub state: String,
+    /// Overruns.
+    pub overrun_count: u32,
+    /// E2E errors.
+    pub e2e_error_count: u32,
+    /// Command timeouts.
+    pub cmd_timeout_count: u32,
+    /// Max compute time, µs.
+    pub max_compute_time_us: u32,
+}
+
+/// Plays the stand-in on `bus` for `duration_s` (or until `stop`), one command
+/// per `period_s`, decoding everything the node sends.
+pub fn run_on_bus(
+    tcu: &mut TcuStandIn,
+    bus: &mut impl crate::can::Bus,
+    period_s: f64,
+    duration_s: f64,
+    stop: &std::sync::atomic::AtomicBool,
+    mut on_clunk: impl FnMut(&ClunkSeen),
+) -> TcuSummary {
+    use crate::can::{E2eReceiver, MessageKind};
+    use crate::rt::{Clock, MonotonicClock, Nanos};
+    let codec = tcu.codec.clone();
+    let mut rx = [E2eReceiver::new(); 4];
+    let mut s = TcuSummary::default();
+    let mut clock = MonotonicClock;
+    let start = clock.now();
+    let period = Nanos::from_secs_f64(period_s);
+    let mut last_send = start;
+    let mut k = 0u64;
+    let (shaft, wheel, clunk, status) = (
+        codec.message(MessageKind::ShaftSpeeds).id(),
+        codec.message(MessageKind::WheelSpeeds).id(),
+        codec.message(MessageKind::ClunkEvent).id(),
+        codec.message(MessageKind::NodeStatus).id(),
+    );
+    let mut speeds = [0.0; 5];
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        let t = k as f64 * period_s;
+        if t > duration_s {
+            break;
+        }
+        let now = clock.now();
+        s.max_send_gap_ms = s
+            .max_send_gap_ms
+            .max(now.saturating_sub(last_send).as_secs_f64() * 1e3);
+        last_send = now;
+        if let Some(f) = tcu.frame_at(t) {
+            if bus.send(&f).is_ok() {
+                s.commands_sent += 1;
+            }
+        }
+        while let Some(f) = bus.recv() {
+            let t_rx = clock.now().saturating_sub(start).as_secs_f64();
+            let ok = if f.id() == shaft {
+                codec.decode_shaft_speeds(&f, &mut rx[0]).map(|v| {
+                    speeds[0] = v.turbine_speed_rpm;
+                    speeds[1] = v.output_shaft_speed_rpm;
+                    speeds[2] = v.prop_shaft_speed_rpm;
+                    s.speed_frames += 1;
+                    s.last_speeds = Some(speeds);
+                })
+            } else if f.id() == wheel {
+                codec.decode_wheel_speeds(&f, &mut rx[1]).map(|v| {
+                    speeds[3] = v.wheel_speed_rpm;
+                    speeds[4] = v.vehicle_speed_km_h;
+                    s.last_speeds = Some(speeds);
+                })
+            } else if f.id() == clunk {
+                codec.decode_clunk_event(&f, &mut rx[2]).map(|v| {
+                    let c = ClunkSeen {
+                        t_s: t_rx,
+                        mesh: v.mesh.label().to_owned(),
+                        flank: v.flank.label().to_owned(),
+                        sided: v.sided.label().to_owned(),
+                        impact_velocity_m_s: v.impact_velocity_m_s,
+                        severity_j: v.severity_j,
+                        event_counter: v.event_counter,
+                    };
+                    on_clunk(&c);
+                    s.clunks.push(c);
+                })
+            } else if f.id() == status {
+                codec.decode_node_status(&f, &mut rx[3]).map(|v| {
+                    s.last_status = Some(StatusSeen {
+                        state: v.state.label().to_owned(),
+                        overrun_count: v.overrun_count,
+                        e2e_error_count: v.e2e_error_count,
+                        cmd_timeout_count: v.cmd_timeout_count,
+                        max_compute_time_us: v.max_compute_time_us,
+                    });
+                })
+            } else {
+                continue;
+            };
+            match ok {
+                Ok(()) => s.frames_received += 1,
+                Err(_) => s.frames_rejected += 1,
+            }
+        }
+        k += 1;
+        clock.sleep_until(Nanos(start.0 + k * period.0));
+    }
+    s
+}
+
+/// Errors of a profile argument.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    /// Not one of the forms.
+    #[error(
+        "profile `{0}`: expected scenario, tip:FROM:TO:AT:RATE:HOLD, step:FROM:TO:AT or csv:FILE"
+    )]
+    Form(String),
+    /// A number did not parse or is out of range.
+    #[error("profile `{text}`: {reason}")]
+    Value {
+        /// The argument.
+        text: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The CSV file could not be read.
+    #[error("{path}: {reason}")]
+    Csv {
+        /// File.
+        path: String,
+        /// What is wrong (with the line).
+        reason: String,
+    },
+}
+
+/// Parses `--profile` into throttle % over time.
+pub fn parse_profile(text: &str, cfg: &RunConfig) -> Result<PiecewiseLinear, ProfileError> {
+    let nums = |rest: &str, n: usize| -> Result<Vec<f64>, ProfileError> {
+        let v: Result<Vec<f64>, _> = rest.split(':').map(|x| x.trim().parse::<f64>()).collect();
+        let v = v.map_err(|e| ProfileError::Value {
+            text: text.into(),
+            reason: e.to_string(),
+        })?;
+        if v.len() != n || v.iter().any(|x| !x.is_finite()) {
+            return Err(ProfileError::Form(text.into()));
+        }
+        Ok(v)
+    };
+    let pct = |x: f64| -> Result<f64, ProfileError> {
+        if (0.0..=100.0).contains(&x) {
+            Ok(x)
+        } else {
+            Err(ProfileError::Value {
+                text: text.into(),
+                reason: format!("throttle {x} % is outside 0..100"),
+            })
+        }
+    };
+    if text == "scenario" {
+        return Ok(scenario_throttle(cfg));
+    }
+    if let Some(rest) = text.strip_prefix("tip:") {
+        let v = nums(rest, 5)?;
+        let (from, to, at, rate, hold) = (pct(v[0])?, pct(v[1])?, v[2], v[3], v[4]);
+        if rate <= 0.0 || at < 0.0 || hold < 0.0 {
+            return Err(ProfileError::Value {
+                text: text.into(),
+                reason: "AT and HOLD must be ≥ 0 and RATE > 0".into(),
+            });
+        }
+        let ramp = (to - from).abs() / rate;
+        return Ok(PiecewiseLinear::new(vec![
+            (0.0, from),
+            (at, from),
+            (at + ramp.max(1e-9), to),
+            (at + ramp.max(1e-9) + hold, to),
+            (at + 2.0 * ramp.max(1e-9) + hold, from),
+        ]));
+    }
+    if let Some(rest) = text.strip_prefix("step:") {
+        let v = nums(rest, 3)?;
+        let (from, to, at) = (pct(v[0])?, pct(v[1])?, v[2].max(0.0));
+        return Ok(PiecewiseLinear::new(vec![
+            (0.0, from),
+            (at, from),
+            (at + 1e-9, to),
+        ]));
+    }
+    if let Some(path) = text.strip_prefix("csv:") {
+        let err = |reason: String| ProfileError::Csv {
+            path: path.into(),
+            reason,
+        };
+        let body = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        let mut pts: Vec<(f64, f64)> = Vec::new();
+        for (i, line) in body.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') || line.starts_with("t_s") {
+                continue;
+            }
+            let (a, b) = line
+                .split_once(',')
+                .ok_or_else(|| err(format!("line {}: expected t_s,throttle_pct", i + 1)))?;
+            let t: f64 = a
+                .trim()
+                .parse()
+                .map_err(|e| err(format!("line {}: {e}", i + 1)))?;
+            let p: f64 = b
+                .trim()
+                .parse()
+                .map_err(|e| err(format!("line {}: {e}", i + 1)))?;
+            if !t.is_finite() || !(0.0..=100.0).contains(&p) {
+                return Err(err(format!(
+                    "line {}: time must be finite and throttle within 0..100",
+                    i + 1
+                )));
+            }
+            if pts.last().is_some_and(|q| t <= q.0) {
+                return Err(err(format!("line {}: times must ascend", i + 1)));
+            }
+            pts.push((t, p));
+        }
+        if pts.is_empty() {
+            return Err(err("no rows".into()));
+        }
+        return Ok(PiecewiseLinear::new(pts));
+    }
+    Err(ProfileError::Form(text.into()))
+}
+
+/// A human summary.
+pub fn describe(s: &TcuSummary) -> String {
+    let mut out = format!(
+        "commands sent {}; node frames received {} (rejected {}), speed frames {}, clunk events {}; longest send gap {:.1} ms",
+        s.commands_sent,
+        s.frames_received,
+        s.frames_rejected,
+        s.speed_frames,
+        s.clunks.len(),
+        s.max_send_gap_ms
+    );
+    if let Some(v) = s.last_speeds {
+        out += &format!(
+            "\nlast speeds: turbine {:.2} rpm, output {:.2} rpm, propshaft {:.2} rpm, wheel {:.3} rpm, vehicle {:.2} km/h",
+            v[0], v[1], v[2], v[3], v[4]
+        );
+    }
+    if let Some(st) = &s.last_status {
+        out += &format!(
+            "\nnode status: {} overruns {} e2e-errors {} timeouts {} max-compute {} µs",
+            st.state,
+            st.overrun_count,
+            st.e2e_error_count,
+            st.cmd_timeout_count,
+            st.max_compute_time_us
+        );
+    }
+    out
+}

@@ -24,6 +24,7 @@
 //!   speeds keep being sent, status says fault; nothing non-finite is ever sent.
 
 pub mod record;
+pub mod replay;
 
 use crate::can::{
     AliveCounter, CanFrame, ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, Codec, E2eReceiver,

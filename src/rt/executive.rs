@@ -227,3 +227,52 @@ impl Executive {
         &self.wake
     }
 }
+
+/// The end-of-run report, cyclictest-like.
+pub fn describe(s: &RunStats) -> String {
+    let w = &s.wake_latency_us;
+    let c = &s.compute_us;
+    let n = &s.node;
+    let b = &s.bus;
+    format!(
+        "frames {} ({} µs), overruns {}, skipped {}\n\
+         wake-up latency µs: min {:.1} avg {:.1} p50 {:.0} p99 {:.0} max {:.1} (overflow {})\n\
+         compute per wake-up µs: min {:.1} avg {:.1} p50 {:.0} p99 {:.0} max {:.1}\n\
+         commands accepted {}, rejected: length {} crc {} repeated {} skipped {} range {}; unknown ids {}; timeouts {}\n\
+         clunk events {}; frames sent {}; bus: rx {} tx {} queue-full {} tx-errors {} error-frames {} bus-off {} down {} reconnects {}; log dropped {}\n",
+        s.frames,
+        s.frame_period_us,
+        s.overruns,
+        s.skipped_frames,
+        w.min,
+        w.avg,
+        w.p50,
+        w.p99,
+        w.max,
+        w.overflow,
+        c.min,
+        c.avg,
+        c.p50,
+        c.p99,
+        c.max,
+        n.commands_accepted,
+        n.rejected_wrong_length,
+        n.rejected_bad_crc,
+        n.rejected_repeated_counter,
+        n.rejected_skipped_counter,
+        n.rejected_out_of_range,
+        n.ignored_unknown_id,
+        n.command_timeouts,
+        n.clunk_events,
+        n.frames_sent,
+        b.rx_frames,
+        b.tx_frames,
+        b.tx_queue_full,
+        b.tx_errors,
+        b.error_frames,
+        b.bus_off,
+        b.interface_down,
+        b.reconnects,
+        s.outbox_dropped
+    )
+}

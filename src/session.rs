@@ -1,0 +1,277 @@
+//! A bench session: wires a config, a bus, the node core, the executive, the
+//! recorder and (on the in-process bus) the controller stand-in, and runs them.
+//!
+//! Threads: the **loop** (the calling thread, real-time settings applied to it)
+//! runs the executive; the **logger** drains the loop's [`Outbox`] (records,
+//! live clunk lines); on the in-process bus, the **controller** stand-in sends
+//! `TCU_ThrottleCmd` every 10 ms on its own absolute deadlines. Only the loop
+//! is real-time; the others may block and allocate.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+use crossbeam::queue::ArrayQueue;
+
+use crate::can::socket::SocketCanBus;
+use crate::can::{Bus, Codec, DbcLoadError, DbcNames, InProcessBus};
+use crate::clunk::ClunkNotice;
+use crate::config::RunConfig;
+use crate::node::record::{RecordError, RecordHeader, RecordWriter};
+use crate::node::{NodeCore, NodeError};
+use crate::rt::executive::{ExecSettings, Executive, Outgoing, RunStats};
+use crate::rt::sched::{self, RtReport, RtRequest};
+use crate::rt::{Clock, MonotonicClock, Nanos};
+use crate::tcu::{scenario_throttle, FaultPlan, TcuStandIn};
+
+/// Errors of a session.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// The DBC could not be loaded.
+    #[error(transparent)]
+    Dbc(#[from] DbcLoadError),
+    /// The node could not be prepared.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// The CAN interface could not be opened.
+    #[error("cannot open CAN interface `{iface}`: {source}")]
+    Can {
+        /// Interface.
+        iface: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The record could not be written.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// A thread could not be started.
+    #[error("cannot start the {0} thread: {1}")]
+    Thread(&'static str, std::io::Error),
+}
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// SocketCAN interface; `None`: the in-process bus with the controller stand-in.
+    pub can: Option<String>,
+    /// Stop after this long, s; `None`: until SIGINT/SIGTERM.
+    pub duration_s: Option<f64>,
+    /// Real-time settings to ask for.
+    pub rt: RtRequest,
+    /// Record into this directory.
+    pub record_dir: Option<PathBuf>,
+    /// Print clunk events as they happen.
+    pub print_events: bool,
+}
+
+/// What a session did.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// Timing and counters.
+    pub stats: RunStats,
+    /// Real-time settings obtained.
+    pub rt: RtReport,
+    /// Clunk events opened, in order.
+    pub events: Vec<crate::clunk::ClunkEvent>,
+}
+
+/// The codec of a config: its DBC, or the built-in one.
+pub fn codec_for(cfg: &RunConfig) -> Result<Codec, DbcLoadError> {
+    match &cfg.node.dbc {
+        Some(path) => Codec::from_dbc_file(path, &DbcNames::default()),
+        None => Codec::builtin(),
+    }
+}
+
+/// The record header of a config.
+pub fn record_header(cfg: &RunConfig) -> RecordHeader {
+    RecordHeader {
+        config: cfg.name.clone(),
+        steps_per_frame: cfg.node.steps_per_frame,
+        frame_period_s: cfg.node.frame_period_s,
+        step_s: cfg.solver.step_s,
+        scheme: cfg.solver.scheme.name().to_owned(),
+    }
+}
+
+/// One line for a clunk event opening.
+pub fn clunk_line(cfg: &RunConfig, ev: &crate::clunk::ClunkEvent) -> String {
+    let mesh = cfg
+        .model
+        .powertrain
+        .meshes
+        .get(ev.mesh)
+        .map_or("?", |m| m.name.as_str());
+    format!(
+        "t = {:9.5} s  clunk #{:<3} {:<13} {:<5} flank, {:<6}-sided, v = {:.4} m/s, severity {:.3e} J",
+        ev.t_s,
+        ev.index,
+        mesh,
+        ev.flank.name(),
+        ev.sided.name(),
+        ev.impact_velocity_m_s,
+        ev.severity_j
+    )
+}
+
+/// Runs the node until the duration passes or `stop` is set.
+pub fn run(
+    cfg: &RunConfig,
+    opts: &RunOptions,
+    stop: Arc<AtomicBool>,
+) -> Result<RunOutcome, SessionError> {
+    let codec = codec_for(cfg)?;
+    let mut core = NodeCore::new(cfg, codec.clone())?;
+    let outbox: Arc<ArrayQueue<Outgoing>> = Arc::new(ArrayQueue::new(1 << 16));
+    let period = Nanos::from_secs_f64(cfg.node.frame_period_s);
+    let settings = ExecSettings {
+        period,
+        duration_frames: opts
+            .duration_s
+            .map(|d| (d / cfg.node.frame_period_s).round() as u64),
+        ..ExecSettings::default()
+    };
+    let iface = opts.can.clone().unwrap_or_else(|| "in-process".into());
+    let mut recorder = match &opts.record_dir {
+        Some(dir) => Some(RecordWriter::create(dir, &record_header(cfg), &iface)?),
+        None => None,
+    };
+
+    // The logging side: drains the outbox until the loop is done and the outbox empty.
+    let loop_done = Arc::new(AtomicBool::new(false));
+    let frames_done = Arc::new(AtomicU64::new(0));
+    let logger = {
+        let outbox = outbox.clone();
+        let loop_done = loop_done.clone();
+        let frames_done = frames_done.clone();
+        let print = opts.print_events;
+        let cfg = cfg.clone();
+        std::thread::Builder::new()
+            .name("driveline-log".into())
+            .spawn(
+                move || -> Result<Vec<crate::clunk::ClunkEvent>, RecordError> {
+                    let mut events = Vec::new();
+                    let mut out = std::io::stdout();
+                    loop {
+                        let done = loop_done.load(Ordering::Acquire);
+                        let mut any = false;
+                        while let Some(item) = outbox.pop() {
+                            any = true;
+                            match item {
+                                Outgoing::Command(k, f) => {
+                                    if let Some(r) = recorder.as_mut() {
+                                        r.command(k, &f)?;
+                                    }
+                                }
+                                Outgoing::Sent(k, f) => {
+                                    if let Some(r) = recorder.as_mut() {
+                                        r.sent(k, &f)?;
+                                    }
+                                }
+                                Outgoing::Quiet(k) => {
+                                    if let Some(r) = recorder.as_mut() {
+                                        r.quiet(k)?;
+                                    }
+                                }
+                                Outgoing::Clunk(ClunkNotice::Opened(ev)) => {
+                                    if print {
+                                        let _ = writeln!(out, "{}", clunk_line(&cfg, &ev));
+                                    }
+                                    events.push(ev);
+                                }
+                                Outgoing::Clunk(ClunkNotice::Closed(_)) => {}
+                            }
+                        }
+                        if done && !any {
+                            break;
+                        }
+                        if !any {
+                            std::thread::sleep(std::time::Duration::from_millis(2));
+                        }
+                    }
+                    if let Some(r) = recorder {
+                        r.finish(frames_done.load(Ordering::Acquire))?;
+                    }
+                    Ok(events)
+                },
+            )
+            .map_err(|e| SessionError::Thread("logger", e))?
+    };
+
+    let rt = sched::apply(&opts.rt);
+    let mut exec = Executive::new(settings);
+    let mut clock = MonotonicClock;
+    let result = match &opts.can {
+        Some(iface) => {
+            let mut bus = SocketCanBus::open(iface).map_err(|source| SessionError::Can {
+                iface: iface.clone(),
+                source,
+            })?;
+            exec.run(&mut clock, &mut bus, &mut core, &outbox, &stop)
+        }
+        None => {
+            let (mut node_bus, tcu_bus) = InProcessBus::pair(4096);
+            let tcu_stop = Arc::new(AtomicBool::new(false));
+            let tcu = spawn_stand_in(cfg, codec, tcu_bus, tcu_stop.clone())?;
+            let stats = exec.run(&mut clock, &mut node_bus, &mut core, &outbox, &stop);
+            tcu_stop.store(true, Ordering::Release);
+            let _ = tcu.join();
+            stats
+        }
+    };
+    core.finish(&mut OutboxSink(&outbox));
+    frames_done.store(core.frame_index(), Ordering::Release);
+    loop_done.store(true, Ordering::Release);
+    let events = logger
+        .join()
+        .map_err(|_| SessionError::Thread("logger", std::io::Error::other("panicked")))??;
+    Ok(RunOutcome {
+        stats: result,
+        rt,
+        events,
+    })
+}
+
+struct OutboxSink<'a>(&'a ArrayQueue<Outgoing>);
+
+impl crate::node::NodeSink for OutboxSink<'_> {
+    fn send(&mut self, _frame: crate::can::CanFrame) {}
+    fn clunk(&mut self, notice: ClunkNotice) {
+        let _ = self.0.push(Outgoing::Clunk(notice));
+    }
+}
+
+/// The in-process controller: the config's scenario, as throttle, every 10 ms.
+fn spawn_stand_in(
+    cfg: &RunConfig,
+    codec: Codec,
+    mut bus: InProcessBus,
+    stop: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<u64>, SessionError> {
+    let period_ms = codec
+        .message(crate::can::MessageKind::ThrottleCmd)
+        .cycle_time_ms()
+        .max(1);
+    let mut tcu = TcuStandIn::new(codec, scenario_throttle(cfg), FaultPlan::default());
+    std::thread::Builder::new()
+        .name("driveline-tcu".into())
+        .spawn(move || {
+            let mut clock = MonotonicClock;
+            let start = clock.now();
+            let period = Nanos::from_micros(u64::from(period_ms) * 1000);
+            let mut k = 0u64;
+            while !stop.load(Ordering::Acquire) {
+                let t = k as f64 * period.as_secs_f64();
+                if let Some(f) = tcu.frame_at(t) {
+                    let _ = bus.send(&f);
+                }
+                // The controller does not read the node's frames here; drain them.
+                while bus.recv().is_some() {}
+                k += 1;
+                clock.sleep_until(Nanos(start.0 + k * period.0));
+            }
+            tcu.sent()
+        })
+        .map_err(|e| SessionError::Thread("controller", e))
+}
