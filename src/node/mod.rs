@@ -117,7 +117,7 @@ impl NodeCounters {
             + self.rejected_out_of_range
     }
 
-    fn from_rejects(mut self, r: &RejectCounts) -> Self {
+    fn with_rejects(mut self, r: &RejectCounts) -> Self {
         let g = |k| u64::from(r.get(k));
         self.rejected_wrong_length = g(RejectKind::WrongLength);
         self.rejected_bad_crc = g(RejectKind::BadCrc);
@@ -423,7 +423,7 @@ impl NodeCore {
 
     /// Counters, with the rejects by kind.
     pub fn counters(&self) -> NodeCounters {
-        self.counters.from_rejects(self.rx.rejects())
+        self.counters.with_rejects(self.rx.rejects())
     }
 
     /// The last finite speeds.
