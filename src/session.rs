@@ -2,7 +2,7 @@
 //! recorder and (on the in-process bus) the controller stand-in, and runs them.
 //!
 //! Threads: the **loop** (the calling thread, real-time settings applied to it)
-//! runs the executive; the **logger** drains the loop's [`Outbox`] (records,
+//! runs the executive; the **logger** drains the loop's [`crate::rt::executive::Outbox`] (records,
 //! live clunk lines); on the in-process bus, the **controller** stand-in sends
 //! `TCU_ThrottleCmd` every 10 ms on its own absolute deadlines. Only the loop
 //! is real-time; the others may block and allocate.
