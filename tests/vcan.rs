@@ -35,6 +35,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+#[path = "vcan/node_cases.rs"]
+mod node_cases;
+
 /// Set by the host-side [`vcan_suite`] for the test binary it runs in the guest.
 const IN_VM: &str = "DRIVELINE_IN_VM";
 
@@ -78,6 +81,25 @@ const CASES: &[Case] = &[
         run: interface_down_gives_enetdown_then_recovers,
     },
     Case {
+        name: "node_and_tcu_through_a_tip_in",
+        what: "driveline run on vcan0 and driveline tcu playing the paper's tip-in: speed frames \
+               decode to consistent speeds, every clunk the node opens arrives as a frame, no \
+               E2E errors either way, status running, and the record replays identically",
+        run: node_cases::node_and_tcu_through_a_tip_in,
+    },
+    Case {
+        name: "node_counts_and_survives_injected_faults",
+        what: "bad CRC, frozen and skipped counters, short frames, then 400 ms of silence: each \
+               counted by kind, one command timeout, back to running, replay identical",
+        run: node_cases::node_counts_and_survives_injected_faults,
+    },
+    Case {
+        name: "python_can_and_cantools_drive_the_node",
+        what: "an independent controller in python-can + cantools (its own CRC) drives the node: \
+               every frame either way passes the other side's E2E checks, clunks arrive",
+        run: node_cases::python_can_and_cantools_drive_the_node,
+    },
+    Case {
         name: "removed_interface_needs_new_sockets",
         what: "vcan2 deleted: readers get ENODEV; vcan2 created again: old sockets stay \
                unbound and dead, new sockets work",
@@ -106,6 +128,8 @@ fn vcan_suite() {
     match native_vcan() {
         Ok(()) => {
             println!("vcan: this kernel has vcan; running the cases natively");
+            // SAFETY: set before any case starts a thread.
+            unsafe { std::env::set_var("DRIVELINE_PEER_PYTHON", peer_python()) };
             run_cases();
         }
         Err(why) => {
@@ -170,6 +194,26 @@ fn in_ci() -> bool {
     std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false" && v != "0")
 }
 
+/// A Python with python-can and cantools (the venv of tests/cantools/setup.sh), made on the host.
+fn peer_python() -> String {
+    if let Ok(p) = std::env::var("DRIVELINE_PEER_PYTHON") {
+        return p;
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cantools-venv");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cantools/setup.sh");
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg(&venv)
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", script.display()));
+    assert!(
+        out.status.success(),
+        "tests/cantools/setup.sh failed: the python-can peer needs it"
+    );
+    String::from_utf8_lossy(&out.stdout).trim().to_owned()
+}
+
 fn run_in_guest() {
     let exe = std::env::current_exe().expect("path of this test binary");
     // <target>/<profile>/deps/vcan-<hash>: the guest image is cached beside.
@@ -187,7 +231,8 @@ fn run_in_guest() {
         .args(["--exact", "vcan_suite_in_guest", "--ignored", "--nocapture"])
         .args(["--test-threads", "1"])
         .env(IN_VM, "1")
-        .env("VCAN_VM_DIR", target.join("vcan-vm"));
+        .env("VCAN_VM_DIR", target.join("vcan-vm"))
+        .env("DRIVELINE_PEER_PYTHON", peer_python());
     let start = Instant::now();
     let status = cmd
         .status()

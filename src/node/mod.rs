@@ -171,6 +171,11 @@ pub struct NodeCore {
     status_cycle_frames: u64,
     tx_counter: [AliveCounter; 4],
     max_compute_us: u32,
+    /// A speeds / status cycle boundary passed during a catch-up burst: send at its end.
+    speeds_due: bool,
+    status_due: bool,
+    /// Frames the current wake-up computes after the next one (its catch-up).
+    wake_extra_frames: u64,
 }
 
 const TX_SHAFT: usize = 0;
@@ -245,9 +250,21 @@ impl NodeCore {
             tyre_radius_m: node.tyre_radius_m,
             tx_counter: [AliveCounter::ZERO; 4],
             max_compute_us: 0,
+            speeds_due: false,
+            status_due: false,
+            wake_extra_frames: 0,
         };
         core.speeds = core.measure_speeds();
         Ok(core)
+    }
+
+    /// Tells the core that the next wake-up computes `extra` frames after the
+    /// next one (a catch-up burst). Commands received in that wake-up take effect
+    /// from the burst's first frame, but count as received at its last, the
+    /// wall-clock time they were read: a stall of the node itself never looks
+    /// like a silent controller.
+    pub fn begin_wake(&mut self, extra: u64) {
+        self.wake_extra_frames = extra;
     }
 
     /// Takes one received frame; a valid command is in force from the next frame computed.
@@ -263,7 +280,7 @@ impl NodeCore {
         }
         match self.codec.decode_throttle(frame, &mut self.rx) {
             Ok(cmd) => {
-                self.apply_command(cmd);
+                self.apply_command(cmd, self.wake_extra_frames);
                 sink.accepted(self.frame, frame);
                 RxOutcome::Accepted(cmd)
             }
@@ -274,17 +291,22 @@ impl NodeCore {
     /// Replays a recorded, once-accepted command frame: its CRC is checked
     /// again but not its counter (the live stream's rejected frames, which also
     /// moved the counter, are not in the record).
-    pub fn receive_recorded(&mut self, frame: &CanFrame) -> Result<ThrottleCmd, RejectKind> {
+    /// `extra` is the catch-up of the wake-up it was read in (see [`NodeCore::begin_wake`]).
+    pub fn receive_recorded(
+        &mut self,
+        frame: &CanFrame,
+        extra: u64,
+    ) -> Result<ThrottleCmd, RejectKind> {
         let mut rx = E2eReceiver::new();
         let cmd = self.codec.decode_throttle(frame, &mut rx)?;
-        self.apply_command(cmd);
+        self.apply_command(cmd, extra);
         Ok(cmd)
     }
 
-    fn apply_command(&mut self, cmd: ThrottleCmd) {
+    fn apply_command(&mut self, cmd: ThrottleCmd, extra: u64) {
         self.counters.commands_accepted += 1;
         self.throttle_pct = cmd.throttle_req_pct;
-        self.last_command_frame = self.frame;
+        self.last_command_frame = self.frame + extra;
         if matches!(self.state, NodeState::Starting | NodeState::CommandTimeout) {
             self.state = NodeState::Running;
         }
@@ -331,15 +353,19 @@ impl NodeCore {
             }
         }
         self.counters.frames += 1;
+        self.speeds_due |= self.frame.is_multiple_of(self.speeds_cycle_frames);
+        self.status_due |= self.frame.is_multiple_of(self.status_cycle_frames);
         if !periodic {
             sink.quiet(self.frame);
-        }
-        if periodic && self.frame.is_multiple_of(self.speeds_cycle_frames) {
-            self.send_speeds(sink);
-        }
-        if periodic && self.frame.is_multiple_of(self.status_cycle_frames) {
-            self.send_status(sink);
-            self.max_compute_us = 0;
+        } else {
+            // At most one of each per wake-up, with the latest values.
+            if std::mem::take(&mut self.speeds_due) {
+                self.send_speeds(sink);
+            }
+            if std::mem::take(&mut self.status_due) {
+                self.send_status(sink);
+                self.max_compute_us = 0;
+            }
         }
         self.frame += 1;
     }

@@ -102,17 +102,21 @@ pub fn replay(
     let mut core = NodeCore::new(cfg, codec)?;
     let mut out = ReplayOutput::default();
     let mut next = 0;
-    let mut quiet = log.quiet.iter().peekable();
+    let quiet: std::collections::BTreeSet<u64> = log.quiet.iter().copied().collect();
+    // The catch-up of the wake-up that computed frame k first: the run of quiet frames from k.
+    let extra_from = |k: u64| (k..).take_while(|q| quiet.contains(q)).count() as u64;
     for k in 0..total {
+        let mut extra = None;
         while let Some(&(idx, frame)) = log.commands.get(next) {
             if idx != k {
                 break;
             }
-            core.receive_recorded(&frame)
+            let e = *extra.get_or_insert_with(|| extra_from(k));
+            core.receive_recorded(&frame, e)
                 .map_err(|kind| ReplayError::Rejected { frame: k, kind })?;
             next += 1;
         }
-        let periodic = quiet.next_if(|&&q| q == k).is_none();
+        let periodic = !quiet.contains(&k);
         let mut sink = Collect {
             out: &mut out,
             frame: k,

@@ -16,8 +16,11 @@
 //! is counted as an overrun (never a panic). The simulation stays locked to
 //! the wall clock by **catching up**: the missed frames are computed back to
 //! back at once (a frame costs a small fraction of a period), with their clunk
-//! frames sent, but the periodic speed and status frames sent only for the
-//! last of them, so the controller never gets a burst of stale speeds. If more
+//! frames sent, but the periodic speed and status frames sent once, after the
+//! last of them, with the latest values, so the controller never gets a burst
+//! of stale speeds. Commands read in that wake-up act from the burst's first
+//! frame but count, for the command timeout, as read at its last: a stall of
+//! the node never looks like a silent controller. If more
 //! than `catch_up_max` frames were missed (a stall of the whole machine), only
 //! that many are computed and the rest are **skipped**: counted, and the
 //! simulation falls behind the wall clock by that much instead of spending
@@ -188,6 +191,7 @@ impl Executive {
                 frame: core.frame_index(),
                 dropped: &mut self.outbox_dropped,
             };
+            core.begin_wake(catch_up);
             while let Some(frame) = sink.bus.recv() {
                 core.receive(&frame, &mut sink);
             }

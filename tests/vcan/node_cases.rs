@@ -1,0 +1,256 @@
+//! vcan cases with the project's own programs: the node (`driveline run`)
+//! against `driveline tcu` and against an independent python-can + cantools
+//! controller. They check behaviour, not timing (the guest freezes now and then).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use super::{Outcome, Report};
+
+const DRIVELINE: &str = env!("CARGO_BIN_EXE_driveline");
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("driveline-vcan-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("scratch dir in the guest's /tmp");
+    d
+}
+
+/// Starts the node on vcan0 until SIGTERM, recording into `dir`.
+fn start_node(dir: &Path) -> Result<Child, String> {
+    Command::new(DRIVELINE)
+        .args(["run", "--config"])
+        .arg(repo().join("hil-configs/bench/vcan.toml"))
+        .args(["--priority", "0", "--stats-json"])
+        .arg(dir.join("stats.json"))
+        .arg("--record")
+        .arg(dir.join("rec"))
+        .stdout(std::fs::File::create(dir.join("node.out")).map_err(|e| e.to_string())?)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| format!("cannot start the node: {e}"))
+}
+
+/// Stops the node with SIGTERM, as systemd would: it must exit 0 with its statistics and record written.
+fn finish_node(mut node: Child, dir: &Path) -> Result<serde_json::Value, String> {
+    // SAFETY: signalling our own child by pid.
+    unsafe { libc::kill(node.id() as libc::pid_t, libc::SIGTERM) };
+    let status = node.wait().map_err(|e| e.to_string())?;
+    let out = std::fs::read_to_string(dir.join("node.out")).unwrap_or_default();
+    if !status.success() {
+        return Err(format!("node exited with {status}:\n{out}"));
+    }
+    let text =
+        std::fs::read_to_string(dir.join("stats.json")).map_err(|e| format!("stats.json: {e}"))?;
+    serde_json::from_str(&text).map_err(|e| format!("stats.json: {e}"))
+}
+
+fn tcu(args: &[&str], duration: f64) -> Result<serde_json::Value, String> {
+    let out = Command::new(DRIVELINE)
+        .args([
+            "tcu",
+            "--can",
+            "vcan0",
+            "--json",
+            "--duration",
+            &duration.to_string(),
+        ])
+        .args(args)
+        .output()
+        .map_err(|e| format!("cannot run driveline tcu: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "driveline tcu failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    serde_json::from_slice(&out.stdout).map_err(|e| format!("tcu JSON: {e}"))
+}
+
+fn replay_matches(dir: &Path, r: &mut Report) -> Outcome {
+    let out = Command::new(DRIVELINE)
+        .arg("replay")
+        .arg(dir.join("rec"))
+        .arg("--config")
+        .arg(repo().join("hil-configs/bench/vcan.toml"))
+        .output()
+        .map_err(|e| e.to_string())?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    r.say(text.lines().last().unwrap_or(""));
+    if !out.status.success() || !text.contains("identical to the live run") {
+        return Err(format!(
+            "replay differs: {text}{}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    Ok(())
+}
+
+fn n(v: &serde_json::Value, path: &[&str]) -> f64 {
+    path.iter()
+        .fold(v, |v, k| &v[*k])
+        .as_f64()
+        .unwrap_or(f64::NAN)
+}
+
+/// The node and `driveline tcu` through the paper's tip-in and tip-out.
+pub fn node_and_tcu_through_a_tip_in(r: &mut Report) -> Outcome {
+    let dir = scratch("tip");
+    let node = start_node(&dir)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let t = tcu(
+        &[
+            "--config",
+            &repo().join("hil-configs/bench/vcan.toml").to_string_lossy(),
+        ],
+        2.5,
+    )?;
+    let stats = finish_node(node, &dir)?;
+    let clunks = t["clunks"].as_array().map_or(0, |a| a.len());
+    r.say(format!(
+        "tcu: {} commands sent, {} node frames, {} rejected, {} clunk frames; node: {} accepted, {} E2E errors, {} clunk events, {} overruns",
+        t["commands_sent"], t["frames_received"], t["frames_rejected"], clunks,
+        stats["node"]["commands_accepted"], n(&stats, &["node", "rejected_bad_crc"]) + n(&stats, &["node", "rejected_skipped_counter"]) + n(&stats, &["node", "rejected_repeated_counter"]),
+        stats["node"]["clunk_events"], stats["overruns"]
+    ));
+    if n(&t, &["frames_rejected"]) != 0.0 {
+        return Err("the controller rejected node frames".into());
+    }
+    if clunks == 0 || clunks as f64 != n(&stats, &["node", "clunk_events"]) {
+        return Err(format!(
+            "{clunks} clunk frames received, the node opened {}",
+            stats["node"]["clunk_events"]
+        ));
+    }
+    for k in [
+        "rejected_bad_crc",
+        "rejected_wrong_length",
+        "rejected_out_of_range",
+    ] {
+        if n(&stats, &["node", k]) != 0.0 {
+            return Err(format!("node counted {k} on a clean bus"));
+        }
+    }
+    // Speed frames decode to plausible, consistent speeds.
+    let s = &t["last_speeds"];
+    let (turbine, output, wheel, vehicle) = (
+        s[0].as_f64().unwrap_or(0.0),
+        s[1].as_f64().unwrap_or(0.0),
+        s[3].as_f64().unwrap_or(0.0),
+        s[4].as_f64().unwrap_or(0.0),
+    );
+    if !(1400.0..1900.0).contains(&turbine) || (output - turbine / 1.5).abs() > 60.0 {
+        return Err(format!("implausible speeds {s}"));
+    }
+    let v_from_wheel = wheel * std::f64::consts::PI / 30.0 * 0.31 * 3.6;
+    if (vehicle - v_from_wheel).abs() > 0.02 * v_from_wheel {
+        return Err(format!("vehicle speed {vehicle} km/h vs wheel {wheel} rpm"));
+    }
+    if t["last_status"]["state"] != "running" {
+        return Err(format!("node status {}", t["last_status"]));
+    }
+    replay_matches(&dir, r)
+}
+
+/// Every injected fault counted and survived; silence → timeout → recovery.
+pub fn node_counts_and_survives_injected_faults(r: &mut Report) -> Outcome {
+    let dir = scratch("faults");
+    let node = start_node(&dir)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let t = tcu(
+        &[
+            "--profile",
+            "step:20:60:0.2",
+            "--bad-crc",
+            "0.5:0.53",
+            "--frozen-counter",
+            "0.8:0.83",
+            "--skip-counter",
+            "1.0:1.0",
+            "--wrong-length",
+            "1.2:1.23",
+            "--silence",
+            "1.5:1.9",
+        ],
+        2.6,
+    )?;
+    let stats = finish_node(node, &dir)?;
+    let c = &stats["node"];
+    r.say(format!("node counters: {c}"));
+    for k in [
+        "rejected_bad_crc",
+        "rejected_repeated_counter",
+        "rejected_skipped_counter",
+        "rejected_wrong_length",
+    ] {
+        if n(&stats, &["node", k]) < 1.0 {
+            return Err(format!("{k} not counted"));
+        }
+    }
+    // The silence, and the node's start before the controller, each end in one timeout.
+    let timeouts = n(&stats, &["node", "command_timeouts"]);
+    if !(1.0..=2.0).contains(&timeouts) {
+        return Err(format!("expected the silence's timeout, got {timeouts}"));
+    }
+    if t["last_status"]["state"] != "running" {
+        return Err(format!("node did not recover: {}", t["last_status"]));
+    }
+    if n(&t, &["last_status", "e2e_error_count"]) < 4.0 {
+        return Err(format!("status frame E2EErrorCount {}", t["last_status"]));
+    }
+    replay_matches(&dir, r)
+}
+
+/// python-can + cantools as the controller: an independent peer.
+pub fn python_can_and_cantools_drive_the_node(r: &mut Report) -> Outcome {
+    let python = std::env::var("DRIVELINE_PEER_PYTHON")
+        .map_err(|_| "DRIVELINE_PEER_PYTHON not set (the host side sets it)".to_string())?;
+    let dir = scratch("python");
+    let node = start_node(&dir)?;
+    std::thread::sleep(Duration::from_millis(300));
+    // The peer imports python-can and cantools over 9p first (seconds); it starts its
+    // tip-in only once it has the bus, and the node runs until it is done.
+    let out = Command::new(&python)
+        .arg(repo().join("tests/vcan/tcu_peer.py"))
+        .arg(repo().join("dbc/driveline-hil.dbc"))
+        .args(["vcan0", "2.5"])
+        .output()
+        .map_err(|e| format!("cannot run {python}: {e}"))?;
+    let stats = finish_node(node, &dir)?;
+    if !out.status.success() {
+        return Err(format!(
+            "python peer failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let p: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("peer JSON: {e}"))?;
+    r.say(format!(
+        "python peer: {} sent, {} received ({:?}), {} bad CRC, {} bad counter, {} clunks, status {}; node accepted {}",
+        p["sent"], p["received"], p["by_message"], p["bad_crc"], p["bad_counter"], p["clunks"].as_array().map_or(0, |a| a.len()), p["last_status"], stats["node"]["commands_accepted"]
+    ));
+    if n(&p, &["bad_crc"]) != 0.0 || n(&p, &["bad_counter"]) != 0.0 {
+        return Err("the python peer found bad E2E in node frames".into());
+    }
+    let errors = n(&stats, &["node", "rejected_bad_crc"])
+        + n(&stats, &["node", "rejected_wrong_length"])
+        + n(&stats, &["node", "rejected_out_of_range"]);
+    if errors != 0.0 {
+        return Err(format!(
+            "the node rejected the python peer's frames: {}",
+            stats["node"]
+        ));
+    }
+    if n(&stats, &["node", "commands_accepted"]) < 0.9 * n(&p, &["sent"]) {
+        return Err("the node accepted too few of the python commands".into());
+    }
+    if p["clunks"].as_array().map_or(0, |a| a.len()) == 0 {
+        return Err("no clunk events reached the python peer".into());
+    }
+    Ok(())
+}

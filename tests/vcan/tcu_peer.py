@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""An independent controller for the vcan tests: python-can on SocketCAN and
+cantools on dbc/driveline-hil.dbc, with the E2E CRC and counter computed here
+(CRC-8/SAE-J1850 over the data ID, low byte first, then bytes 1..n-1).
+
+    tcu_peer.py DBC IFACE DURATION_S
+
+Plays a tip-in from 20 % to 100 % at 0.1 s over 65 ms, holds 0.5 s, tips out,
+sending TCU_ThrottleCmd every 10 ms; checks every frame the node sends (CRC,
+counter sequence per message) and prints a JSON summary on stdout.
+"""
+import json
+import sys
+import time
+
+import can
+import cantools
+
+
+def crc8_j1850(data):
+    crc = 0xFF
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def e2e_crc(data_id, payload):
+    return crc8_j1850(bytes([data_id & 0xFF, data_id >> 8]) + bytes(payload[1:]))
+
+
+def throttle(t):
+    if t < 0.1:
+        return 20.0
+    if t < 0.165:
+        return 20.0 + 80.0 * (t - 0.1) / 0.065
+    if t < 0.665:
+        return 100.0
+    if t < 0.73:
+        return 100.0 - 80.0 * (t - 0.665) / 0.065
+    return 20.0
+
+
+def main():
+    dbc, iface, duration = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    db = cantools.database.load_file(dbc)
+    cmd = db.get_message_by_name("TCU_ThrottleCmd")
+    data_id = {m.frame_id: m.dbc.attributes["E2EDataID"].value for m in db.messages}
+    bus = can.interface.Bus(channel=iface, interface="socketcan")
+    summary = {"sent": 0, "received": 0, "bad_crc": 0, "bad_counter": 0, "by_message": {},
+               "clunks": [], "last_speeds": {}, "last_status": None, "max_send_gap_ms": 0.0}
+    last_counter = {}
+    counter = 0
+    start = time.monotonic()
+    k = 0
+    last_send = start
+    while True:
+        t = k * 0.010
+        if t > duration:
+            break
+        payload = bytearray(cmd.encode({"ThrottleReq": throttle(t), "AliveCounter": counter, "CRC": 0}))
+        payload[0] = e2e_crc(data_id[cmd.frame_id], payload)
+        bus.send(can.Message(arbitration_id=cmd.frame_id, data=payload, is_extended_id=False))
+        now = time.monotonic()
+        summary["max_send_gap_ms"] = max(summary["max_send_gap_ms"], (now - last_send) * 1e3)
+        last_send = now
+        summary["sent"] += 1
+        counter = (counter + 1) % 15
+        k += 1
+        while True:
+            wait = start + k * 0.010 - time.monotonic()
+            msg = bus.recv(timeout=max(wait, 0.0))
+            if msg is None:
+                if wait <= 0:
+                    break
+                continue
+            if msg.arbitration_id not in data_id or msg.arbitration_id == cmd.frame_id:
+                continue
+            m = db.get_message_by_frame_id(msg.arbitration_id)
+            data = bytes(msg.data)
+            if e2e_crc(data_id[msg.arbitration_id], data) != data[0]:
+                summary["bad_crc"] += 1
+                continue
+            sig = m.decode(data, decode_choices=True)
+            c = int(sig["AliveCounter"])
+            prev = last_counter.get(m.name)
+            if prev is not None and c != (prev + 1) % 15:
+                summary["bad_counter"] += 1
+            last_counter[m.name] = c
+            summary["received"] += 1
+            summary["by_message"][m.name] = summary["by_message"].get(m.name, 0) + 1
+            if m.name == "HIL_ClunkEvent":
+                summary["clunks"].append({k2: (str(v) if not isinstance(v, (int, float)) else v)
+                                          for k2, v in sig.items() if k2 not in ("CRC", "AliveCounter")})
+            elif m.name in ("HIL_ShaftSpeeds", "HIL_WheelSpeeds"):
+                summary["last_speeds"].update({k2: float(v) for k2, v in sig.items() if k2.endswith("Speed")})
+            elif m.name == "HIL_NodeStatus":
+                summary["last_status"] = {k2: str(v) for k2, v in sig.items() if k2 not in ("CRC", "AliveCounter")}
+    bus.shutdown()
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
