@@ -199,7 +199,7 @@ pub fn run(
             .map_err(|e| SessionError::Thread("logger", e))?
     };
 
-    let rt = sched::apply(&opts.rt);
+    let (rt, _rt_guard) = sched::apply(&opts.rt);
     let mut exec = Executive::new(settings);
     let mut clock = MonotonicClock;
     let result = match &opts.can {

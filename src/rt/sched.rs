@@ -15,6 +15,10 @@ pub struct RtRequest {
     pub lock_memory: bool,
     /// Touch this much stack so that its pages are resident before the loop.
     pub prefault_stack_bytes: usize,
+    /// Hold `/dev/cpu_dma_latency` at this many µs while running (cyclictest
+    /// writes 0): keeps the CPUs out of deep idle states, whose exit latency
+    /// would add tens of µs to every wake-up.
+    pub cpu_dma_latency_us: Option<i32>,
 }
 
 impl Default for RtRequest {
@@ -24,6 +28,7 @@ impl Default for RtRequest {
             cpu: None,
             lock_memory: true,
             prefault_stack_bytes: 512 * 1024,
+            cpu_dma_latency_us: Some(0),
         }
     }
 }
@@ -39,6 +44,8 @@ pub struct RtReport {
     pub memory_locked: bool,
     /// Stack bytes prefaulted.
     pub stack_prefaulted_bytes: usize,
+    /// `/dev/cpu_dma_latency` target held, µs.
+    pub cpu_dma_latency_us: Option<i32>,
     /// One line per request that was refused, with the OS's reason.
     pub refused: Vec<String>,
 }
@@ -59,9 +66,31 @@ fn last_os_error() -> String {
     std::io::Error::last_os_error().to_string()
 }
 
+/// Keeps what must stay open while the loop runs (the PM QoS request).
+#[derive(Debug, Default)]
+pub struct RtGuard {
+    _dma_latency: Option<std::fs::File>,
+}
+
 /// Applies the request to the calling thread (and, for memory, the process).
-pub fn apply(req: &RtRequest) -> RtReport {
+/// Keep the guard alive for as long as the loop runs.
+pub fn apply(req: &RtRequest) -> (RtReport, RtGuard) {
     let mut rep = RtReport::default();
+    let mut guard = RtGuard::default();
+    if let Some(us) = req.cpu_dma_latency_us {
+        use std::io::Write as _;
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/cpu_dma_latency")
+            .and_then(|mut f| f.write_all(&us.to_ne_bytes()).map(|()| f))
+        {
+            Ok(f) => {
+                guard._dma_latency = Some(f);
+                rep.cpu_dma_latency_us = Some(us);
+            }
+            Err(e) => rep.refused.push(format!("/dev/cpu_dma_latency: {e}")),
+        }
+    }
     if req.lock_memory {
         // SAFETY: mlockall takes flags only.
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
@@ -100,7 +129,7 @@ pub fn apply(req: &RtRequest) -> RtReport {
                 .push(format!("SCHED_FIFO priority {prio}: {}", last_os_error()));
         }
     }
-    rep
+    (rep, guard)
 }
 
 /// Touches `bytes` of stack (cyclictest's stack prefault), so the loop never page-faults on it.
