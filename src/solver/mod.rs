@@ -496,8 +496,21 @@ impl Stepper {
     /// mesh projections), one writes the end state (and its projections); the
     /// active-set iteration between them works on M-vectors alone.
     pub fn step(&mut self, mean_torque_nm: f64) -> StepReport {
+        // Monomorphised per mesh count, so that every per-coordinate loop over
+        // the meshes has its exact, constant length.
+        match self.meshes.len() {
+            0 => self.step_m::<0>(mean_torque_nm),
+            1 => self.step_m::<1>(mean_torque_nm),
+            2 => self.step_m::<2>(mean_torque_nm),
+            3 => self.step_m::<3>(mean_torque_nm),
+            _ => self.step_m::<MAX_MESHES>(mean_torque_nm),
+        }
+    }
+
+    #[inline(always)]
+    fn step_m<const M: usize>(&mut self, mean_torque_nm: f64) -> StepReport {
         let n = self.n;
-        let m = self.meshes.len();
+        let m = M;
         let h = self.settings.step_s;
         let t0 = self.time_s();
         let scheme = self.settings.scheme;
@@ -548,30 +561,45 @@ impl Stepper {
             for im in 0..m {
                 defect[im] = self.meshes[im].defect(x0[im]);
             }
-            for (i, col) in self.proj.chunks_exact(PROJ).enumerate().take(n) {
-                let (a, qh) = match (scheme, bdf2_full) {
-                    (Scheme::Bdf2, true) => {
-                        ((4.0 * w[i] - wp[i]) / 3.0, (4.0 * q[i] - qp[i]) / 3.0)
+            // One loop per scheme (the branch outside it), each ending in the
+            // shared `y = D⁻¹ (a + β t)` and its mesh projections.
+            let (hh, be, te, rt) = (0.5 * h, beta, te_end, road_t);
+            let mut finish =
+                |i: usize, col: &[f64], a: f64, qh: f64, q_hat: &mut [f64], y: &mut [f64]| {
+                    q_hat[i] = qh;
+                    let t = te * col[ROW_ENGINE] + rt * col[ROW_ROAD] - lambda[i] * qh;
+                    let yi = inv_d[i] * (a + be * t);
+                    y[i] = yi;
+                    for r in 0..M {
+                        z[r] += col[r] * yi;
                     }
-                    (Scheme::Trapezoidal, _) => {
+                };
+            let cols = self.proj.chunks_exact(PROJ).take(n).enumerate();
+            match (scheme, bdf2_full) {
+                (Scheme::Bdf2, true) => {
+                    for (i, col) in cols {
+                        let a = (4.0 * w[i] - wp[i]) / 3.0;
+                        let qh = (4.0 * q[i] - qp[i]) / 3.0;
+                        finish(i, col, a, qh, q_hat, y);
+                    }
+                }
+                (Scheme::Trapezoidal, _) => {
+                    for (i, col) in cols {
                         let mut mesh = 0.0;
-                        for r in 0..MAX_MESHES {
+                        for r in 0..M {
                             mesh += col[r] * defect[r];
                         }
-                        let r = te0 * col[ROW_ENGINE] + road_t * col[ROW_ROAD]
+                        let r = te0 * col[ROW_ENGINE] + rt * col[ROW_ROAD]
                             - d[i] * w[i]
                             - lambda[i] * q[i]
                             - mesh;
-                        (w[i] + 0.5 * h * r, q[i] + 0.5 * h * w[i])
+                        finish(i, col, w[i] + hh * r, q[i] + hh * w[i], q_hat, y);
                     }
-                    _ => (w[i], q[i]),
-                };
-                q_hat[i] = qh;
-                let t = te_end * col[ROW_ENGINE] + road_t * col[ROW_ROAD] - lambda[i] * qh;
-                let yi = inv_d[i] * (a + beta * t);
-                y[i] = yi;
-                for r in 0..MAX_MESHES {
-                    z[r] += col[r] * yi;
+                }
+                _ => {
+                    for (i, col) in cols {
+                        finish(i, col, w[i], q[i], q_hat, y);
+                    }
                 }
             }
         }
@@ -587,7 +615,7 @@ impl Stepper {
         let mut end = EndState::default();
         for _ in 0..self.settings.max_active_set_iterations.max(1) {
             self.counts.active_set_iterations += 1;
-            end = self.end_state(vi, &guess, &x_hat, &z4);
+            end = self.end_state::<M>(vi, &guess, &x_hat, &z4);
             if end.next[..m] == guess[..m] {
                 settled = true;
                 break;
@@ -600,7 +628,7 @@ impl Stepper {
                 guess = g;
                 end = e;
             } else {
-                end = self.end_state(vi, &guess, &x_hat, &z4);
+                end = self.end_state::<M>(vi, &guess, &x_hat, &z4);
             }
         }
 
@@ -615,17 +643,20 @@ impl Stepper {
             let (mut pq, mut pw) = ([0.0; PROJ], [0.0; PROJ]);
             for (i, col) in self.proj.chunks_exact(PROJ).enumerate().take(n) {
                 let mut mesh = 0.0;
-                for r in 0..MAX_MESHES {
+                for r in 0..M {
                     mesh += col[r] * end.coef[r];
                 }
                 let wi = y[i] + inv_d[i] * mesh;
                 let qi = q_hat[i] + beta * wi;
                 w[i] = wi;
                 q[i] = qi;
-                for r in 0..PROJ {
+                for r in 0..M {
                     pq[r] += col[r] * qi;
                     pw[r] += col[r] * wi;
                 }
+                pq[ROW_ENGINE] += col[ROW_ENGINE] * qi;
+                pw[ROW_ENGINE] += col[ROW_ENGINE] * wi;
+                pw[ROW_ROAD] += col[ROW_ROAD] * wi;
             }
             self.pq = pq;
             self.pw = pw;
@@ -688,14 +719,14 @@ impl Stepper {
 
     /// End-of-step mesh states implied by a guess, with M×M products only.
     #[inline]
-    fn end_state(
+    fn end_state<const M: usize>(
         &self,
         vi: usize,
         guess: &[Contact; MAX_MESHES],
         x_hat: &[f64; MAX_MESHES],
         z: &[f64; MAX_MESHES],
     ) -> EndState {
-        let m = self.meshes.len();
+        let m = M;
         let var = &self.variants[vi];
         let beta = var.beta;
         let w = &var.w[Self::bits(guess, m)];
@@ -732,6 +763,22 @@ impl Stepper {
         out
     }
 
+    fn end_state_dyn(
+        &self,
+        vi: usize,
+        guess: &[Contact; MAX_MESHES],
+        x_hat: &[f64; MAX_MESHES],
+        z: &[f64; MAX_MESHES],
+    ) -> EndState {
+        match self.meshes.len() {
+            0 => self.end_state::<0>(vi, guess, x_hat, z),
+            1 => self.end_state::<1>(vi, guess, x_hat, z),
+            2 => self.end_state::<2>(vi, guess, x_hat, z),
+            3 => self.end_state::<3>(vi, guess, x_hat, z),
+            _ => self.end_state::<MAX_MESHES>(vi, guess, x_hat, z),
+        }
+    }
+
     /// The unique self-consistent contact set, by trying all 3^M.
     fn exhaustive(
         &self,
@@ -747,7 +794,7 @@ impl Stepper {
                 *gi = [Contact::Coast, Contact::Free, Contact::Drive][code % 3];
                 code /= 3;
             }
-            let e = self.end_state(vi, &g, x_hat, z);
+            let e = self.end_state_dyn(vi, &g, x_hat, z);
             (e.next[..m] == g[..m]).then_some((g, e))
         })
     }
