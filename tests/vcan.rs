@@ -100,6 +100,18 @@ const CASES: &[Case] = &[
         run: node_cases::python_can_and_cantools_drive_the_node,
     },
     Case {
+        name: "node_survives_interface_down_and_up",
+        what: "vcan1 down for 0.5 s under the node and a controller: the outage and the \
+               reconnection counted, a command timeout, back to running",
+        run: node_cases::node_survives_interface_down_and_up,
+    },
+    Case {
+        name: "node_counts_a_full_transmit_queue",
+        what: "vcan1 shaped to a fifth of the node's frame rate: ENOBUFS counted as a full \
+               transmit queue, the loop keeps its frames",
+        run: node_cases::node_counts_a_full_transmit_queue,
+    },
+    Case {
         name: "removed_interface_needs_new_sockets",
         what: "vcan2 deleted: readers get ENODEV; vcan2 created again: old sockets stay \
                unbound and dead, new sockets work",

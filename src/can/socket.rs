@@ -4,10 +4,10 @@
 //!
 //! Reads and writes never wait. `ENOBUFS`/`EAGAIN` on send (the kernel's
 //! transmit queue is full) drops the frame and counts it. `ENETDOWN`/`ENODEV`
-//! closes the socket and counts an interface-down event; while down, every
-//! `retry_every` calls of [`Bus::recv`] try to reopen (a socket and a bind:
-//! two syscalls, not a wait), so the node keeps simulating and comes back by
-//! itself when the interface does.
+//! closes the socket and counts an interface-down event; while down,
+//! [`Bus::recv`] tries to reopen every 100 ms of wall-clock time (a socket and
+//! a bind: two syscalls, not a wait; the time check is the vDSO clock), so the
+//! node keeps simulating and comes back by itself when the interface does.
 
 use std::io;
 
@@ -22,8 +22,8 @@ pub struct SocketCanBus {
     iface: String,
     socket: Option<socketcan::CanSocket>,
     counters: BusCounters,
-    retry_every: u32,
-    since_retry: u32,
+    retry_every: std::time::Duration,
+    last_retry: std::time::Instant,
 }
 
 fn open(iface: &str) -> io::Result<socketcan::CanSocket> {
@@ -47,14 +47,15 @@ impl SocketCanBus {
             iface: iface.to_owned(),
             socket: Some(open(iface)?),
             counters: BusCounters::default(),
-            retry_every: 100,
-            since_retry: 0,
+            retry_every: std::time::Duration::from_millis(100),
+            last_retry: std::time::Instant::now(),
         })
     }
 
     fn went_down(&mut self) {
         if self.socket.take().is_some() {
             self.counters.interface_down += 1;
+            self.last_retry = std::time::Instant::now();
         }
     }
 }
@@ -62,9 +63,8 @@ impl SocketCanBus {
 impl Bus for SocketCanBus {
     fn recv(&mut self) -> Option<CanFrame> {
         let Some(s) = self.socket.as_ref() else {
-            self.since_retry += 1;
-            if self.since_retry >= self.retry_every {
-                self.since_retry = 0;
+            if self.last_retry.elapsed() >= self.retry_every {
+                self.last_retry = std::time::Instant::now();
                 if let Ok(s) = open(&self.iface) {
                     self.socket = Some(s);
                     self.counters.reconnects += 1;

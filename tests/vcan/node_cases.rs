@@ -23,8 +23,12 @@ fn scratch(name: &str) -> PathBuf {
 
 /// Starts the node on vcan0 until SIGTERM, recording into `dir`.
 fn start_node(dir: &Path) -> Result<Child, String> {
+    start_node_on(dir, "vcan0")
+}
+
+fn start_node_on(dir: &Path, iface: &str) -> Result<Child, String> {
     Command::new(DRIVELINE)
-        .args(["run", "--config"])
+        .args(["run", "--can", iface, "--config"])
         .arg(repo().join("hil-configs/bench/vcan.toml"))
         .args(["--priority", "0", "--stats-json"])
         .arg(dir.join("stats.json"))
@@ -51,11 +55,15 @@ fn finish_node(mut node: Child, dir: &Path) -> Result<serde_json::Value, String>
 }
 
 fn tcu(args: &[&str], duration: f64) -> Result<serde_json::Value, String> {
+    tcu_on("vcan0", args, duration)
+}
+
+fn tcu_on(iface: &str, args: &[&str], duration: f64) -> Result<serde_json::Value, String> {
     let out = Command::new(DRIVELINE)
         .args([
             "tcu",
             "--can",
-            "vcan0",
+            iface,
             "--json",
             "--duration",
             &duration.to_string(),
@@ -251,6 +259,70 @@ pub fn python_can_and_cantools_drive_the_node(r: &mut Report) -> Outcome {
     }
     if p["clunks"].as_array().map_or(0, |a| a.len()) == 0 {
         return Err("no clunk events reached the python peer".into());
+    }
+    Ok(())
+}
+
+/// vcan1 taken down for half a second under a running node, then brought back.
+pub fn node_survives_interface_down_and_up(r: &mut Report) -> Outcome {
+    let dir = scratch("down");
+    super::ensure_vcan("vcan1")?;
+    let node = start_node_on(&dir, "vcan1")?;
+    std::thread::sleep(Duration::from_millis(300));
+    let controller = std::thread::spawn(|| tcu_on("vcan1", &["--profile", "step:20:40:0.2"], 3.0));
+    std::thread::sleep(Duration::from_millis(1000));
+    super::ip(&["link", "set", "dev", "vcan1", "down"])?;
+    r.say("vcan1 down");
+    std::thread::sleep(Duration::from_millis(500));
+    super::ip(&["link", "set", "dev", "vcan1", "up"])?;
+    r.say("vcan1 up");
+    let t = controller
+        .join()
+        .map_err(|_| "controller thread panicked".to_string())??;
+    let stats = finish_node(node, &dir)?;
+    let b = &stats["bus"];
+    r.say(format!(
+        "node bus counters: {b}; timeouts {}; controller saw status {}",
+        stats["node"]["command_timeouts"], t["last_status"]
+    ));
+    if n(&stats, &["bus", "interface_down"]) < 1.0 || n(&stats, &["bus", "reconnects"]) < 1.0 {
+        return Err("the outage was not counted, or the node did not reconnect".into());
+    }
+    if n(&stats, &["node", "command_timeouts"]) < 1.0 {
+        return Err("half a second without commands must time out".into());
+    }
+    if t["last_status"]["state"] != "running" {
+        return Err(format!(
+            "node did not come back to running: {}",
+            t["last_status"]
+        ));
+    }
+    Ok(())
+}
+
+/// A shaped, overflowing transmit queue: ENOBUFS counted, the loop never blocks.
+pub fn node_counts_a_full_transmit_queue(r: &mut Report) -> Outcome {
+    let dir = scratch("enobufs");
+    super::ensure_vcan("vcan1")?;
+    // About 40 frames/s get through; the node sends about 220.
+    super::tc(&[
+        "qdisc", "add", "dev", "vcan1", "root", "tbf", "rate", "5kbit", "burst", "1600", "limit",
+        "160",
+    ])?;
+    let _restore = super::Qdisc("vcan1");
+    let node = start_node_on(&dir, "vcan1")?;
+    std::thread::sleep(Duration::from_millis(2000));
+    let stats = finish_node(node, &dir)?;
+    let b = &stats["bus"];
+    r.say(format!(
+        "node bus counters: {b}; frames {}",
+        stats["frames"]
+    ));
+    if n(&stats, &["bus", "tx_queue_full"]) < 10.0 {
+        return Err("a full transmit queue was not counted".into());
+    }
+    if n(&stats, &["frames"]) < 500.0 {
+        return Err("the loop did not keep simulating".into());
     }
     Ok(())
 }
