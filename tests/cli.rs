@@ -1,0 +1,188 @@
+//! The commands end to end, as a user runs them (the built `driveline` binary).
+
+use std::path::Path;
+use std::process::Command;
+
+fn driveline(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_driveline"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("driveline runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = driveline(args);
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn modes_json_reproduces_table_1() {
+    let v: serde_json::Value = serde_json::from_str(&ok(&["modes", "--json"])).unwrap();
+    assert_eq!(v["rigid_body_modes"], 1);
+    let modes = v["modes"].as_array().unwrap();
+    assert_eq!(modes.len(), 9);
+    for (m, (f, z)) in modes.iter().zip(driveline_hil::report::PAPER_TABLE_1) {
+        let fd = m["damped_frequency_hz"].as_f64().unwrap();
+        assert!((fd - f).abs() / f < 0.01, "{fd} vs {f}");
+        assert!((m["damping_ratio"].as_f64().unwrap() - z).abs() < 1e-6);
+    }
+    assert!(ok(&["modes"]).contains("Table 1"));
+}
+
+#[test]
+fn sim_writes_trace_events_summary_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    ok(&["sim", "--out", out, "--decimate", "50"]);
+    let trace = std::fs::read_to_string(dir.path().join("trace.csv")).unwrap();
+    let header = trace.lines().next().unwrap();
+    assert!(
+        header.starts_with("t_s,engine_torque_nm,mean_torque_nm,theta_turbine_rad,"),
+        "{header}"
+    );
+    assert!(header.contains(",omega_vehicle_rad_s,xrel_transmission_m,contact_transmission,xrel_final_drive_m,contact_final_drive"));
+    let events = std::fs::read_to_string(dir.path().join("events.csv")).unwrap();
+    assert!(events.starts_with("t_s,mesh,flank,sided,impact_velocity_m_s,rebounds,severity\n"));
+    assert!(events.lines().count() > 3, "the baseline clunks");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    for k in [
+        "impacts",
+        "raw_impacts",
+        "max_impact_velocity_m_s",
+        "simulated_time_s",
+        "wall_time_s",
+        "realtime_factor",
+        "solver",
+    ] {
+        assert!(!s[k].is_null(), "summary.json lacks {k}");
+    }
+    assert!(s["impacts"]["transmission"]["double"].as_u64().unwrap() > 0);
+    assert!(s["impacts"]["final_drive"]["single"].as_u64().unwrap() > 0);
+    for png in [
+        "engine_torque.png",
+        "speeds.png",
+        "shaft_twist.png",
+        "mesh_transmission.png",
+        "mesh_final_drive.png",
+    ] {
+        assert!(dir.path().join(png).exists(), "{png}");
+    }
+}
+
+#[test]
+fn study_runs_every_variation() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    ok(&[
+        "study",
+        "hil-configs/paper",
+        "--out",
+        out,
+        "--decimate",
+        "100",
+    ]);
+    let csv = std::fs::read_to_string(dir.path().join("study.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 10, "{csv}");
+    assert!(csv.lines().nth(1).unwrap().starts_with("baseline,"));
+    for name in [
+        "damping-10",
+        "damping-15",
+        "tip-period-x2",
+        "harmonics-0",
+        "harmonics-x2",
+        "lash-x2",
+        "lash-half",
+        "lash-5mm",
+    ] {
+        assert!(dir.path().join(name).join("events.csv").exists(), "{name}");
+    }
+    assert!(std::fs::read_to_string(dir.path().join("study.md"))
+        .unwrap()
+        .contains("| lash-5mm |"));
+}
+
+#[test]
+fn the_embedded_run_records_and_replays_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let stats = dir.path().join("stats.json");
+    let text = ok(&[
+        "run",
+        "--duration",
+        "1.2",
+        "--priority",
+        "0",
+        "--record",
+        rec.to_str().unwrap(),
+        "--stats-json",
+        stats.to_str().unwrap(),
+    ]);
+    assert!(
+        text.contains("clunk #0"),
+        "clunk events are printed as they happen: {text}"
+    );
+    assert!(text.contains("wake-up latency"));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    for k in [
+        "frames",
+        "overruns",
+        "frame_period_us",
+        "wake_latency_us",
+        "compute_us",
+    ] {
+        assert!(!s[k].is_null(), "stats lack {k}");
+    }
+    for k in ["min", "p50", "p99", "max"] {
+        assert!(s["wake_latency_us"][k].is_number() && s["compute_us"][k].is_number());
+    }
+    assert_eq!(s["frames"], 1200);
+    assert!(s["node"]["commands_accepted"].as_u64().unwrap() > 100);
+    let replay = ok(&["replay", rec.to_str().unwrap()]);
+    assert!(replay.contains("identical to the live run"), "{replay}");
+}
+
+#[test]
+fn bad_input_is_a_clear_error_not_a_panic() {
+    let out = driveline(&[
+        "sim",
+        "--out",
+        "/tmp/never",
+        "--set",
+        "elements.transmission.lash_m=-1",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("elements.transmission.lash_m") && !err.contains("panicked"),
+        "{err}"
+    );
+    let out = driveline(&["modes", "--config", "nowhere.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nowhere.toml"));
+    let out = driveline(&["replay", Path::new("/nonexistent").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn model_export_has_the_equations_data() {
+    let v: serde_json::Value = serde_json::from_str(&ok(&["model", "export"])).unwrap();
+    assert_eq!(v["coordinates"].as_array().unwrap().len(), 10);
+    assert_eq!(v["stiffness_nm_per_rad"].as_array().unwrap().len(), 10);
+    assert_eq!(v["damping_nms_per_rad"][0].as_array().unwrap().len(), 10);
+    assert_eq!(v["meshes"][1]["name"], "final_drive");
+    assert_eq!(v["engine"]["harmonics"][1]["order"], 3.0);
+    assert_eq!(v["mean_torque_profile_nm"][2][1], 140.0);
+    assert_eq!(
+        v["initial_state"]["omega_rad_s"].as_array().unwrap().len(),
+        10
+    );
+}
