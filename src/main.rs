@@ -157,6 +157,10 @@ enum ModelCommand {
 }
 
 fn main() -> ExitCode {
+    // Like other command-line tools, end quietly when the reader of stdout goes
+    // away (`driveline sim … | head`) instead of panicking on EPIPE.
+    // SAFETY: restoring the default disposition of a signal at start-up.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
