@@ -259,9 +259,6 @@ fn run(cli: Cli) -> Result<()> {
                 duration.map_or("until SIGINT/SIGTERM".into(), |d| format!("for {d} s"))
             );
             let out = session::run(&cfg, &opts, stop)?;
-            if let Some(w) = out.rt.warning() {
-                eprintln!("warning: {w}");
-            }
             print!("{}", driveline_hil::rt::executive::describe(&out.stats));
             if let Some(path) = stats_json {
                 let mut v = serde_json::to_value(&out.stats)?;

@@ -3,9 +3,18 @@
 //!
 //! Threads: the **loop** (the calling thread, real-time settings applied to it)
 //! runs the executive; the **logger** drains the loop's [`crate::rt::executive::Outbox`] (records,
-//! live clunk lines); on the in-process bus, the **controller** stand-in sends
-//! `TCU_ThrottleCmd` every 10 ms on its own absolute deadlines. Only the loop
-//! is real-time; the others may block and allocate.
+//! live clunk lines) and talks to systemd; on the in-process bus, the
+//! **controller** stand-in sends `TCU_ThrottleCmd` every 10 ms on its own
+//! absolute deadlines. Only the loop is real-time; the others may block and
+//! allocate.
+//!
+//! # systemd
+//! Under a `Type=notify` unit the logger sends `READY=1` once the loop has
+//! computed its first frame, and pets the watchdog (`WATCHDOG=1`, every half
+//! `WatchdogSec`) only while the loop keeps up: the frames it saw in the
+//! outbox since the last pet must cover at least half the wall-clock time
+//! passed. A hung or stopped loop (a deadlock, SIGSTOP) stops the pets and
+//! systemd restarts the service. Outside systemd these calls do nothing.
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -146,6 +155,7 @@ pub fn run(
         let loop_done = loop_done.clone();
         let frames_done = frames_done.clone();
         let print = opts.print_events;
+        let frame_period_s = cfg.node.frame_period_s;
         let cfg = cfg.clone();
         std::thread::Builder::new()
             .name("driveline-log".into())
@@ -153,11 +163,15 @@ pub fn run(
                 move || -> Result<Vec<crate::clunk::ClunkEvent>, RecordError> {
                     let mut events = Vec::new();
                     let mut out = std::io::stdout();
+                    let mut watchdog = Watchdog::new(frame_period_s);
                     loop {
                         let done = loop_done.load(Ordering::Acquire);
                         let mut any = false;
                         while let Some(item) = outbox.pop() {
                             any = true;
+                            if let Outgoing::Sent(k, _) | Outgoing::Quiet(k) = item {
+                                watchdog.frame(k);
+                            }
                             match item {
                                 Outgoing::Command(k, f) => {
                                     if let Some(r) = recorder.as_mut() {
@@ -183,6 +197,7 @@ pub fn run(
                                 Outgoing::Clunk(ClunkNotice::Closed(_)) => {}
                             }
                         }
+                        watchdog.tick();
                         if done && !any {
                             break;
                         }
@@ -200,6 +215,11 @@ pub fn run(
     };
 
     let (rt, _rt_guard) = sched::apply(&opts.rt);
+    // Say at start what real time the loop got (journal levels when under systemd).
+    match rt.warning() {
+        Some(w) => log(4, &format!("warning: {w}")),
+        None => log(6, &describe_rt(&rt)),
+    }
     let mut exec = Executive::new(settings);
     let mut clock = MonotonicClock;
     let result = match &opts.can {
@@ -274,4 +294,85 @@ fn spawn_stand_in(
             tcu.sent()
         })
         .map_err(|e| SessionError::Thread("controller", e))
+}
+
+/// One log line on stderr, with a journal priority prefix (`<4>` warning, `<6>` info) under systemd.
+pub fn log(priority: u8, line: &str) {
+    if std::env::var_os("JOURNAL_STREAM").is_some() {
+        eprintln!("<{priority}>{line}");
+    } else {
+        eprintln!("{line}");
+    }
+}
+
+/// What real-time setup the loop has, in one line.
+pub fn describe_rt(rt: &RtReport) -> String {
+    format!(
+        "real-time: {}, {}, memory {}, stack prefaulted {} KiB, cpu_dma_latency {}",
+        rt.fifo_priority
+            .map_or("normal scheduling".into(), |p| format!("SCHED_FIFO {p}")),
+        rt.cpu.map_or("any CPU".into(), |c| format!("CPU {c}")),
+        if rt.memory_locked {
+            "locked"
+        } else {
+            "not locked"
+        },
+        rt.stack_prefaulted_bytes / 1024,
+        rt.cpu_dma_latency_us
+            .map_or("not held".into(), |us| format!("{us} µs"))
+    )
+}
+
+/// systemd readiness and watchdog, driven by the frames the logger sees.
+struct Watchdog {
+    interval: Option<std::time::Duration>,
+    frame_period_s: f64,
+    ready: bool,
+    last_pet: std::time::Instant,
+    frame_at_pet: Option<u64>,
+    latest: Option<u64>,
+}
+
+impl Watchdog {
+    fn new(frame_period_s: f64) -> Self {
+        Self {
+            interval: sd_notify::watchdog_enabled().map(|d| d / 2),
+            frame_period_s,
+            ready: false,
+            last_pet: std::time::Instant::now(),
+            frame_at_pet: None,
+            latest: None,
+        }
+    }
+
+    fn frame(&mut self, k: u64) {
+        self.latest = Some(self.latest.map_or(k, |l| l.max(k)));
+        if !self.ready {
+            self.ready = true;
+            let _ = sd_notify::notify(&[
+                sd_notify::NotifyState::Ready,
+                sd_notify::NotifyState::Status("loop running"),
+            ]);
+        }
+    }
+
+    fn tick(&mut self) {
+        let Some(interval) = self.interval else {
+            return;
+        };
+        let elapsed = self.last_pet.elapsed();
+        if elapsed < interval {
+            return;
+        }
+        let (Some(now), start) = (self.latest, self.frame_at_pet) else {
+            return;
+        };
+        let advanced = now.saturating_sub(start.unwrap_or(0)) as f64 * self.frame_period_s;
+        // Pet only if the loop covered at least half the wall-clock time since the last pet.
+        if advanced >= 0.5 * elapsed.as_secs_f64() {
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
+        }
+        self.last_pet = std::time::Instant::now();
+        self.frame_at_pet = Some(now);
+    }
 }

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Installs driveline-hil on a rig: binary, configs, DBC, systemd units, networkd
+# files and the service user. Run as root from a checkout:
+#
+#   sudo ./scripts/install-rig.sh [--prefix /usr/local] [--no-build]
+#
+# See docs/rig.md for what goes where and how to enable the units.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+prefix=/usr/local
+build=1
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --prefix) prefix=$2; shift 2 ;;
+        --no-build) build=0; shift ;;
+        *) echo "usage: $0 [--prefix DIR] [--no-build]" >&2; exit 2 ;;
+    esac
+done
+[ "$(id -u)" = 0 ] || { echo "install-rig.sh: run as root" >&2; exit 1; }
+
+[ "$build" = 1 ] && cargo build --release --locked
+install -D -m 0755 target/release/driveline "$prefix/bin/driveline"
+
+# Configs: the tree under /etc/driveline-hil, plus one file per instance name.
+install -d -m 0755 /etc/driveline-hil
+cp -r hil-configs/paper hil-configs/bench /etc/driveline-hil/
+for inst in vcan rig; do
+    f=/etc/driveline-hil/$inst.toml
+    [ -e "$f" ] && continue   # never overwrite a rig's own config
+    case $inst in
+        vcan) printf 'extends = "bench/vcan.toml"\nname = "vcan"\n' > "$f" ;;
+        rig) printf '# The rig: the paper vehicle on can0. Edit to taste.\nextends = "paper/baseline.toml"\nname = "rig"\n\n[node]\ninstance = "rig"\ncan = "can0"\n' > "$f" ;;
+    esac
+done
+install -D -m 0644 dbc/driveline-hil.dbc "$prefix/share/driveline-hil/dbc/driveline-hil.dbc"
+install -D -m 0644 docs/rig.md "$prefix/share/doc/driveline-hil/rig.md"
+
+# The service user, units and CAN interfaces.
+install -D -m 0644 systemd/driveline-hil.sysusers /usr/lib/sysusers.d/driveline-hil.conf
+systemd-sysusers /usr/lib/sysusers.d/driveline-hil.conf
+sed "s#/usr/local/bin/driveline#$prefix/bin/driveline#" systemd/driveline-hil@.service > /etc/systemd/system/driveline-hil@.service
+install -d -m 0755 /etc/systemd/network
+install -m 0644 systemd/80-vcan0.netdev systemd/80-vcan0.network systemd/80-can0.network /etc/systemd/network/
+systemctl daemon-reload 2>/dev/null || echo "install-rig.sh: systemd is not running here; run systemctl daemon-reload on the rig"
+echo "installed. Next: systemctl enable --now systemd-networkd driveline-hil@rig.service (see docs/rig.md)"
