@@ -24,7 +24,7 @@ use std::sync::Arc;
 
 use driveline_hil::can::MessageKind;
 use driveline_hil::config::load_embedded;
-use driveline_hil::node::record::{read_candump_log, read_command_log};
+use driveline_hil::node::record::{command_to_response_frames, read_candump_log, read_command_log};
 use driveline_hil::rt::sched::RtRequest;
 use driveline_hil::session::{self, codec_for, RunOptions};
 
@@ -157,24 +157,7 @@ fn main() -> anyhow::Result<()> {
     let tx = read_candump_log(&rec.join("tx.log"))?;
     let codec = codec_for(&cfg)?;
     let speed_id = codec.message(MessageKind::ShaftSpeeds).id();
-    let speed_frames: Vec<u64> = tx
-        .iter()
-        .filter(|t| t.2.id() == speed_id)
-        .map(|t| (t.0 / cfg.node.frame_period_s).round() as u64 - 1)
-        .collect();
-    let mut last = None;
-    let mut lat: Vec<u64> = Vec::new();
-    for &(k, f) in &log.commands {
-        let data = f.padded_data();
-        let raw = u16::from_le_bytes([data[2], data[3]]);
-        if last.is_some_and(|l| l != raw) {
-            if let Some(&sf) = speed_frames.iter().find(|&&sf| sf >= k) {
-                lat.push(sf - k + 2);
-            }
-        }
-        last = Some(raw);
-    }
-    lat.sort_unstable();
+    let lat = command_to_response_frames(&log, &tx, speed_id, cfg.node.frame_period_s);
     if lat.is_empty() {
         println!("\nCommand-to-response: no throttle changes in this run");
     } else {

@@ -218,6 +218,38 @@ pub fn read_candump_log(path: &Path) -> Result<Vec<(f64, String, CanFrame)>, Rec
     Ok(out)
 }
 
+/// Command-to-response latencies of a recorded run, in frames: for each command
+/// that changed the requested value, from the frame it took effect in to the
+/// first frame with id `speed_id` computed with it in force, plus one frame for
+/// the wait from the command's arrival to the next wake-up (the worst case).
+/// `tx` is `tx.log` as read by [`read_candump_log`].
+pub fn command_to_response_frames(
+    log: &CommandLog,
+    tx: &[(f64, String, CanFrame)],
+    speed_id: u16,
+    frame_period_s: f64,
+) -> Vec<u64> {
+    let speed_frames: Vec<u64> = tx
+        .iter()
+        .filter(|t| t.2.id() == speed_id)
+        .map(|t| ((t.0 / frame_period_s).round() as u64).saturating_sub(1))
+        .collect();
+    let mut last: Option<&[u8]> = None;
+    let mut out = Vec::new();
+    for (k, f) in &log.commands {
+        // The payload without the E2E header (CRC, counter): the requested value.
+        let value = f.data().get(2..).unwrap_or(&[]);
+        if last.is_some_and(|l| l != value) {
+            if let Some(&sf) = speed_frames.iter().find(|&&sf| sf >= *k) {
+                out.push(sf - k + 2);
+            }
+        }
+        last = Some(value);
+    }
+    out.sort_unstable();
+    out
+}
+
 /// Formats one candump log line with a simulated timestamp.
 pub fn candump_log_line(time_s: f64, iface: &str, frame: &CanFrame) -> String {
     CandumpLine {

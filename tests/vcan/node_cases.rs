@@ -162,6 +162,22 @@ pub fn node_and_tcu_through_a_tip_in(r: &mut Report) -> Outcome {
     if t["last_status"]["state"] != "running" {
         return Err(format!("node status {}", t["last_status"]));
     }
+    // Command-to-response on vcan, from the node's own record (frames; the TCG
+    // guest overruns most frames, so catch-up bursts lengthen it here).
+    let rec = dir.join("rec");
+    let log = driveline_hil::node::record::read_command_log(&rec).map_err(|e| e.to_string())?;
+    let tx = driveline_hil::node::record::read_candump_log(&rec.join("tx.log"))
+        .map_err(|e| e.to_string())?;
+    let lat = driveline_hil::node::record::command_to_response_frames(&log, &tx, 0x210, 1e-3);
+    if lat.is_empty() {
+        return Err("no throttle change reached a speed frame".into());
+    }
+    r.say(format!(
+        "command-to-response on vcan: {} throttle changes, median {} frames, max {} frames",
+        lat.len(),
+        lat[lat.len() / 2],
+        lat[lat.len() - 1]
+    ));
     replay_matches(&dir, r)
 }
 
