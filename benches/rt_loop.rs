@@ -22,7 +22,7 @@ use std::process::Command;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-use driveline_hil::can::MessageKind;
+use driveline_hil::can::{MessageKind, SpeedsPageKind};
 use driveline_hil::config::load_embedded;
 use driveline_hil::node::record::{read_candump_log, read_command_log};
 use driveline_hil::rt::sched::RtRequest;
@@ -156,10 +156,10 @@ fn main() -> anyhow::Result<()> {
     let log = read_command_log(&rec)?;
     let tx = read_candump_log(&rec.join("tx.log"))?;
     let codec = codec_for(&cfg)?;
-    let speed_id = codec.message(MessageKind::ShaftSpeeds).id();
+    // Page 0 (shaft speeds) opens each speed cycle; page 1 follows in the same frame.
     let speed_frames: Vec<u64> = tx
         .iter()
-        .filter(|t| t.2.id() == speed_id)
+        .filter(|t| codec.speeds_page_kind(&t.2) == Some(SpeedsPageKind::Shaft))
         .map(|t| (t.0 / cfg.node.frame_period_s).round() as u64 - 1)
         .collect();
     let mut last = None;

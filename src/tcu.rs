@@ -164,7 +164,8 @@ pub struct TcuSummary {
     pub clunks: Vec<ClunkSeen>,
     /// Last speeds: turbine, output shaft, propshaft, wheel (rpm), vehicle (km/h).
     pub last_speeds: Option<[f64; 5]>,
-    /// Speed frames received.
+    /// Speed cycles received: `HIL_ShaftSpeeds` page 0 frames accepted (each
+    /// cycle also brings a page 1 frame, counted in `frames_received`).
     pub speed_frames: u64,
     /// Last node status: state, overruns, E2E errors, command timeouts, max compute µs.
     pub last_status: Option<StatusSeen>,
@@ -216,19 +217,19 @@ pub fn run_on_bus(
     stop: &std::sync::atomic::AtomicBool,
     mut on_clunk: impl FnMut(&ClunkSeen),
 ) -> TcuSummary {
-    use crate::can::{E2eReceiver, MessageKind};
+    use crate::can::{E2eReceiver, MessageKind, SpeedsPage};
     use crate::rt::{Clock, MonotonicClock, Nanos};
     let codec = tcu.codec.clone();
-    let mut rx = [E2eReceiver::new(); 4];
+    // One receiver per node id: both speed pages share one counter sequence.
+    let mut rx = [E2eReceiver::new(); 3];
     let mut s = TcuSummary::default();
     let mut clock = MonotonicClock;
     let start = clock.now();
     let period = Nanos::from_secs_f64(period_s);
     let mut last_send = start;
     let mut k = 0u64;
-    let (shaft, wheel, clunk, status) = (
+    let (speeds_id, clunk, status) = (
         codec.message(MessageKind::ShaftSpeeds).id(),
-        codec.message(MessageKind::WheelSpeeds).id(),
         codec.message(MessageKind::ClunkEvent).id(),
         codec.message(MessageKind::NodeStatus).id(),
     );
@@ -250,22 +251,24 @@ pub fn run_on_bus(
         }
         while let Some(f) = bus.recv() {
             let t_rx = clock.now().saturating_sub(start).as_secs_f64();
-            let ok = if f.id() == shaft {
-                codec.decode_shaft_speeds(&f, &mut rx[0]).map(|v| {
-                    speeds[0] = v.turbine_speed_rpm;
-                    speeds[1] = v.output_shaft_speed_rpm;
-                    speeds[2] = v.prop_shaft_speed_rpm;
-                    s.speed_frames += 1;
-                    s.last_speeds = Some(speeds);
-                })
-            } else if f.id() == wheel {
-                codec.decode_wheel_speeds(&f, &mut rx[1]).map(|v| {
-                    speeds[3] = v.wheel_speed_rpm;
-                    speeds[4] = v.vehicle_speed_km_h;
+            let ok = if f.id() == speeds_id {
+                codec.decode_speeds(&f, &mut rx[0]).map(|page| {
+                    match page {
+                        SpeedsPage::Shaft(v) => {
+                            speeds[0] = v.turbine_speed_rpm;
+                            speeds[1] = v.output_shaft_speed_rpm;
+                            speeds[2] = v.prop_shaft_speed_rpm;
+                            s.speed_frames += 1;
+                        }
+                        SpeedsPage::Wheel(v) => {
+                            speeds[3] = v.wheel_speed_rpm;
+                            speeds[4] = v.vehicle_speed_km_h;
+                        }
+                    }
                     s.last_speeds = Some(speeds);
                 })
             } else if f.id() == clunk {
-                codec.decode_clunk_event(&f, &mut rx[2]).map(|v| {
+                codec.decode_clunk_event(&f, &mut rx[1]).map(|v| {
                     let c = ClunkSeen {
                         t_s: t_rx,
                         mesh: v.mesh.label().to_owned(),
@@ -279,7 +282,7 @@ pub fn run_on_bus(
                     s.clunks.push(c);
                 })
             } else if f.id() == status {
-                codec.decode_node_status(&f, &mut rx[3]).map(|v| {
+                codec.decode_node_status(&f, &mut rx[2]).map(|v| {
                     s.last_status = Some(StatusSeen {
                         state: v.state.label().to_owned(),
                         overrun_count: v.overrun_count,

@@ -391,10 +391,135 @@ fn shaft_speeds_fixture() {
         output_shaft_speed_rpm: 1000.0, // raw 4000 = 0x0FA0
         prop_shaft_speed_rpm: -2.5,     // raw -10 = 0xFFF6
     };
+    // SpeedPage 0 (bits 12..15) and counter 5 share byte 1.
     let f = codec.encode_shaft_speeds(&speeds, counter(5));
     assert_eq!(f, frame("210#50057017A00FF6FF"));
     let mut rx = E2eReceiver::new();
-    assert_eq!(codec.decode_shaft_speeds(&f, &mut rx), Ok(speeds));
+    assert_eq!(
+        codec.decode_speeds(&f, &mut rx),
+        Ok(SpeedsPage::Shaft(speeds))
+    );
+}
+
+#[test]
+fn wheel_speeds_fixture_is_page_1_of_shaft_speeds() {
+    let codec = codec();
+    let speeds = WheelSpeeds {
+        wheel_speed_rpm: 300.0,   // raw 2400 = 0x0960
+        vehicle_speed_km_h: 35.0, // raw 3500 = 0x0DAC
+    };
+    // Same id as page 0, 8 bytes; byte 1 = SpeedPage 1 << 4 | counter 6.
+    let f = codec.encode_wheel_speeds(&speeds, counter(6));
+    assert_eq!(f, frame("210#A0166009AC0D0000"));
+    assert_eq!(
+        f.data()[0],
+        crc8_bitwise(&[0x10, 0x1A, 0x16, 0x60, 0x09, 0xAC, 0x0D, 0x00, 0x00]),
+        "CRC over the message's data id 0x1A10 (low, high) and bytes 1..7"
+    );
+    let mut rx = E2eReceiver::new();
+    assert_eq!(
+        codec.decode_speeds(&f, &mut rx),
+        Ok(SpeedsPage::Wheel(speeds))
+    );
+    assert_eq!(codec.speeds_page_kind(&f), Some(SpeedsPageKind::Wheel));
+}
+
+#[test]
+fn speed_pages_share_one_counter_sequence_and_one_receiver() {
+    let codec = codec();
+    let shaft = ShaftSpeeds {
+        turbine_speed_rpm: 1500.0,
+        output_shaft_speed_rpm: 1000.0,
+        prop_shaft_speed_rpm: 2.5,
+    };
+    let wheel = WheelSpeeds {
+        wheel_speed_rpm: 300.0,
+        vehicle_speed_km_h: 35.0,
+    };
+    // As the node sends them: page 0 then page 1 each cycle, counters
+    // consecutive across the pages, through the 14 → 0 wrap.
+    let mut rx = E2eReceiver::new();
+    let mut c = counter(9);
+    for _ in 0..20 {
+        let f0 = codec.encode_shaft_speeds(&shaft, c);
+        let f1 = codec.encode_wheel_speeds(&wheel, c.next());
+        assert_eq!(f0.id(), f1.id());
+        assert_eq!(codec.kind_of(f1.id()), Some(MessageKind::ShaftSpeeds));
+        assert_eq!(codec.speeds_page_kind(&f0), Some(SpeedsPageKind::Shaft));
+        assert_eq!(
+            codec.decode_speeds(&f0, &mut rx),
+            Ok(SpeedsPage::Shaft(shaft))
+        );
+        assert_eq!(
+            codec.decode_speeds(&f1, &mut rx),
+            Ok(SpeedsPage::Wheel(wheel))
+        );
+        c = c.next().next();
+    }
+    assert_eq!((rx.accepted(), rx.rejects().total()), (40, 0));
+
+    // Both pages with one counter: the second is a repeat, whatever its page.
+    let f0 = codec.encode_shaft_speeds(&shaft, c);
+    let f1 = codec.encode_wheel_speeds(&wheel, c);
+    assert!(codec.decode_speeds(&f0, &mut rx).is_ok());
+    assert_eq!(
+        codec.decode_speeds(&f1, &mut rx),
+        Err(RejectKind::RepeatedCounter)
+    );
+    // A lost page 1 shows as a skipped counter on the next page 0.
+    c = c.next();
+    let f0 = codec.encode_shaft_speeds(&shaft, c.next());
+    assert_eq!(
+        codec.decode_speeds(&f0, &mut rx),
+        Err(RejectKind::SkippedCounter)
+    );
+}
+
+#[test]
+fn a_speed_page_outside_its_value_table_is_out_of_range() {
+    let codec = codec();
+    let mut rx = E2eReceiver::new();
+    // SpeedPage 2, counter 7, right CRC (fixture from Python).
+    let page2 = with_good_crc(
+        &codec,
+        MessageKind::ShaftSpeeds,
+        vec![0, 0x27, 0, 0, 0, 0, 0, 0],
+    );
+    assert_eq!(page2, frame("210#6627000000000000"));
+    assert_eq!(codec.speeds_page_kind(&page2), None);
+    assert_eq!(
+        codec.decode_speeds(&page2, &mut rx),
+        Err(RejectKind::OutOfRange)
+    );
+    // Every value of the nibble but the table's two.
+    for page in 2u8..16 {
+        let f = with_good_crc(
+            &codec,
+            MessageKind::ShaftSpeeds,
+            vec![0, page << 4, 0, 0, 0, 0, 0, 0],
+        );
+        assert_eq!(
+            codec.decode_speeds(&f, &mut E2eReceiver::new()),
+            Err(RejectKind::OutOfRange),
+            "page {page}"
+        );
+    }
+    // The counter of the rejected frame was consumed (as for any range reject).
+    let f = codec.encode_wheel_speeds(
+        &WheelSpeeds {
+            wheel_speed_rpm: 1.0,
+            vehicle_speed_km_h: 0.1,
+        },
+        counter(8),
+    );
+    assert!(codec.decode_speeds(&f, &mut rx).is_ok());
+    // A page frame one byte short is the wrong length, not another page.
+    let short = CanFrame::new(f.id(), &f.data()[..6]).unwrap();
+    assert_eq!(codec.speeds_page_kind(&short), None);
+    assert_eq!(
+        codec.decode_speeds(&short, &mut rx),
+        Err(RejectKind::WrongLength)
+    );
 }
 
 // ---------------------------------------------------------------------------
@@ -410,9 +535,11 @@ fn every_message_round_trips_within_half_a_step() {
         output_shaft_speed_rpm: -12.6,
         prop_shaft_speed_rpm: 8000.1,
     };
-    let got = codec
-        .decode_shaft_speeds(&codec.encode_shaft_speeds(&s, c), &mut E2eReceiver::new())
-        .unwrap();
+    let Ok(SpeedsPage::Shaft(got)) =
+        codec.decode_speeds(&codec.encode_shaft_speeds(&s, c), &mut E2eReceiver::new())
+    else {
+        panic!("page 0 decodes as shaft speeds");
+    };
     assert!((got.turbine_speed_rpm - s.turbine_speed_rpm).abs() <= 0.125);
     assert!((got.output_shaft_speed_rpm - s.output_shaft_speed_rpm).abs() <= 0.125);
     assert!((got.prop_shaft_speed_rpm - s.prop_shaft_speed_rpm).abs() <= 0.125);
@@ -421,9 +548,11 @@ fn every_message_round_trips_within_half_a_step() {
         wheel_speed_rpm: 301.23,
         vehicle_speed_km_h: -3.217,
     };
-    let got = codec
-        .decode_wheel_speeds(&codec.encode_wheel_speeds(&w, c), &mut E2eReceiver::new())
-        .unwrap();
+    let Ok(SpeedsPage::Wheel(got)) =
+        codec.decode_speeds(&codec.encode_wheel_speeds(&w, c), &mut E2eReceiver::new())
+    else {
+        panic!("page 1 decodes as wheel speeds");
+    };
     assert!((got.wheel_speed_rpm - w.wheel_speed_rpm).abs() <= 0.0625);
     assert!((got.vehicle_speed_km_h - w.vehicle_speed_km_h).abs() <= 0.005);
 
@@ -492,9 +621,9 @@ fn encode_saturates_instead_of_wrapping() {
         },
         AliveCounter::ZERO,
     );
-    let got = codec
-        .decode_shaft_speeds(&s, &mut E2eReceiver::new())
-        .unwrap();
+    let Ok(SpeedsPage::Shaft(got)) = codec.decode_speeds(&s, &mut E2eReceiver::new()) else {
+        panic!("page 0 decodes as shaft speeds");
+    };
     assert_eq!(got.turbine_speed_rpm, 8191.75);
     assert_eq!(got.output_shaft_speed_rpm, -8192.0);
     assert_eq!(got.prop_shaft_speed_rpm, 0.0);
@@ -946,7 +1075,6 @@ fn dbc_loads_with_can_dbc_and_declares_what_the_node_needs() {
         [
             "TCU_ThrottleCmd",
             "HIL_ShaftSpeeds",
-            "HIL_WheelSpeeds",
             "HIL_ClunkEvent",
             "HIL_NodeStatus"
         ]
@@ -970,6 +1098,21 @@ fn dbc_loads_with_can_dbc_and_declares_what_the_node_needs() {
         );
         let signal_names: Vec<&str> = m.signals.iter().map(|s| s.name.as_str()).collect();
         assert!(signal_names.contains(&"CRC") && signal_names.contains(&"AliveCounter"));
+        // Multiplexing in HIL_ShaftSpeeds only; the E2E header plain on every page.
+        use can_dbc::MultiplexIndicator as Mux;
+        for s in &m.signals {
+            let want = match (m.name.as_str(), s.name.as_str()) {
+                (_, "CRC" | "AliveCounter") => Mux::Plain,
+                ("HIL_ShaftSpeeds", "SpeedPage") => Mux::Multiplexor,
+                ("HIL_ShaftSpeeds", "TurbineSpeed" | "OutputShaftSpeed" | "PropShaftSpeed") => {
+                    Mux::MultiplexedSignal(0)
+                }
+                ("HIL_ShaftSpeeds", "WheelSpeed" | "VehicleSpeed") => Mux::MultiplexedSignal(1),
+                ("HIL_ShaftSpeeds", other) => panic!("unexpected signal HIL_ShaftSpeeds.{other}"),
+                _ => Mux::Plain,
+            };
+            assert_eq!(s.multiplexer_indicator, want, "{}.{}", m.name, s.name);
+        }
         for s in &m.signals {
             assert_eq!(
                 s.byte_order,
@@ -1016,7 +1159,26 @@ fn dbc_loads_with_can_dbc_and_declares_what_the_node_needs() {
         .iter()
         .map(|&k| codec.message(k).cycle_time_ms())
         .collect();
-    assert_eq!(cycles, [10, 10, 10, 0, 100]);
+    assert_eq!(cycles, [10, 10, 0, 100]);
+    // The five speeds of the issue, all in HIL_ShaftSpeeds.
+    let speeds = dbc
+        .messages
+        .iter()
+        .find(|m| m.name == "HIL_ShaftSpeeds")
+        .unwrap();
+    for name in [
+        "TurbineSpeed",
+        "OutputShaftSpeed",
+        "PropShaftSpeed",
+        "WheelSpeed",
+        "VehicleSpeed",
+    ] {
+        assert!(
+            speeds.signals.iter().any(|s| s.name == name),
+            "HIL_ShaftSpeeds.{name}"
+        );
+    }
+    assert_eq!(speeds.size, 8, "classic CAN");
 }
 
 #[test]
@@ -1055,6 +1217,14 @@ fn dbc_value_tables_match_the_rust_enums() {
         table("HIL_NodeStatus", "State"),
         rust(NodeState::ALL, NodeState::raw_value, NodeState::label)
     );
+    let names = DbcNames::default().shaft_speeds;
+    assert_eq!(
+        table("HIL_ShaftSpeeds", "SpeedPage"),
+        [
+            (i64::from(names.shaft_page), "shaft".to_owned()),
+            (i64::from(names.wheel_page), "wheel".to_owned())
+        ]
+    );
 }
 
 // ---------------------------------------------------------------------------
@@ -1069,7 +1239,8 @@ fn a_bench_dbc_with_other_names_maps_by_name() {
     let bench = BUILTIN_DBC
         .replace("TCU_ThrottleCmd", "EMS_PedalRequest")
         .replace("ThrottleReq", "PedalPosReq")
-        .replace("TurbineSpeed", "TurbSpd");
+        .replace("TurbineSpeed", "TurbSpd")
+        .replace("SpeedPage", "SpdMux");
     assert!(matches!(
         load(&bench, &DbcNames::default()),
         Err(DbcLoadError::MissingMessage { message }) if message == "TCU_ThrottleCmd"
@@ -1082,10 +1253,15 @@ fn a_bench_dbc_with_other_names_maps_by_name() {
         throttle_req = "PedalPosReq"
         [shaft_speeds]
         turbine_speed = "TurbSpd"
+        speed_page = "SpdMux"
         "#,
     )
     .unwrap();
     assert_eq!(names.shaft_speeds.output_shaft_speed, "OutputShaftSpeed");
+    assert_eq!(
+        (names.shaft_speeds.shaft_page, names.shaft_speeds.wheel_page),
+        (0, 1)
+    );
     assert_eq!(load(&bench, &names).unwrap(), codec());
 }
 
@@ -1112,7 +1288,10 @@ fn dbc_errors_name_the_message_or_signal() {
         "{e}"
     );
 
-    let e = err(&BUILTIN_DBC.replace("SG_ WheelSpeed : 16|16@1-", "SG_ WheelSpeed : 23|16@0-"));
+    let e = err(&BUILTIN_DBC.replace(
+        "SG_ WheelSpeed m1 : 16|16@1-",
+        "SG_ WheelSpeed m1 : 23|16@0-",
+    ));
     assert!(
         matches!(&e, DbcLoadError::BigEndian { signal, .. } if signal == "WheelSpeed"),
         "{e}"
@@ -1153,9 +1332,11 @@ fn dbc_errors_name_the_message_or_signal() {
         "{e}"
     );
 
-    let e = err(&BUILTIN_DBC.replace("BO_ 529 HIL_WheelSpeeds", "BO_ 528 HIL_WheelSpeeds"));
+    // (Attributes go by id, so the clunk message takes the speeds' ones.)
+    let e = err(&BUILTIN_DBC.replace("BO_ 544 HIL_ClunkEvent", "BO_ 528 HIL_ClunkEvent"));
     assert!(
-        matches!(&e, DbcLoadError::DuplicateId { id: 0x210, .. }),
+        matches!(&e, DbcLoadError::DuplicateId { id: 0x210, first, second }
+            if first == "HIL_ShaftSpeeds" && second == "HIL_ClunkEvent"),
         "{e}"
     );
 
@@ -1172,6 +1353,138 @@ fn dbc_errors_name_the_message_or_signal() {
 
     let e = Codec::from_dbc_file(Path::new("/nonexistent/x.dbc"), &names).unwrap_err();
     assert!(matches!(e, DbcLoadError::Read { .. }), "{e}");
+}
+
+#[test]
+fn multiplexing_is_taken_in_shaft_speeds_only_and_checked() {
+    let names = DbcNames::default();
+    let err = |text: &str| load(text, &names).unwrap_err();
+
+    // Elsewhere a multiplexed signal or a multiplexor is still refused.
+    let e = err(&BUILTIN_DBC.replace("SG_ State : 12|4", "SG_ State m0 : 12|4"));
+    assert!(
+        matches!(&e, DbcLoadError::Multiplexed { message, signal }
+            if message == "HIL_NodeStatus" && signal == "State"),
+        "{e}"
+    );
+    let e = err(&BUILTIN_DBC.replace("SG_ ThrottleReq : 16|16", "SG_ ThrottleReq M : 16|16"));
+    assert!(
+        matches!(&e, DbcLoadError::Multiplexed { message, signal }
+            if message == "TCU_ThrottleCmd" && signal == "ThrottleReq"),
+        "{e}"
+    );
+    // The E2E header must be on every page.
+    let text = BUILTIN_DBC.replacen(
+        "SG_ AliveCounter : 8|4@1+ (1,0) [0|14] \"\" TCU",
+        "SG_ AliveCounter m0 : 8|4@1+ (1,0) [0|14] \"\" TCU",
+        1,
+    );
+    let e = err(&text);
+    assert!(
+        matches!(&e, DbcLoadError::Multiplexed { message, signal }
+            if message == "HIL_ShaftSpeeds" && signal == "AliveCounter"),
+        "{e}"
+    );
+
+    // The multiplexor must be one, and raw unsigned.
+    let e = err(&BUILTIN_DBC.replace("SG_ SpeedPage M :", "SG_ SpeedPage :"));
+    assert!(
+        matches!(&e, DbcLoadError::NotMultiplexor { signal, .. } if signal == "SpeedPage"),
+        "{e}"
+    );
+    let e = err(&BUILTIN_DBC.replace("SG_ SpeedPage M : 12|4@1+", "SG_ SpeedPage M : 12|4@1-"));
+    assert!(
+        matches!(&e, DbcLoadError::BadMultiplexor { signal, .. } if signal == "SpeedPage"),
+        "{e}"
+    );
+    let e = err(&BUILTIN_DBC.replace("SG_ SpeedPage M : 12|4", "SG_ SpeedPage M : 10|4"));
+    assert!(
+        matches!(&e, DbcLoadError::Overlap { signal, other, .. }
+            if signal == "SpeedPage" && other == "AliveCounter"),
+        "{e}"
+    );
+
+    // Speeds on the page the node expects.
+    let e = err(&BUILTIN_DBC.replace("SG_ WheelSpeed m1 :", "SG_ WheelSpeed m0 :"));
+    assert!(
+        matches!(&e, DbcLoadError::WrongPage { signal, expected: 1, found: Some(0), .. }
+            if signal == "WheelSpeed"),
+        "{e}"
+    );
+    let e = err(&BUILTIN_DBC.replace("SG_ VehicleSpeed m1 :", "SG_ VehicleSpeed :"));
+    assert!(
+        matches!(&e, DbcLoadError::WrongPage { signal, expected: 1, found: None, .. }
+            if signal == "VehicleSpeed"),
+        "{e}"
+    );
+    assert_eq!(
+        e.to_string(),
+        "signal HIL_ShaftSpeeds.VehicleSpeed must be on page 1 (m1); it is plain"
+    );
+    // Pages may share bits with each other, never with the header.
+    let e = err(&BUILTIN_DBC.replace("SG_ WheelSpeed m1 : 16|16", "SG_ WheelSpeed m1 : 8|16"));
+    assert!(
+        matches!(&e, DbcLoadError::Overlap { signal, other, .. }
+            if signal == "WheelSpeed" && other == "AliveCounter"),
+        "{e}"
+    );
+    let e = err(&BUILTIN_DBC.replace("SG_ VehicleSpeed m1 : 32|16", "SG_ VehicleSpeed m1 : 24|16"));
+    assert!(
+        matches!(&e, DbcLoadError::Overlap { signal, other, .. }
+            if signal == "VehicleSpeed" && other == "WheelSpeed"),
+        "{e}"
+    );
+
+    // Page values: in range, in the VAL_ table, distinct.
+    let page = |shaft_page, wheel_page| {
+        let mut n = DbcNames::default();
+        n.shaft_speeds.shaft_page = shaft_page;
+        n.shaft_speeds.wheel_page = wheel_page;
+        n
+    };
+    let e = load(BUILTIN_DBC, &page(0, 2)).unwrap_err();
+    assert!(matches!(&e, DbcLoadError::BadPage { page: 2, .. }), "{e}");
+    let wide = BUILTIN_DBC.replace(
+        "SG_ SpeedPage M : 12|4@1+ (1,0) [0|1]",
+        "SG_ SpeedPage M : 12|4@1+ (1,0) [0|15]",
+    );
+    let e = load(&wide, &page(0, 2)).unwrap_err();
+    assert!(
+        matches!(&e, DbcLoadError::BadPage { page: 2, .. }),
+        "not in VAL_: {e}"
+    );
+    let e = load(BUILTIN_DBC, &page(1, 1)).unwrap_err();
+    assert!(matches!(&e, DbcLoadError::BadPage { page: 1, .. }), "{e}");
+    // Swapped pages, as a bench DBC might number them: the codec follows.
+    let swapped = BUILTIN_DBC
+        .replace(" m0 : ", " mX : ")
+        .replace(" m1 : ", " m0 : ")
+        .replace(" mX : ", " m1 : ")
+        .replace(
+            "VAL_ 528 SpeedPage 0 \"shaft\" 1 \"wheel\" ;",
+            "VAL_ 528 SpeedPage 0 \"wheel\" 1 \"shaft\" ;",
+        );
+    let c = load(&swapped, &page(1, 0)).unwrap();
+    let f = c.encode_wheel_speeds(
+        &WheelSpeeds {
+            wheel_speed_rpm: 300.0,
+            vehicle_speed_km_h: 35.0,
+        },
+        counter(6),
+    );
+    assert_eq!(f.data()[1], 0x06, "wheel page is 0 here");
+    assert_eq!(c.speeds_page_kind(&f), Some(SpeedsPageKind::Wheel));
+    // No page table at all: the range alone bounds the pages.
+    let untabled = BUILTIN_DBC.replace("VAL_ 528 SpeedPage 0 \"shaft\" 1 \"wheel\" ;\n", "");
+    assert_eq!(load(&untabled, &names).unwrap(), codec());
+
+    // Extended multiplexing is refused.
+    let extended = format!("{BUILTIN_DBC}SG_MUL_VAL_ 528 WheelSpeed SpeedPage 1-1;\n");
+    let e = err(&extended);
+    assert!(
+        matches!(&e, DbcLoadError::ExtendedMultiplexing { message } if message == "HIL_ShaftSpeeds"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -1255,6 +1568,8 @@ struct Case {
     message: &'static str,
     counter: u8,
     signals: serde_json::Map<String, serde_json::Value>,
+    /// For `HIL_ShaftSpeeds`, the page our decoder must find.
+    page: Option<SpeedsPageKind>,
 }
 
 fn signals(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
@@ -1289,6 +1604,7 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
             message: "TCU_ThrottleCmd",
             counter: n.get(),
             signals: signals(&[("ThrottleReq", pct)]),
+            page: None,
         });
     }
 
@@ -1305,6 +1621,9 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
             rng.range(-50.0, 50.0),
         ]
     }));
+    // The multiplexed HIL_ShaftSpeeds: cantools is given the page
+    // (SpeedPage) and encodes that page's signals.
+    let pages = DbcNames::default().shaft_speeds;
     for [t, o, p] in shafts {
         let n = next_counter();
         let v = ShaftSpeeds {
@@ -1317,10 +1636,12 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
             message: "HIL_ShaftSpeeds",
             counter: n.get(),
             signals: signals(&[
+                ("SpeedPage", f64::from(pages.shaft_page)),
                 ("TurbineSpeed", t),
                 ("OutputShaftSpeed", o),
                 ("PropShaftSpeed", p),
             ]),
+            page: Some(SpeedsPageKind::Shaft),
         });
     }
 
@@ -1339,9 +1660,14 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
         };
         cases.push(Case {
             rust: codec.encode_wheel_speeds(&s, n),
-            message: "HIL_WheelSpeeds",
+            message: "HIL_ShaftSpeeds",
             counter: n.get(),
-            signals: signals(&[("WheelSpeed", w), ("VehicleSpeed", v)]),
+            signals: signals(&[
+                ("SpeedPage", f64::from(pages.wheel_page)),
+                ("WheelSpeed", w),
+                ("VehicleSpeed", v),
+            ]),
+            page: Some(SpeedsPageKind::Wheel),
         });
     }
 
@@ -1371,6 +1697,7 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
                 ("ImpactVelocity", e.impact_velocity_m_s),
                 ("Severity", e.severity_j),
             ]),
+            page: None,
         });
     }
 
@@ -1398,6 +1725,7 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
                 ("CmdTimeoutCount", f64::from(s.cmd_timeout_count)),
                 ("MaxComputeTime", f64::from(s.max_compute_time_us)),
             ]),
+            page: None,
         });
     }
     cases
@@ -1464,12 +1792,21 @@ fn codec_matches_cantools_and_an_independent_python_crc() {
         let mut rx = E2eReceiver::new();
         let ok = match codec.kind_of(python_frame.id()).unwrap() {
             MessageKind::ThrottleCmd => codec.decode_throttle(&python_frame, &mut rx).is_ok(),
-            MessageKind::ShaftSpeeds => codec.decode_shaft_speeds(&python_frame, &mut rx).is_ok(),
-            MessageKind::WheelSpeeds => codec.decode_wheel_speeds(&python_frame, &mut rx).is_ok(),
+            MessageKind::ShaftSpeeds => {
+                let got = codec.decode_speeds(&python_frame, &mut rx);
+                got.map(|p| Some(p.kind())) == Ok(case.page)
+            }
             MessageKind::ClunkEvent => codec.decode_clunk_event(&python_frame, &mut rx).is_ok(),
             MessageKind::NodeStatus => codec.decode_node_status(&python_frame, &mut rx).is_ok(),
         };
         assert!(ok, "decode of cantools' frame, {what}");
     }
-    eprintln!("cantools agrees on {} frames", cases.len());
+    let pages = |k| cases.iter().filter(|c| c.page == Some(k)).count();
+    assert!(pages(SpeedsPageKind::Shaft) > 0 && pages(SpeedsPageKind::Wheel) > 0);
+    eprintln!(
+        "cantools agrees on {} frames ({} shaft-page and {} wheel-page HIL_ShaftSpeeds)",
+        cases.len(),
+        pages(SpeedsPageKind::Shaft),
+        pages(SpeedsPageKind::Wheel)
+    );
 }

@@ -183,6 +183,58 @@ fn a_live_run_with_overruns_replays_bit_for_bit() {
     assert_eq!(live_events, out.events);
 }
 
+#[test]
+fn speed_pages_go_out_shaft_then_wheel_on_one_counter_sequence() {
+    use driveline_hil::can::{E2eReceiver, SpeedsPage, SpeedsPageKind};
+    let cfg = load_embedded(&[]).unwrap();
+    let codec = codec_for(&cfg).unwrap();
+    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
+    let mut clock = MockClock::new(Nanos(1_000_000_000)).with_compute(Nanos(20_000));
+    let outbox = ArrayQueue::new(1 << 16);
+    let stop = AtomicBool::new(false);
+    let stats = exec(300).run(&mut clock, &mut bus, &mut core, &outbox, &stop);
+    assert_eq!(stats.frames, 300);
+
+    let speeds_id = codec.message(MessageKind::ShaftSpeeds).id();
+    let frames: Vec<CanFrame> = bus
+        .sent
+        .iter()
+        .copied()
+        .filter(|f| f.id() == speeds_id)
+        .collect();
+    // One controller-side receiver for the id takes every frame of both pages.
+    let mut rx = E2eReceiver::new();
+    let pages: Vec<SpeedsPage> = frames
+        .iter()
+        .map(|f| codec.decode_speeds(f, &mut rx).unwrap())
+        .collect();
+    assert_eq!(rx.rejects().total(), 0);
+    let cycles = cfg.node.frame_period_s * 300.0 * 1e3
+        / f64::from(codec.message(MessageKind::ShaftSpeeds).cycle_time_ms());
+    assert_eq!(
+        pages.len() as f64,
+        2.0 * cycles.round(),
+        "two pages per cycle"
+    );
+    for (k, pair) in pages.chunks(2).enumerate() {
+        assert_eq!(
+            [pair[0].kind(), pair[1].kind()],
+            [SpeedsPageKind::Shaft, SpeedsPageKind::Wheel],
+            "cycle {k}"
+        );
+    }
+    // The pair follow each other on the bus: nothing of the node's between them.
+    for (i, f) in bus.sent.iter().enumerate() {
+        if codec.speeds_page_kind(f) == Some(SpeedsPageKind::Shaft) {
+            assert_eq!(
+                bus.sent.get(i + 1).and_then(|g| codec.speeds_page_kind(g)),
+                Some(SpeedsPageKind::Wheel)
+            );
+        }
+    }
+}
+
 struct OutboxClunks<'a>(&'a ArrayQueue<Outgoing>);
 impl NodeSink for OutboxClunks<'_> {
     fn send(&mut self, _: CanFrame) {}

@@ -15,13 +15,22 @@
 //! outside that range as [`RejectKind::OutOfRange`]; the range test is on
 //! integers, so no float tolerance is involved.
 //!
+//! `HIL_ShaftSpeeds` is multiplexed: its `SpeedPage` multiplexor says whether
+//! a frame carries the shaft speeds (page 0) or the wheel and vehicle speed
+//! (page 1). Each page is encoded by its own call and sealed as a frame of
+//! its own; one decoder, [`Codec::decode_speeds`], takes both, because the
+//! pages share one id, one data id and one alive-counter sequence.
+//!
 //! Nothing here allocates: a [`Codec`] is plain data built once by
 //! [`Codec::from_dbc_str`](crate::can::Codec::from_dbc_str) and friends
 //! (`dbc.rs`), and every call works on an 8-byte stack buffer.
 
 use super::e2e::{AliveCounter, E2eLayout, E2eReceiver, RejectKind};
 use super::frame::{CanFrame, MAX_DATA_LEN};
-use super::messages::{ClunkEventMsg, NodeStatus, RawEnum, ShaftSpeeds, ThrottleCmd, WheelSpeeds};
+use super::messages::{
+    ClunkEventMsg, NodeStatus, RawEnum, ShaftSpeeds, SpeedsPage, SpeedsPageKind, ThrottleCmd,
+    WheelSpeeds,
+};
 
 /// The widest signal the codec takes, bits: keeps every raw value exact in
 /// an `f64` and an `i64`.
@@ -367,10 +376,9 @@ impl MessageLayout {
 pub enum MessageKind {
     /// `TCU_ThrottleCmd`, controller → node.
     ThrottleCmd,
-    /// `HIL_ShaftSpeeds`, node → controller.
+    /// `HIL_ShaftSpeeds`, node → controller: multiplexed, both pages
+    /// ([`ShaftSpeeds`], [`WheelSpeeds`]) every cycle, under this one id.
     ShaftSpeeds,
-    /// `HIL_WheelSpeeds`, node → controller.
-    WheelSpeeds,
     /// `HIL_ClunkEvent`, node → controller, on event.
     ClunkEvent,
     /// `HIL_NodeStatus`, node → controller.
@@ -379,10 +387,9 @@ pub enum MessageKind {
 
 impl MessageKind {
     /// Every message.
-    pub const ALL: [MessageKind; 5] = [
+    pub const ALL: [MessageKind; 4] = [
         MessageKind::ThrottleCmd,
         MessageKind::ShaftSpeeds,
-        MessageKind::WheelSpeeds,
         MessageKind::ClunkEvent,
         MessageKind::NodeStatus,
     ];
@@ -398,16 +405,30 @@ pub(crate) struct ThrottleCmdLayout {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct ShaftSpeedsLayout {
     pub(crate) msg: MessageLayout,
+    /// The multiplexor.
+    pub(crate) page: SignalLayout,
+    /// Its raw value on the shaft page.
+    pub(crate) shaft_page: i64,
+    /// Its raw value on the wheel page.
+    pub(crate) wheel_page: i64,
     pub(crate) turbine_speed: SignalLayout,
     pub(crate) output_shaft_speed: SignalLayout,
     pub(crate) prop_shaft_speed: SignalLayout,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct WheelSpeedsLayout {
-    pub(crate) msg: MessageLayout,
     pub(crate) wheel_speed: SignalLayout,
     pub(crate) vehicle_speed: SignalLayout,
+}
+
+impl ShaftSpeedsLayout {
+    /// The page a raw multiplexor value names, if either.
+    fn page_kind(&self, raw: i64) -> Option<SpeedsPageKind> {
+        if raw == self.shaft_page {
+            Some(SpeedsPageKind::Shaft)
+        } else if raw == self.wheel_page {
+            Some(SpeedsPageKind::Wheel)
+        } else {
+            None
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -443,7 +464,6 @@ pub(crate) struct NodeStatusLayout {
 pub struct Codec {
     pub(crate) throttle_cmd: ThrottleCmdLayout,
     pub(crate) shaft_speeds: ShaftSpeedsLayout,
-    pub(crate) wheel_speeds: WheelSpeedsLayout,
     pub(crate) clunk_event: ClunkEventLayout,
     pub(crate) node_status: NodeStatusLayout,
 }
@@ -454,7 +474,6 @@ impl Codec {
         match kind {
             MessageKind::ThrottleCmd => &self.throttle_cmd.msg,
             MessageKind::ShaftSpeeds => &self.shaft_speeds.msg,
-            MessageKind::WheelSpeeds => &self.wheel_speeds.msg,
             MessageKind::ClunkEvent => &self.clunk_event.msg,
             MessageKind::NodeStatus => &self.node_status.msg,
         }
@@ -497,10 +516,12 @@ impl Codec {
         rx.record(outcome)
     }
 
-    /// `HIL_ShaftSpeeds`.
+    /// `HIL_ShaftSpeeds` page 0 (`SpeedPage` = shaft). Send it first in the
+    /// cycle, then [`Codec::encode_wheel_speeds`] with the next counter.
     pub fn encode_shaft_speeds(&self, v: &ShaftSpeeds, counter: AliveCounter) -> CanFrame {
         let l = &self.shaft_speeds;
         let mut data = [0u8; 8];
+        l.page.write_raw(&mut data, l.shaft_page);
         l.turbine_speed.encode(&mut data, v.turbine_speed_rpm);
         l.output_shaft_speed
             .encode(&mut data, v.output_shaft_speed_rpm);
@@ -508,46 +529,56 @@ impl Codec {
         l.msg.seal(data, counter)
     }
 
-    /// Checks and decodes a `HIL_ShaftSpeeds` frame; counts the outcome in `rx`.
-    pub fn decode_shaft_speeds(
-        &self,
-        frame: &CanFrame,
-        rx: &mut E2eReceiver,
-    ) -> Result<ShaftSpeeds, RejectKind> {
-        let l = &self.shaft_speeds;
-        let outcome = l.msg.open(frame, rx).and_then(|d| {
-            Ok(ShaftSpeeds {
-                turbine_speed_rpm: l.turbine_speed.decode(d)?,
-                output_shaft_speed_rpm: l.output_shaft_speed.decode(d)?,
-                prop_shaft_speed_rpm: l.prop_shaft_speed.decode(d)?,
-            })
-        });
-        rx.record(outcome)
-    }
-
-    /// `HIL_WheelSpeeds`.
+    /// `HIL_ShaftSpeeds` page 1 (`SpeedPage` = wheel): same id and data id
+    /// as page 0, and the counter after page 0's.
     pub fn encode_wheel_speeds(&self, v: &WheelSpeeds, counter: AliveCounter) -> CanFrame {
-        let l = &self.wheel_speeds;
+        let l = &self.shaft_speeds;
         let mut data = [0u8; 8];
+        l.page.write_raw(&mut data, l.wheel_page);
         l.wheel_speed.encode(&mut data, v.wheel_speed_rpm);
         l.vehicle_speed.encode(&mut data, v.vehicle_speed_km_h);
         l.msg.seal(data, counter)
     }
 
-    /// Checks and decodes a `HIL_WheelSpeeds` frame; counts the outcome in `rx`.
-    pub fn decode_wheel_speeds(
+    /// Checks and decodes a `HIL_ShaftSpeeds` frame of either page; counts
+    /// the outcome in `rx`, the one receiver of that id (both pages step its
+    /// counter). A `SpeedPage` value that names neither page is
+    /// [`RejectKind::OutOfRange`], checked after the E2E checks as every
+    /// range is, so its counter is consumed.
+    pub fn decode_speeds(
         &self,
         frame: &CanFrame,
         rx: &mut E2eReceiver,
-    ) -> Result<WheelSpeeds, RejectKind> {
-        let l = &self.wheel_speeds;
+    ) -> Result<SpeedsPage, RejectKind> {
+        let l = &self.shaft_speeds;
         let outcome = l.msg.open(frame, rx).and_then(|d| {
-            Ok(WheelSpeeds {
-                wheel_speed_rpm: l.wheel_speed.decode(d)?,
-                vehicle_speed_km_h: l.vehicle_speed.decode(d)?,
+            let page = l
+                .page_kind(l.page.decode_raw(d)?)
+                .ok_or(RejectKind::OutOfRange)?;
+            Ok(match page {
+                SpeedsPageKind::Shaft => SpeedsPage::Shaft(ShaftSpeeds {
+                    turbine_speed_rpm: l.turbine_speed.decode(d)?,
+                    output_shaft_speed_rpm: l.output_shaft_speed.decode(d)?,
+                    prop_shaft_speed_rpm: l.prop_shaft_speed.decode(d)?,
+                }),
+                SpeedsPageKind::Wheel => SpeedsPage::Wheel(WheelSpeeds {
+                    wheel_speed_rpm: l.wheel_speed.decode(d)?,
+                    vehicle_speed_km_h: l.vehicle_speed.decode(d)?,
+                }),
             })
         });
         rx.record(outcome)
+    }
+
+    /// The page of a `HIL_ShaftSpeeds` frame by its id, length and
+    /// multiplexor alone, without E2E checks or a receiver: for sorting
+    /// recorded frames (a log, a bench), not for accepting them.
+    pub fn speeds_page_kind(&self, frame: &CanFrame) -> Option<SpeedsPageKind> {
+        let l = &self.shaft_speeds;
+        if frame.id() != l.msg.id || frame.dlc() != l.msg.len {
+            return None;
+        }
+        l.page_kind(l.page.read_raw(frame.padded_data()))
     }
 
     /// `HIL_ClunkEvent`.

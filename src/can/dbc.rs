@@ -16,6 +16,17 @@
 //! `E2EDataID` on every message, a `GenMsgCycleTime` (its default counts) and
 //! a non-zero `GenSigTimeoutTime` on the throttle request.
 //!
+//! Multiplexing is taken where the node expects it and nowhere else:
+//! `HIL_ShaftSpeeds` has a multiplexor (`SpeedPage M`, a raw unsigned
+//! integer) and its speeds are on the two pages named in
+//! [`ShaftSpeedsNames`] (`m0`, `m1`); signals of different pages may share
+//! bits, never with the E2E header or the multiplexor. The E2E signals stay
+//! plain (every page frame is protected on its own). A multiplexed signal
+//! anywhere else, extended multiplexing (`SG_MUL_VAL_`), or a speed on the
+//! wrong page is refused with a typed [`DbcLoadError`]. The page values must
+//! lie in the multiplexor's range and, when it has a `VAL_` table, in that
+//! table.
+//!
 //! Enum raw values (`Mesh`, `Flank`, `Sided`, `State`) are fixed by
 //! [`messages`](super::messages), not read from `VAL_`.
 //! Allocation happens here, never after: the result is plain data.
@@ -30,7 +41,7 @@ use can_dbc::{
 
 use super::codec::{
     ClunkEventLayout, Codec, LayoutError, MessageLayout, NodeStatusLayout, ShaftSpeedsLayout,
-    SignalLayout, SignalSpec, ThrottleCmdLayout, WheelSpeedsLayout,
+    SignalLayout, SignalSpec, ThrottleCmdLayout,
 };
 use super::e2e::E2eLayout;
 use super::frame::{MAX_DATA_LEN, MAX_STANDARD_ID};
@@ -136,13 +147,62 @@ pub enum DbcLoadError {
         /// The signal.
         signal: String,
     },
-    /// A multiplexor or multiplexed signal.
-    #[error("signal {message}.{signal} is multiplexed; the codec takes plain signals only")]
+    /// A multiplexor or multiplexed signal where the codec needs a plain one
+    /// (any signal outside `HIL_ShaftSpeeds`' pages).
+    #[error("signal {message}.{signal} is multiplexed; the codec takes plain signals here")]
     Multiplexed {
         /// The message.
         message: String,
         /// The signal.
         signal: String,
+    },
+    /// The signal named as a message's multiplexor is not one (`M`).
+    #[error("signal {message}.{signal} is not a multiplexor (M)")]
+    NotMultiplexor {
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+    },
+    /// The multiplexor is not a raw, unsigned integer.
+    #[error("signal {message}.{signal} cannot be the multiplexor: it must be unsigned, factor 1, offset 0")]
+    BadMultiplexor {
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+    },
+    /// A page signal is plain, or multiplexed on another page.
+    #[error("signal {message}.{signal} must be on page {expected} (m{expected}); it is {}", found.map_or_else(|| "plain".to_owned(), |p| format!("on page {p}")))]
+    WrongPage {
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+        /// The page the node expects it on.
+        expected: u32,
+        /// The page it is on, `None` for a plain signal.
+        found: Option<u64>,
+    },
+    /// A page value the multiplexor cannot carry, missing from its `VAL_`
+    /// table, or the same for both pages.
+    #[error("page {page} of {message}.{signal} is outside its range, not in its VAL_ table, or used twice")]
+    BadPage {
+        /// The message.
+        message: String,
+        /// The multiplexor.
+        signal: String,
+        /// The page value.
+        page: u32,
+    },
+    /// The message uses extended multiplexing (`SG_MUL_VAL_`) or a signal
+    /// that is both multiplexor and multiplexed (`m0M`).
+    #[error(
+        "message {message:?} uses extended multiplexing; the codec takes one multiplexor only"
+    )]
+    ExtendedMultiplexing {
+        /// The message.
+        message: String,
     },
     /// A float or double signal (`SIG_VALTYPE_`).
     #[error("signal {message}.{signal} is a float; the codec takes integer signals only")]
@@ -227,22 +287,33 @@ impl Default for ThrottleCmdNames {
     }
 }
 
-/// DBC names of `HIL_ShaftSpeeds` and its signals.
+/// DBC names of the multiplexed `HIL_ShaftSpeeds`, its signals and its
+/// pages.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ShaftSpeedsNames {
     /// The message.
     pub message: String,
-    /// E2E CRC byte.
+    /// E2E CRC byte (plain: on every page).
     pub crc: String,
-    /// E2E alive counter.
+    /// E2E alive counter (plain: on every page).
     pub alive_counter: String,
-    /// Turbine speed, rpm.
+    /// The multiplexor (`M`).
+    pub speed_page: String,
+    /// The multiplexor value of the shaft page.
+    pub shaft_page: u32,
+    /// The multiplexor value of the wheel page.
+    pub wheel_page: u32,
+    /// Turbine speed, rpm (shaft page).
     pub turbine_speed: String,
-    /// Output shaft speed, rpm.
+    /// Output shaft speed, rpm (shaft page).
     pub output_shaft_speed: String,
-    /// Propeller shaft speed, rpm.
+    /// Propeller shaft speed, rpm (shaft page).
     pub prop_shaft_speed: String,
+    /// Wheel speed, rpm (wheel page).
+    pub wheel_speed: String,
+    /// Vehicle speed, km/h (wheel page).
+    pub vehicle_speed: String,
 }
 
 impl Default for ShaftSpeedsNames {
@@ -251,35 +322,12 @@ impl Default for ShaftSpeedsNames {
             message: "HIL_ShaftSpeeds".into(),
             crc: "CRC".into(),
             alive_counter: "AliveCounter".into(),
+            speed_page: "SpeedPage".into(),
+            shaft_page: 0,
+            wheel_page: 1,
             turbine_speed: "TurbineSpeed".into(),
             output_shaft_speed: "OutputShaftSpeed".into(),
             prop_shaft_speed: "PropShaftSpeed".into(),
-        }
-    }
-}
-
-/// DBC names of `HIL_WheelSpeeds` and its signals.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct WheelSpeedsNames {
-    /// The message.
-    pub message: String,
-    /// E2E CRC byte.
-    pub crc: String,
-    /// E2E alive counter.
-    pub alive_counter: String,
-    /// Wheel speed, rpm.
-    pub wheel_speed: String,
-    /// Vehicle speed, km/h.
-    pub vehicle_speed: String,
-}
-
-impl Default for WheelSpeedsNames {
-    fn default() -> Self {
-        Self {
-            message: "HIL_WheelSpeeds".into(),
-            crc: "CRC".into(),
-            alive_counter: "AliveCounter".into(),
             wheel_speed: "WheelSpeed".into(),
             vehicle_speed: "VehicleSpeed".into(),
         }
@@ -370,10 +418,8 @@ impl Default for NodeStatusNames {
 pub struct DbcNames {
     /// `TCU_ThrottleCmd`.
     pub throttle_cmd: ThrottleCmdNames,
-    /// `HIL_ShaftSpeeds`.
+    /// `HIL_ShaftSpeeds`, both pages.
     pub shaft_speeds: ShaftSpeedsNames,
-    /// `HIL_WheelSpeeds`.
-    pub wheel_speeds: WheelSpeedsNames,
     /// `HIL_ClunkEvent`.
     pub clunk_event: ClunkEventNames,
     /// `HIL_NodeStatus`.
@@ -438,20 +484,21 @@ impl Codec {
         let shaft_speeds = {
             let n = &names.shaft_speeds;
             let mut r = Resolver::new(dbc, &n.message)?;
+            r.no_extended_multiplexing()?;
+            let msg = r.layout(&n.crc, &n.alive_counter)?;
+            let (page, shaft_page, wheel_page) =
+                r.multiplexor(&n.speed_page, n.shaft_page, n.wheel_page)?;
+            let (shaft, wheel) = (Page(n.shaft_page), Page(n.wheel_page));
             ShaftSpeedsLayout {
-                msg: r.layout(&n.crc, &n.alive_counter)?,
-                turbine_speed: r.signal(&n.turbine_speed, RPM)?,
-                output_shaft_speed: r.signal(&n.output_shaft_speed, RPM)?,
-                prop_shaft_speed: r.signal(&n.prop_shaft_speed, RPM)?,
-            }
-        };
-        let wheel_speeds = {
-            let n = &names.wheel_speeds;
-            let mut r = Resolver::new(dbc, &n.message)?;
-            WheelSpeedsLayout {
-                msg: r.layout(&n.crc, &n.alive_counter)?,
-                wheel_speed: r.signal(&n.wheel_speed, RPM)?,
-                vehicle_speed: r.signal(&n.vehicle_speed, KM_H)?,
+                msg,
+                page,
+                shaft_page,
+                wheel_page,
+                turbine_speed: r.page_signal(&n.turbine_speed, RPM, shaft)?,
+                output_shaft_speed: r.page_signal(&n.output_shaft_speed, RPM, shaft)?,
+                prop_shaft_speed: r.page_signal(&n.prop_shaft_speed, RPM, shaft)?,
+                wheel_speed: r.page_signal(&n.wheel_speed, RPM, wheel)?,
+                vehicle_speed: r.page_signal(&n.vehicle_speed, KM_H, wheel)?,
             }
         };
         let clunk_event = {
@@ -483,7 +530,6 @@ impl Codec {
         let ids = [
             (&names.throttle_cmd.message, throttle_cmd.msg.id),
             (&names.shaft_speeds.message, shaft_speeds.msg.id),
-            (&names.wheel_speeds.message, wheel_speeds.msg.id),
             (&names.clunk_event.message, clunk_event.msg.id),
             (&names.node_status.message, node_status.msg.id),
         ];
@@ -500,20 +546,24 @@ impl Codec {
         Ok(Codec {
             throttle_cmd,
             shaft_speeds,
-            wheel_speeds,
             clunk_event,
             node_status,
         })
     }
 }
 
-/// Resolves the signals of one message, remembering which bits are taken.
+/// A multiplexor value: the page a multiplexed signal is on.
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct Page(u32);
+
+/// Resolves the signals of one message, remembering which bits are taken
+/// and on which page (`None`: a plain signal, on every page).
 struct Resolver<'a> {
     dbc: &'a Dbc,
     msg: &'a Message,
     id: u16,
     len: u8,
-    taken: Vec<(&'a str, u64)>,
+    taken: Vec<(&'a str, Option<Page>, u64)>,
 }
 
 impl<'a> Resolver<'a> {
@@ -602,8 +652,84 @@ impl<'a> Resolver<'a> {
         })
     }
 
-    /// The signal `name`, checked and compiled, its bits marked taken.
+    /// Refuses `SG_MUL_VAL_` lines and `m0M` signals in this message.
+    fn no_extended_multiplexing(&self) -> Result<(), DbcLoadError> {
+        let nested = self.msg.signals.iter().any(|s| {
+            matches!(
+                s.multiplexer_indicator,
+                MultiplexIndicator::MultiplexorAndMultiplexedSignal(_)
+            )
+        });
+        if nested
+            || self
+                .dbc
+                .extended_multiplex
+                .iter()
+                .any(|x| x.message_id == self.msg.id)
+        {
+            return Err(DbcLoadError::ExtendedMultiplexing {
+                message: self.message_name(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The plain signal `name`, checked and compiled, its bits marked taken.
     fn signal(&mut self, name: &str, unit: Unit) -> Result<SignalLayout, DbcLoadError> {
+        self.resolve(name, unit, Kind::Plain)
+    }
+
+    /// The signal `name` multiplexed on `page`.
+    fn page_signal(
+        &mut self,
+        name: &str,
+        unit: Unit,
+        page: Page,
+    ) -> Result<SignalLayout, DbcLoadError> {
+        self.resolve(name, unit, Kind::OnPage(page))
+    }
+
+    /// The multiplexor `name` and the raw values of the two pages, checked
+    /// against its range, its `VAL_` table (if any) and each other.
+    fn multiplexor(
+        &mut self,
+        name: &str,
+        first: u32,
+        second: u32,
+    ) -> Result<(SignalLayout, i64, i64), DbcLoadError> {
+        let layout = self.resolve(name, Unit::Any, Kind::Multiplexor)?;
+        if layout.is_signed() || layout.factor() != 1.0 || layout.offset() != 0.0 {
+            return Err(DbcLoadError::BadMultiplexor {
+                message: self.message_name(),
+                signal: name.to_owned(),
+            });
+        }
+        let table = self.dbc.value_descriptions_for_signal(self.msg.id, name);
+        let check = |page: u32| {
+            let raw = i64::from(page);
+            let in_range = (layout.raw_min()..=layout.raw_max()).contains(&raw);
+            let in_table = table.is_none_or(|t| t.iter().any(|v| v.id == raw));
+            if in_range && in_table && first != second {
+                Ok(raw)
+            } else {
+                Err(DbcLoadError::BadPage {
+                    message: self.message_name(),
+                    signal: name.to_owned(),
+                    page,
+                })
+            }
+        };
+        Ok((layout, check(first)?, check(second)?))
+    }
+
+    /// The signal `name`, of the multiplexing `kind` wanted, checked and
+    /// compiled, its bits marked taken.
+    fn resolve(
+        &mut self,
+        name: &str,
+        unit: Unit,
+        kind: Kind,
+    ) -> Result<SignalLayout, DbcLoadError> {
         let sig = self
             .msg
             .signals
@@ -614,10 +740,36 @@ impl<'a> Resolver<'a> {
                 signal: name.to_owned(),
             })?;
         let names = || (self.message_name(), name.to_owned());
-        if sig.multiplexer_indicator != MultiplexIndicator::Plain {
-            let (message, signal) = names();
-            return Err(DbcLoadError::Multiplexed { message, signal });
-        }
+        let page = match (kind, &sig.multiplexer_indicator) {
+            (Kind::Plain, MultiplexIndicator::Plain) => None,
+            (Kind::Multiplexor, MultiplexIndicator::Multiplexor) => None,
+            (Kind::OnPage(want), MultiplexIndicator::MultiplexedSignal(p))
+                if u64::from(want.0) == *p =>
+            {
+                Some(want)
+            }
+            (Kind::Plain, _) => {
+                let (message, signal) = names();
+                return Err(DbcLoadError::Multiplexed { message, signal });
+            }
+            (Kind::Multiplexor, _) => {
+                let (message, signal) = names();
+                return Err(DbcLoadError::NotMultiplexor { message, signal });
+            }
+            (Kind::OnPage(want), found) => {
+                let (message, signal) = names();
+                return Err(DbcLoadError::WrongPage {
+                    message,
+                    signal,
+                    expected: want.0,
+                    found: match found {
+                        MultiplexIndicator::MultiplexedSignal(p)
+                        | MultiplexIndicator::MultiplexorAndMultiplexedSignal(p) => Some(*p),
+                        MultiplexIndicator::Plain | MultiplexIndicator::Multiplexor => None,
+                    },
+                });
+            }
+        };
         if sig.byte_order != ByteOrder::LittleEndian {
             let (message, signal) = names();
             return Err(DbcLoadError::BigEndian { message, signal });
@@ -656,10 +808,12 @@ impl<'a> Resolver<'a> {
                 reason,
             }
         })?;
-        if let Some((other, _)) = self
+        // Signals on different pages never share a frame, so they may share bits.
+        let shares_frame = |other: Option<Page>| page.is_none() || other.is_none() || other == page;
+        if let Some((other, _, _)) = self
             .taken
             .iter()
-            .find(|(_, bits)| bits & layout.bit_mask() != 0)
+            .find(|(_, p, bits)| shares_frame(*p) && bits & layout.bit_mask() != 0)
         {
             let (message, signal) = names();
             return Err(DbcLoadError::Overlap {
@@ -668,7 +822,8 @@ impl<'a> Resolver<'a> {
                 other: (*other).to_owned(),
             });
         }
-        self.taken.push((sig.name.as_str(), layout.bit_mask()));
+        self.taken
+            .push((sig.name.as_str(), page, layout.bit_mask()));
         Ok(layout)
     }
 
@@ -684,6 +839,17 @@ impl<'a> Resolver<'a> {
             })?;
         attr_int(value, &object, ATTR_SIGNAL_TIMEOUT, 1, u64::from(u32::MAX)).map(|v| v as u32)
     }
+}
+
+/// What multiplexing a signal must have.
+#[derive(Clone, Copy)]
+enum Kind {
+    /// None: on every frame of the message.
+    Plain,
+    /// It is the multiplexor (`M`).
+    Multiplexor,
+    /// Multiplexed on this page (`m<page>`).
+    OnPage(Page),
 }
 
 /// An integer attribute value in `min..=max`.

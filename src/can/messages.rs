@@ -14,7 +14,8 @@ pub struct ThrottleCmd {
     pub throttle_req_pct: f64,
 }
 
-/// `HIL_ShaftSpeeds`: gearbox-side shaft speeds of one solver step.
+/// `HIL_ShaftSpeeds` page 0 (`SpeedPage` = `shaft`): gearbox-side shaft
+/// speeds of one solver step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ShaftSpeeds {
     /// Turbine (transmission input) speed, rpm.
@@ -25,13 +26,46 @@ pub struct ShaftSpeeds {
     pub prop_shaft_speed_rpm: f64,
 }
 
-/// `HIL_WheelSpeeds`: wheel-side speeds of one solver step.
+/// `HIL_ShaftSpeeds` page 1 (`SpeedPage` = `wheel`): wheel-side speeds of
+/// one solver step. (Until the message was multiplexed these were a message
+/// of their own, `HIL_WheelSpeeds`.)
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WheelSpeeds {
     /// Driven wheel hub speed, rpm.
     pub wheel_speed_rpm: f64,
     /// Vehicle speed, km/h.
     pub vehicle_speed_km_h: f64,
+}
+
+/// Which page of the multiplexed `HIL_ShaftSpeeds` a frame is (its
+/// `SpeedPage` multiplexor; the raw values are the DBC's, resolved by name).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SpeedsPageKind {
+    /// Page 0 in our DBC: [`ShaftSpeeds`].
+    Shaft,
+    /// Page 1 in our DBC: [`WheelSpeeds`].
+    Wheel,
+}
+
+/// One decoded `HIL_ShaftSpeeds` frame: either page. Both pages share one id
+/// and one alive-counter sequence, so one decoder (and one
+/// [`E2eReceiver`](super::E2eReceiver)) takes both.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpeedsPage {
+    /// Page 0: shaft speeds.
+    Shaft(ShaftSpeeds),
+    /// Page 1: wheel and vehicle speed.
+    Wheel(WheelSpeeds),
+}
+
+impl SpeedsPage {
+    /// Which page this is.
+    pub const fn kind(&self) -> SpeedsPageKind {
+        match self {
+            SpeedsPage::Shaft(_) => SpeedsPageKind::Shaft,
+            SpeedsPage::Wheel(_) => SpeedsPageKind::Wheel,
+        }
+    }
 }
 
 /// Which gear mesh clunked (`Mesh`).

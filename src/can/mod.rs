@@ -10,11 +10,15 @@
 //! layouts ([`dbc`]). Then, in the loop, with no allocation:
 //!
 //! - **out**: physical values ([`ShaftSpeeds`], [`WheelSpeeds`],
-//!   [`ClunkEventMsg`], [`NodeStatus`]) plus that message's [`AliveCounter`]
+//!   [`ClunkEventMsg`], [`NodeStatus`]) plus that id's [`AliveCounter`]
 //!   → [`Codec::encode_shaft_speeds`] and friends → a sealed [`CanFrame`];
 //! - **in**: a received [`CanFrame`] plus that stream's [`E2eReceiver`] →
 //!   [`Codec::decode_throttle`] → a [`ThrottleCmd`] or a [`RejectKind`],
-//!   counted per kind in the receiver.
+//!   counted per kind in the receiver (and, on the controller's side,
+//!   [`Codec::decode_speeds`] → a [`SpeedsPage`] of either page).
+//!
+//! One alive counter, and one receiver, per CAN id: the two pages of
+//! `HIL_ShaftSpeeds` are frames of one id and step one counter.
 //!
 //! The codec knows nothing of the model: the real-time executive converts
 //! between solver outputs (rad/s, mesh indices) and these message structs.
@@ -27,15 +31,19 @@
 //! | id | message | dir | cycle | DLC | signals (start bit \| length, scaling) |
 //! |---|---|---|---|---|---|
 //! | 0x100 | `TCU_ThrottleCmd` | TCU → HIL | 10 ms, timeout 100 ms | 4 | `ThrottleReq` 16\|16 u, 0.1 %, 0…100 |
-//! | 0x210 | `HIL_ShaftSpeeds` | HIL → TCU | 10 ms | 8 | `TurbineSpeed`, `OutputShaftSpeed`, `PropShaftSpeed` 16/32/48\|16 s, 0.25 rpm, ±8192 |
-//! | 0x211 | `HIL_WheelSpeeds` | HIL → TCU | 10 ms | 6 | `WheelSpeed` 16\|16 s, 0.125 rpm, ±4096; `VehicleSpeed` 32\|16 s, 0.01 km/h, ±327.68 |
+//! | 0x210 | `HIL_ShaftSpeeds` | HIL → TCU | 10 ms, 2 frames | 8 | `SpeedPage` M 12\|4 (0 `shaft`, 1 `wheel`); m0: `TurbineSpeed`, `OutputShaftSpeed`, `PropShaftSpeed` 16/32/48\|16 s, 0.25 rpm, ±8192; m1: `WheelSpeed` 16\|16 s, 0.125 rpm, ±4096, `VehicleSpeed` 32\|16 s, 0.01 km/h, ±327.68 |
 //! | 0x220 | `HIL_ClunkEvent` | HIL → TCU | on event | 8 | `Mesh` 12\|2, `Flank` 14\|1, `Sided` 15\|1, `EventCounter` 16\|8, `ImpactVelocity` 24\|16 u 0.1 mm/s, `Severity` 40\|24 u 1 µJ |
 //! | 0x230 | `HIL_NodeStatus` | HIL → TCU | 100 ms | 8 | `State` 12\|4, `OverrunCount` 16\|12, `E2EErrorCount` 28\|12, `CmdTimeoutCount` 40\|8, `MaxComputeTime` 48\|16 µs |
 //!
 //! Shaft speeds are signed: near standstill, shuffle can turn them briefly
-//! backwards. Wheel and vehicle speed have their own message because five
-//! 16-bit speeds and the 12-bit E2E header (76 bits) do not fit in 8 bytes,
-//! and 0.25 rpm over thousands of rpm needs 16 bits.
+//! backwards. `HIL_ShaftSpeeds` is multiplexed because five 16-bit speeds and
+//! the 12-bit E2E header (76 bits) do not fit in 8 bytes, and 0.25 rpm over
+//! thousands of rpm needs 16 bits: every cycle the node sends page 0 (shaft
+//! speeds, [`Codec::encode_shaft_speeds`]) and then page 1 (wheel and vehicle
+//! speed, [`Codec::encode_wheel_speeds`]) from the same solver step, as two
+//! frames with consecutive alive counters, each sealed on its own with the
+//! message's `E2EDataID`. A `SpeedPage` outside its `VAL_` table is rejected
+//! as [`RejectKind::OutOfRange`].
 
 pub mod bus;
 pub mod codec;
@@ -52,5 +60,5 @@ pub use e2e::{AliveCounter, E2eReceiver, RejectCounts, RejectKind};
 pub use frame::{CanFrame, CandumpLine, CandumpParseError, FrameError};
 pub use messages::{
     ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, NodeState, NodeStatus, ShaftSpeeds,
-    ThrottleCmd, WheelSpeeds,
+    SpeedsPage, SpeedsPageKind, ThrottleCmd, WheelSpeeds,
 };

@@ -169,7 +169,8 @@ pub struct NodeCore {
     tyre_radius_m: f64,
     speeds_cycle_frames: u64,
     status_cycle_frames: u64,
-    tx_counter: [AliveCounter; 4],
+    /// One alive counter per sent CAN id.
+    tx_counter: [AliveCounter; 3],
     max_compute_us: u32,
     /// A speeds / status cycle boundary passed during a catch-up burst: send at its end.
     speeds_due: bool,
@@ -178,10 +179,10 @@ pub struct NodeCore {
     wake_extra_frames: u64,
 }
 
-const TX_SHAFT: usize = 0;
-const TX_WHEEL: usize = 1;
-const TX_CLUNK: usize = 2;
-const TX_STATUS: usize = 3;
+/// `HIL_ShaftSpeeds`: both of its pages, one counter sequence.
+const TX_SPEEDS: usize = 0;
+const TX_CLUNK: usize = 1;
+const TX_STATUS: usize = 2;
 
 fn cycle_frames(cycle_ms: u32, frame_period_s: f64) -> u64 {
     ((f64::from(cycle_ms) * 1e-3 / frame_period_s).round() as u64).max(1)
@@ -248,7 +249,7 @@ impl NodeCore {
             speeds: Speeds::default(),
             speed_coordinates: node.speed_coordinates,
             tyre_radius_m: node.tyre_radius_m,
-            tx_counter: [AliveCounter::ZERO; 4],
+            tx_counter: [AliveCounter::ZERO; 3],
             max_compute_us: 0,
             speeds_due: false,
             status_due: false,
@@ -381,14 +382,12 @@ impl NodeCore {
             wheel_speed_rpm: s.shaft_rpm[3],
             vehicle_speed_km_h: s.vehicle_km_h,
         };
-        let f1 = self
-            .codec
-            .encode_shaft_speeds(&shaft, self.tx_counter[TX_SHAFT]);
-        let f2 = self
-            .codec
-            .encode_wheel_speeds(&wheel, self.tx_counter[TX_WHEEL]);
-        self.tx_counter[TX_SHAFT] = self.tx_counter[TX_SHAFT].next();
-        self.tx_counter[TX_WHEEL] = self.tx_counter[TX_WHEEL].next();
+        // The two pages of the multiplexed HIL_ShaftSpeeds: one id, so one
+        // counter sequence, page 0 first.
+        let c = self.tx_counter[TX_SPEEDS];
+        let f1 = self.codec.encode_shaft_speeds(&shaft, c);
+        let f2 = self.codec.encode_wheel_speeds(&wheel, c.next());
+        self.tx_counter[TX_SPEEDS] = c.next().next();
         self.counters.frames_sent += 2;
         sink.send(f1);
         sink.send(f2);

@@ -8,6 +8,10 @@ signal), the CRC-8/SAE-J1850 bit by bit below, over the message's E2EDataID
 (low byte, high byte, read by cantools from the DBC) and every payload byte
 except the CRC byte (located from the CRC signal's start bit).
 
+A multiplexed message (HIL_ShaftSpeeds) is encoded by cantools itself: the
+case gives the multiplexor (SpeedPage) among its signals, and cantools
+selects that page's signals (strict: exactly those) and writes the page.
+
 stdin:  {"dbc": PATH, "cases": [{"message": NAME, "counter": N,
                                  "signals": {SIGNAL: VALUE, ...}}, ...]}
 stdout: [{"signals_only": "123#...", "frame": "123#..."}, ...]

@@ -252,5 +252,25 @@ pub fn python_can_and_cantools_drive_the_node(r: &mut Report) -> Outcome {
     if p["clunks"].as_array().map_or(0, |a| a.len()) == 0 {
         return Err("no clunk events reached the python peer".into());
     }
+    // cantools demultiplexed both pages of HIL_ShaftSpeeds, about equally often,
+    // and so saw all five speeds.
+    let (shaft, wheel) = (
+        n(&p, &["speed_pages", "shaft"]),
+        n(&p, &["speed_pages", "wheel"]),
+    );
+    let pages_ok = shaft >= 1.0 && (shaft - wheel).abs() <= 1.0;
+    if !pages_ok {
+        return Err(format!(
+            "speed pages seen by the peer: {}",
+            p["speed_pages"]
+        ));
+    }
+    let speeds = p["last_speeds"].as_object().map_or(0, |m| m.len());
+    if speeds != 5 {
+        return Err(format!(
+            "the peer decoded {speeds} speeds: {}",
+            p["last_speeds"]
+        ));
+    }
     Ok(())
 }

@@ -7,7 +7,10 @@ cantools on dbc/driveline-hil.dbc, with the E2E CRC and counter computed here
 
 Plays a tip-in from 20 % to 100 % at 0.1 s over 65 ms, holds 0.5 s, tips out,
 sending TCU_ThrottleCmd every 10 ms; checks every frame the node sends (CRC,
-counter sequence per message) and prints a JSON summary on stdout.
+counter sequence per message: the two pages of the multiplexed HIL_ShaftSpeeds
+are frames of one id with consecutive counters, so they pass as one sequence)
+and prints a JSON summary on stdout. cantools demultiplexes HIL_ShaftSpeeds;
+the pages seen are counted in "speed_pages".
 """
 import json
 import sys
@@ -49,7 +52,8 @@ def main():
     data_id = {m.frame_id: m.dbc.attributes["E2EDataID"].value for m in db.messages}
     bus = can.interface.Bus(channel=iface, interface="socketcan")
     summary = {"sent": 0, "received": 0, "bad_crc": 0, "bad_counter": 0, "by_message": {},
-               "clunks": [], "last_speeds": {}, "last_status": None, "max_send_gap_ms": 0.0}
+               "clunks": [], "last_speeds": {}, "speed_pages": {}, "last_status": None,
+               "max_send_gap_ms": 0.0}
     last_counter = {}
     counter = 0
     start = time.monotonic()
@@ -93,7 +97,9 @@ def main():
             if m.name == "HIL_ClunkEvent":
                 summary["clunks"].append({k2: (str(v) if not isinstance(v, (int, float)) else v)
                                           for k2, v in sig.items() if k2 not in ("CRC", "AliveCounter")})
-            elif m.name in ("HIL_ShaftSpeeds", "HIL_WheelSpeeds"):
+            elif m.name == "HIL_ShaftSpeeds":
+                page = str(sig["SpeedPage"])
+                summary["speed_pages"][page] = summary["speed_pages"].get(page, 0) + 1
                 summary["last_speeds"].update({k2: float(v) for k2, v in sig.items() if k2.endswith("Speed")})
             elif m.name == "HIL_NodeStatus":
                 summary["last_status"] = {k2: str(v) for k2, v in sig.items() if k2 not in ("CRC", "AliveCounter")}
