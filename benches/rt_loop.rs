@@ -156,7 +156,7 @@ fn main() -> anyhow::Result<()> {
     let log = read_command_log(&rec)?;
     let tx = read_candump_log(&rec.join("tx.log"))?;
     let codec = codec_for(&cfg)?;
-    // Page 0 (shaft speeds) opens each speed cycle; page 1 follows in the same frame.
+    // Page 0 (shaft speeds) opens each speed cycle; page 1 follows in the same loop frame.
     let speed_frames: Vec<u64> = tx
         .iter()
         .filter(|t| codec.speeds_page_kind(&t.2) == Some(SpeedsPageKind::Shaft))
