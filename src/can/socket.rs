@@ -26,10 +26,26 @@ pub struct SocketCanBus {
     last_retry: std::time::Instant,
 }
 
+/// Receive buffer asked for, bytes. A reader descheduled for a while (a loaded
+/// machine, a TCG guest) must not lose frames: vcan and the CAN core drop
+/// silently when a socket's buffer is full.
+const RCVBUF_BYTES: libc::c_int = 1 << 20;
+
 fn open(iface: &str) -> io::Result<socketcan::CanSocket> {
+    use std::os::fd::AsRawFd as _;
     let s = socketcan::CanSocket::open(iface)?;
     s.set_nonblocking(true)?;
     s.set_error_filter_accept_all()?;
+    let fd = s.as_raw_fd();
+    let len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    let v: *const libc::c_void = (&RCVBUF_BYTES as *const libc::c_int).cast();
+    // SAFETY: `fd` is the open socket, `v` points at a c_int of length `len`.
+    // FORCE (root or CAP_NET_ADMIN) passes rmem_max; otherwise the plain call is capped by it.
+    unsafe {
+        if libc::setsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, v, len) != 0 {
+            libc::setsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, v, len);
+        }
+    }
     Ok(s)
 }
 
