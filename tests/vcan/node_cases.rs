@@ -340,10 +340,11 @@ pub fn node_survives_interface_down_and_up(r: &mut Report) -> Outcome {
 pub fn node_counts_a_full_transmit_queue(r: &mut Report) -> Outcome {
     let dir = scratch("enobufs");
     super::ensure_vcan("vcan1")?;
-    // About 40 frames/s get through; the node sends about 220.
+    // About 8 frames/s get through (1 kbit/s of 16-byte CAN buffers, a burst
+    // of 10); the node sends tens per second even when the guest overruns.
     super::tc(&[
-        "qdisc", "add", "dev", "vcan1", "root", "tbf", "rate", "5kbit", "burst", "1600", "limit",
-        "160",
+        "qdisc", "add", "dev", "vcan1", "root", "tbf", "rate", "1kbit", "burst", "160", "limit",
+        "64",
     ])?;
     let _restore = super::Qdisc("vcan1");
     let node = start_node_on(&dir, "vcan1")?;
