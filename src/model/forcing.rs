@@ -81,6 +81,38 @@ mod tests {
             assert!((got - want).abs() < 1e-12, "{th}: {got} vs {want}");
         }
     }
+
+    /// The carried pair stays within 1e-14 of a fresh `sin_cos` over millions of
+    /// calls at real-time step sizes, across whole-turn rebases and speed changes,
+    /// and the same calls give the same bits.
+    #[test]
+    fn sin_cos_tracker_stays_exact_over_long_runs() {
+        let run = || {
+            let mut tr = SinCosTracker::new();
+            let (mut th, mut worst, mut sum) = (0.3_f64, 0.0_f64, 0.0_f64);
+            for k in 0..3_000_000u64 {
+                // Engine speed sweeping 20..620 rad/s at h = 1e-5 s, both directions.
+                let w = 320.0 + 300.0 * ((k as f64) * 1e-6).sin();
+                th += if k % 1_000_000 < 900_000 { w } else { -w } * 1e-5;
+                if th >= std::f64::consts::TAU {
+                    th -= std::f64::consts::TAU;
+                } else if th < 0.0 {
+                    th += std::f64::consts::TAU;
+                }
+                let (s, c) = tr.sin_cos(th);
+                let (s0, c0) = th.sin_cos();
+                worst = worst.max((s - s0).abs()).max((c - c0).abs());
+                sum += s + c;
+            }
+            (worst, sum)
+        };
+        let (worst, sum) = run();
+        assert!(worst < 1e-14, "worst error {worst:e}");
+        assert_eq!(sum.to_bits(), run().1.to_bits(), "deterministic");
+        let mut tr = SinCosTracker::new();
+        assert!(tr.sin_cos(f64::NAN).0.is_nan());
+        assert_eq!(tr.sin_cos(1.0), 1.0_f64.sin_cos(), "NaN forces a resync");
+    }
 }
 
 /// The harmonics prepared for the real-time path: integer orders up to
@@ -124,13 +156,50 @@ impl EngineHarmonics {
     /// Engine torque `T_mean · (1 + Σ a_k sin(k θ))`, N·m; allocation-free.
     #[inline]
     pub fn torque_nm(&self, mean_torque_nm: f64, theta_engine_rad: f64) -> f64 {
+        let sc = if self.max_order > 0 {
+            theta_engine_rad.sin_cos()
+        } else {
+            (0.0, 1.0)
+        };
+        self.torque_from_sin_cos(mean_torque_nm, theta_engine_rad, sc)
+    }
+
+    /// As [`EngineHarmonics::torque_nm`], with `(sin θ, cos θ)` carried from the
+    /// last call by `tracker` instead of a fresh `sin_cos` (the real-time path:
+    /// the engine angle moves little from step to step).
+    #[inline]
+    pub fn torque_nm_tracked(
+        &self,
+        tracker: &mut SinCosTracker,
+        mean_torque_nm: f64,
+        theta_engine_rad: f64,
+    ) -> f64 {
+        let sc = if self.max_order > 0 {
+            tracker.sin_cos(theta_engine_rad)
+        } else {
+            (0.0, 1.0)
+        };
+        self.torque_from_sin_cos(mean_torque_nm, theta_engine_rad, sc)
+    }
+
+    #[inline]
+    fn torque_from_sin_cos(
+        &self,
+        mean_torque_nm: f64,
+        theta_engine_rad: f64,
+        sc: (f64, f64),
+    ) -> f64 {
         let mut factor = 1.0;
         if self.max_order > 0 {
-            let (s1, c1) = theta_engine_rad.sin_cos();
-            let (mut sk, mut ck) = (s1, c1);
+            let (s1, c1) = sc;
+            // Chebyshev recurrence sin((k+1)θ) = 2 cos θ · sin kθ − sin((k−1)θ): two
+            // operations per order instead of the four products of angle addition.
+            // Its round-off grows like k² ε, about 1e-14 at the highest order taken.
+            let two_c = 2.0 * c1;
+            let (mut prev, mut sk) = (0.0, s1);
             factor += self.by_order[1] * s1;
             for a in &self.by_order[2..=self.max_order] {
-                (sk, ck) = (sk * c1 + ck * s1, ck * c1 - sk * s1);
+                (prev, sk) = (sk, two_c * sk - prev);
                 factor += a * sk;
             }
         }
@@ -138,6 +207,74 @@ impl EngineHarmonics {
             factor += h.amplitude * (h.order * theta_engine_rad).sin();
         }
         mean_torque_nm * factor
+    }
+}
+
+/// `(sin θ, cos θ)` carried along a slowly moving angle: each call rotates the
+/// last pair by the small difference `δ` (its sine and cosine by their Taylor
+/// series, exact to round-off for `|δ| ≤` [`SinCosTracker::MAX_DELTA_RAD`]),
+/// which costs a fraction of a `sin_cos`. The rotations' round-off random-walks,
+/// so a fresh `sin_cos` replaces the pair every [`SinCosTracker::RESYNC_CALLS`]
+/// calls, and whenever the angle jumps (a start, a whole-turn rebase, a long
+/// step). The result is a pure function of the calls since the last
+/// [`SinCosTracker::reset`], so runs replay bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SinCosTracker {
+    theta: f64,
+    sin: f64,
+    cos: f64,
+    age: u32,
+}
+
+impl Default for SinCosTracker {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl SinCosTracker {
+    /// Calls between fresh `sin_cos` evaluations.
+    pub const RESYNC_CALLS: u32 = 32;
+    /// Largest angle change taken by rotation, rad (the first omitted Taylor
+    /// term, `δ⁹/9!`, is then below 6e-18).
+    pub const MAX_DELTA_RAD: f64 = 0.05;
+
+    /// A tracker whose first call evaluates `sin_cos` afresh.
+    pub const fn new() -> Self {
+        Self {
+            theta: f64::NAN,
+            sin: f64::NAN,
+            cos: f64::NAN,
+            age: Self::RESYNC_CALLS,
+        }
+    }
+
+    /// Forgets the carried pair: the next call evaluates `sin_cos` afresh.
+    pub fn reset(&mut self) {
+        *self = Self::new();
+    }
+
+    /// `(sin θ, cos θ)`, to within a few 1e-15.
+    #[inline]
+    pub fn sin_cos(&mut self, theta: f64) -> (f64, f64) {
+        let d = theta - self.theta;
+        // A NaN angle (or the fresh state) fails the comparison and resyncs.
+        if self.age < Self::RESYNC_CALLS && d.abs() <= Self::MAX_DELTA_RAD {
+            let d2 = d * d;
+            // sin δ and cos δ − 1, by Horner in δ²; keeping cos δ − 1 small keeps the
+            // rotation's update a small correction to the carried pair.
+            let sd = d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0))));
+            let cm = d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0))));
+            let (s, c) = (self.sin, self.cos);
+            self.sin = s + (s * cm + c * sd);
+            self.cos = c + (c * cm - s * sd);
+            self.age += 1;
+        } else {
+            (self.sin, self.cos) = theta.sin_cos();
+            self.age = 0;
+        }
+        self.theta = theta;
+        (self.sin, self.cos)
     }
 }
 

@@ -56,7 +56,7 @@ mod contact;
 
 pub use contact::{Contact, RawImpact};
 
-use crate::model::forcing::EngineHarmonics;
+use crate::model::forcing::{EngineHarmonics, SinCosTracker};
 use crate::model::Model;
 use contact::{free_flight_crossing, hermite_crossing};
 
@@ -201,7 +201,8 @@ impl MeshK {
 #[derive(Debug, Clone)]
 struct Variant {
     beta: f64,
-    inv_d: Vec<f64>,
+    /// In blocks, zero in the padding.
+    inv_d: Vec<Block>,
     h: [[f64; MAX_MESHES]; MAX_MESHES],
     /// Per contact-bit pattern (bit set = in contact): W over the free meshes, zero elsewhere.
     w: Vec<[[f64; MAX_MESHES]; MAX_MESHES]>,
@@ -226,6 +227,32 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
+/// Per-coordinate vectors are stored in blocks of [`LANES`] coordinates, the
+/// last block padded with zeros (a padded coordinate has zero state, damping,
+/// stiffness, `D⁻¹` and projections, so it stays zero and adds nothing). Fixed-length
+/// blocks let the compiler vectorise the coordinate loops (SSE2 pairs) without
+/// bounds checks or a remainder loop, and the reductions over coordinates keep
+/// one partial sum per lane instead of one long dependency chain.
+const LANES: usize = 2;
+type Block = [f64; LANES];
+
+/// `v` in blocks of [`LANES`], zero-padded.
+fn blocks(v: &[f64]) -> Vec<Block> {
+    v.chunks(LANES)
+        .map(|c| {
+            let mut b = [0.0; LANES];
+            b[..c.len()].copy_from_slice(c);
+            b
+        })
+        .collect()
+}
+
+/// Sum of a block's lanes.
+#[inline(always)]
+fn lane_sum(b: &Block) -> f64 {
+    b[0] + b[1]
+}
+
 /// Rows of the projection matrix: the meshes, then the engine and road coordinates.
 const PROJ: usize = MAX_MESHES + 2;
 const ROW_ENGINE: usize = MAX_MESHES;
@@ -241,25 +268,31 @@ pub struct Stepper {
     psi: Vec<f64>,
     /// `ψᵀ I` row-major (modal projection of a physical state).
     psi_inv: Vec<f64>,
+    /// Number of [`Block`]s per coordinate vector.
+    nb: usize,
     /// Modal damping `2ξω` and stiffness `ω²`.
-    d: Vec<f64>,
-    lambda: Vec<f64>,
-    /// Projections, one column of [`PROJ`] values per coordinate: the mesh
-    /// directions `ĝ` (rows `0..M`, zero where no mesh), then ψ's engine and road rows.
-    proj: Vec<f64>,
+    d: Vec<Block>,
+    lambda: Vec<Block>,
+    /// The mesh directions `ĝ`, row `r` at blocks `r·nb..(r+1)·nb` (zero rows where no mesh).
+    g_rows: Vec<Block>,
+    /// ψ's engine and road rows (the engine angle and the road speed in modal coordinates).
+    engine_row: Vec<Block>,
+    road_row: Vec<Block>,
     variants: Vec<Variant>,
     harmonics: EngineHarmonics,
+    /// `(sin, cos)` of the predicted engine angle, carried from step to step.
+    engine_angle: SinCosTracker,
     road_nm: f64,
     /// Physical rigid-body shape (geared ratios, engine = 1).
     rigid_shape: Vec<f64>,
     /// Index of the rigid-body mode and the modal shift of one engine turn.
     rigid_mode: usize,
     turn_q: f64,
-    // State (modal).
-    q: Vec<f64>,
-    w: Vec<f64>,
-    q_prev: Vec<f64>,
-    w_prev: Vec<f64>,
+    // State (modal), in blocks.
+    q: Vec<Block>,
+    w: Vec<Block>,
+    q_prev: Vec<Block>,
+    w_prev: Vec<Block>,
     have_history: bool,
     contact: [Contact; MAX_MESHES],
     left_flank: [Contact; MAX_MESHES],
@@ -271,13 +304,13 @@ pub struct Stepper {
     mean_torque_nm: f64,
     /// Engine torque the last step used at its end, N·m.
     engine_torque_end_nm: f64,
-    /// `proj · q` and `proj · ω` of the current state, and `proj · q` of the previous one.
+    /// Projections of the current state on the rows (`ĝ`, engine, road; road only for ω), and of the previous `q`.
     pq: [f64; PROJ],
     pw: [f64; PROJ],
     pq_prev: [f64; PROJ],
     // Scratch, sized once.
-    q_hat: Vec<f64>,
-    y: Vec<f64>,
+    q_hat: Vec<Block>,
+    y: Vec<Block>,
     counts: SolverCounts,
 }
 
@@ -323,14 +356,14 @@ impl Stepper {
             // so that removing engine turns leaves every mesh displacement bit for bit.
             g[im * n + rigid_mode] = 0.0;
         }
-        let mut proj = vec![0.0; n * PROJ];
-        for c in 0..n {
-            for im in 0..m {
-                proj[c * PROJ + im] = g[im * n + c];
-            }
-            proj[c * PROJ + ROW_ENGINE] = psi_m[(p.engine_coordinate, c)];
-            proj[c * PROJ + ROW_ROAD] = psi_m[(p.road_load_coordinate, c)];
+        let nb = n.div_ceil(LANES);
+        let mut g_rows = vec![[0.0; LANES]; MAX_MESHES * nb];
+        for im in 0..m {
+            g_rows[im * nb..(im + 1) * nb].copy_from_slice(&blocks(&g[im * n..(im + 1) * n]));
         }
+        let row = |c: usize| blocks(&(0..n).map(|k| psi_m[(c, k)]).collect::<Vec<_>>());
+        let engine_row = row(p.engine_coordinate);
+        let road_row = row(p.road_load_coordinate);
         let h = settings.step_s;
         let betas: &[f64] = match settings.scheme {
             Scheme::ImplicitEuler => &[h],
@@ -380,7 +413,7 @@ impl Stepper {
             }
             variants.push(Variant {
                 beta,
-                inv_d,
+                inv_d: blocks(&inv_d),
                 h: hm,
                 w,
             });
@@ -394,19 +427,23 @@ impl Stepper {
             meshes,
             psi,
             psi_inv,
-            d,
-            lambda,
-            proj,
+            nb,
+            d: blocks(&d),
+            lambda: blocks(&lambda),
+            g_rows,
+            engine_row,
+            road_row,
             variants,
             harmonics: EngineHarmonics::new(&p.harmonics),
+            engine_angle: SinCosTracker::new(),
             road_nm: p.road_load_nm,
             rigid_shape: model.rigid_shape.as_slice().to_vec(),
             rigid_mode,
             turn_q,
-            q: vec![0.0; n],
-            w: vec![0.0; n],
-            q_prev: vec![0.0; n],
-            w_prev: vec![0.0; n],
+            q: vec![[0.0; LANES]; nb],
+            w: vec![[0.0; LANES]; nb],
+            q_prev: vec![[0.0; LANES]; nb],
+            w_prev: vec![[0.0; LANES]; nb],
             have_history: false,
             contact: [Contact::Free; MAX_MESHES],
             left_flank: [Contact::Drive; MAX_MESHES],
@@ -419,8 +456,8 @@ impl Stepper {
             pq: [0.0; PROJ],
             pw: [0.0; PROJ],
             pq_prev: [0.0; PROJ],
-            q_hat: vec![0.0; n],
-            y: vec![0.0; n],
+            q_hat: vec![[0.0; LANES]; nb],
+            y: vec![[0.0; LANES]; nb],
             counts: SolverCounts::default(),
         })
     }
@@ -447,9 +484,10 @@ impl Stepper {
         }
         for i in 0..n {
             let row = &self.psi_inv[i * n..(i + 1) * n];
-            self.q[i] = dot(row, theta);
-            self.w[i] = dot(row, omega);
+            self.q[i / LANES][i % LANES] = dot(row, theta);
+            self.w[i / LANES][i % LANES] = dot(row, omega);
         }
+        self.engine_angle.reset();
         self.turns = 0;
         self.project();
         self.rebase();
@@ -474,14 +512,17 @@ impl Stepper {
 
     /// Recomputes `pq` and `pw` from the state.
     fn project(&mut self) {
-        self.pq = [0.0; PROJ];
-        self.pw = [0.0; PROJ];
-        for (i, col) in self.proj.chunks_exact(PROJ).enumerate() {
-            let (qi, wi) = (self.q[i], self.w[i]);
-            for r in 0..PROJ {
-                self.pq[r] += col[r] * qi;
-                self.pw[r] += col[r] * wi;
-            }
+        let nb = self.nb;
+        let (q, w) = (self.q.as_flattened(), self.w.as_flattened());
+        for r in 0..PROJ {
+            let row = match r {
+                ROW_ENGINE => &self.engine_row,
+                ROW_ROAD => &self.road_row,
+                _ => &self.g_rows[r * nb..(r + 1) * nb],
+            };
+            let row = row.as_flattened();
+            self.pq[r] = dot(row, q);
+            self.pw[r] = dot(row, w);
         }
     }
 
@@ -509,10 +550,9 @@ impl Stepper {
 
     #[inline(always)]
     fn step_m<const M: usize>(&mut self, mean_torque_nm: f64) -> StepReport {
-        let n = self.n;
+        let nb = self.nb;
         let m = M;
         let h = self.settings.step_s;
-        let t0 = self.time_s();
         let scheme = self.settings.scheme;
         let bdf2_full = scheme == Scheme::Bdf2 && self.have_history;
         let vi = usize::from(bdf2_full);
@@ -526,10 +566,13 @@ impl Stepper {
         let theta_e = self.pq[ROW_ENGINE];
         let road_t = -crate::model::assembly::signum0(self.pw[ROW_ROAD]) * self.road_nm;
         // Engine torque at the end: harmonics at the predicted engine angle, so
-        // that the forcing keeps the scheme's order.
-        let te_end = self
-            .harmonics
-            .torque_nm(mean_torque_nm, theta_e + h * self.pw[ROW_ENGINE]);
+        // that the forcing keeps the scheme's order. The angle moves little per
+        // step, so its sine and cosine are carried from the last step's.
+        let te_end = self.harmonics.torque_nm_tracked(
+            &mut self.engine_angle,
+            mean_torque_nm,
+            theta_e + h * self.pw[ROW_ENGINE],
+        );
         // x̂ = ĝᵀ q̂, exactly linear in the kept projections.
         let mut x_hat = [0.0; MAX_MESHES];
         for im in 0..m {
@@ -540,67 +583,81 @@ impl Stepper {
             };
         }
 
+        // Every per-coordinate slice cut to `nb` blocks once, so that the loops
+        // below index blocks without bounds checks.
+        let g: [&[Block]; M] = std::array::from_fn(|r| &self.g_rows[r * nb..(r + 1) * nb]);
+        let (pe, pr) = (&self.engine_row[..nb], &self.road_row[..nb]);
+
         // Pass 1: q̂, a, and y = D⁻¹ (a + β (ψᵀT_end − λ q̂)), with z = ĝᵀ y.
-        let mut z = [0.0; PROJ];
+        let mut z = [0.0; MAX_MESHES];
         {
             let var = &self.variants[vi];
             let (q, w, qp, wp) = (
-                &self.q[..n],
-                &self.w[..n],
-                &self.q_prev[..n],
-                &self.w_prev[..n],
+                &self.q[..nb],
+                &self.w[..nb],
+                &self.q_prev[..nb],
+                &self.w_prev[..nb],
             );
-            let (q_hat, y) = (&mut self.q_hat[..n], &mut self.y[..n]);
-            let (d, lambda, inv_d) = (&self.d[..n], &self.lambda[..n], &var.inv_d[..n]);
+            let (q_hat, y) = (&mut self.q_hat[..nb], &mut self.y[..nb]);
+            let (d, lambda, inv_d) = (&self.d[..nb], &self.lambda[..nb], &var.inv_d[..nb]);
             // Trapezoidal: R(qₙ, ωₙ) needs the engine torque now and each mesh's defect f̃(x₀).
             // The torque now is the one the last step used at its end (harmonics at the
             // predicted angle, which differs from the reached one by O(h²)): one
             // harmonic evaluation per step instead of two, and the order is kept.
             let te0 = self.engine_torque_end_nm;
-            let mut defect = [0.0; PROJ];
+            let mut defect = [0.0; MAX_MESHES];
             for im in 0..m {
                 defect[im] = self.meshes[im].defect(x0[im]);
             }
             // One loop per scheme (the branch outside it), each ending in the
-            // shared `y = D⁻¹ (a + β t)` and its mesh projections.
+            // shared `y = D⁻¹ (a + β t)` and its mesh projections; `a_qh` gives
+            // coordinate (block c, lane l)'s `a` and `q̂`.
             let (hh, be, te, rt) = (0.5 * h, beta, te_end, road_t);
-            let mut finish =
-                |i: usize, col: &[f64], a: f64, qh: f64, q_hat: &mut [f64], y: &mut [f64]| {
-                    q_hat[i] = qh;
-                    let t = te * col[ROW_ENGINE] + rt * col[ROW_ROAD] - lambda[i] * qh;
-                    let yi = inv_d[i] * (a + be * t);
-                    y[i] = yi;
-                    for r in 0..M {
-                        z[r] += col[r] * yi;
+            let mut zl = [[0.0; LANES]; M];
+            // A macro rather than a closure taking a closure, so that each scheme's
+            // loop is compiled (and vectorised) with its `a_qh` inlined.
+            macro_rules! pass1 {
+                (|$c:ident, $l:ident| $a_qh:expr) => {
+                    for $c in 0..nb {
+                        let (mut yb, mut qhb) = ([0.0; LANES], [0.0; LANES]);
+                        for $l in 0..LANES {
+                            let (a, qh) = $a_qh;
+                            let t = te * pe[$c][$l] + rt * pr[$c][$l] - lambda[$c][$l] * qh;
+                            yb[$l] = inv_d[$c][$l] * (a + be * t);
+                            qhb[$l] = qh;
+                        }
+                        for r in 0..M {
+                            for l in 0..LANES {
+                                zl[r][l] += g[r][$c][l] * yb[l];
+                            }
+                        }
+                        q_hat[$c] = qhb;
+                        y[$c] = yb;
                     }
                 };
-            let cols = self.proj.chunks_exact(PROJ).take(n).enumerate();
+            }
             match (scheme, bdf2_full) {
-                (Scheme::Bdf2, true) => {
-                    for (i, col) in cols {
-                        let a = (4.0 * w[i] - wp[i]) / 3.0;
-                        let qh = (4.0 * q[i] - qp[i]) / 3.0;
-                        finish(i, col, a, qh, q_hat, y);
+                (Scheme::Bdf2, true) => pass1!(|c, l| {
+                    (
+                        (4.0 * w[c][l] - wp[c][l]) / 3.0,
+                        (4.0 * q[c][l] - qp[c][l]) / 3.0,
+                    )
+                }),
+                (Scheme::Trapezoidal, _) => pass1!(|c, l| {
+                    let mut mesh = 0.0;
+                    for r in 0..M {
+                        mesh += g[r][c][l] * defect[r];
                     }
-                }
-                (Scheme::Trapezoidal, _) => {
-                    for (i, col) in cols {
-                        let mut mesh = 0.0;
-                        for r in 0..M {
-                            mesh += col[r] * defect[r];
-                        }
-                        let r = te0 * col[ROW_ENGINE] + rt * col[ROW_ROAD]
-                            - d[i] * w[i]
-                            - lambda[i] * q[i]
-                            - mesh;
-                        finish(i, col, w[i] + hh * r, q[i] + hh * w[i], q_hat, y);
-                    }
-                }
-                _ => {
-                    for (i, col) in cols {
-                        finish(i, col, w[i], q[i], q_hat, y);
-                    }
-                }
+                    let r = te0 * pe[c][l] + rt * pr[c][l]
+                        - d[c][l] * w[c][l]
+                        - lambda[c][l] * q[c][l]
+                        - mesh;
+                    (w[c][l] + hh * r, q[c][l] + hh * w[c][l])
+                }),
+                _ => pass1!(|c, l| (w[c][l], q[c][l])),
+            }
+            for r in 0..M {
+                z[r] = lane_sum(&zl[r]);
             }
         }
 
@@ -609,13 +666,11 @@ impl Stepper {
         for im in 0..m {
             guess[im] = self.meshes[im].classify(x0[im] + h * v0[im]);
         }
-        let mut z4 = [0.0; MAX_MESHES];
-        z4.copy_from_slice(&z[..MAX_MESHES]);
         let mut settled = false;
         let mut end = EndState::default();
         for _ in 0..self.settings.max_active_set_iterations.max(1) {
             self.counts.active_set_iterations += 1;
-            end = self.end_state::<M>(vi, &guess, &x_hat, &z4);
+            end = self.end_state::<M>(vi, &guess, &x_hat, &z);
             if end.next[..m] == guess[..m] {
                 settled = true;
                 break;
@@ -624,11 +679,11 @@ impl Stepper {
         }
         if !settled {
             self.counts.active_set_fallbacks += 1;
-            if let Some((g, e)) = self.exhaustive(vi, &x_hat, &z4) {
+            if let Some((g, e)) = self.exhaustive(vi, &x_hat, &z) {
                 guess = g;
                 end = e;
             } else {
-                end = self.end_state::<M>(vi, &guess, &x_hat, &z4);
+                end = self.end_state::<M>(vi, &guess, &x_hat, &z);
             }
         }
 
@@ -638,29 +693,48 @@ impl Stepper {
         self.pq_prev = self.pq;
         {
             let var = &self.variants[vi];
-            let (q, w) = (&mut self.q[..n], &mut self.w[..n]);
-            let (q_hat, y, inv_d) = (&self.q_hat[..n], &self.y[..n], &var.inv_d[..n]);
-            let (mut pq, mut pw) = ([0.0; PROJ], [0.0; PROJ]);
-            for (i, col) in self.proj.chunks_exact(PROJ).enumerate().take(n) {
-                let mut mesh = 0.0;
-                for r in 0..M {
-                    mesh += col[r] * end.coef[r];
+            let g: [&[Block]; M] = std::array::from_fn(|r| &self.g_rows[r * nb..(r + 1) * nb]);
+            let (pe, pr) = (&self.engine_row[..nb], &self.road_row[..nb]);
+            let (q, w) = (&mut self.q[..nb], &mut self.w[..nb]);
+            let (q_hat, y, inv_d) = (&self.q_hat[..nb], &self.y[..nb], &var.inv_d[..nb]);
+            // One partial sum per lane for every projection.
+            let (mut pql, mut pwl) = ([[0.0; LANES]; M], [[0.0; LANES]; M]);
+            let (mut qe, mut we, mut wr) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+            for c in 0..nb {
+                let (mut wb, mut qb) = ([0.0; LANES], [0.0; LANES]);
+                for l in 0..LANES {
+                    let mut mesh = 0.0;
+                    for r in 0..M {
+                        mesh += g[r][c][l] * end.coef[r];
+                    }
+                    wb[l] = y[c][l] + inv_d[c][l] * mesh;
+                    qb[l] = q_hat[c][l] + beta * wb[l];
                 }
-                let wi = y[i] + inv_d[i] * mesh;
-                let qi = q_hat[i] + beta * wi;
-                w[i] = wi;
-                q[i] = qi;
-                for r in 0..M {
-                    pq[r] += col[r] * qi;
-                    pw[r] += col[r] * wi;
+                for l in 0..LANES {
+                    for r in 0..M {
+                        pql[r][l] += g[r][c][l] * qb[l];
+                        pwl[r][l] += g[r][c][l] * wb[l];
+                    }
+                    qe[l] += pe[c][l] * qb[l];
+                    we[l] += pe[c][l] * wb[l];
+                    wr[l] += pr[c][l] * wb[l];
                 }
-                pq[ROW_ENGINE] += col[ROW_ENGINE] * qi;
-                pw[ROW_ENGINE] += col[ROW_ENGINE] * wi;
-                pw[ROW_ROAD] += col[ROW_ROAD] * wi;
+                w[c] = wb;
+                q[c] = qb;
             }
+            let (mut pq, mut pw) = ([0.0; PROJ], [0.0; PROJ]);
+            for r in 0..M {
+                pq[r] = lane_sum(&pql[r]);
+                pw[r] = lane_sum(&pwl[r]);
+            }
+            pq[ROW_ENGINE] = lane_sum(&qe);
+            pw[ROW_ENGINE] = lane_sum(&we);
+            pw[ROW_ROAD] = lane_sum(&wr);
             self.pq = pq;
             self.pw = pw;
         }
+        // The start time, for impacts only.
+        let t0 = self.time_s();
         self.step_index += 1;
         self.counts.steps += 1;
         self.mean_torque_nm = mean_torque_nm;
@@ -670,12 +744,10 @@ impl Stepper {
         let mut report = StepReport::default();
         for im in 0..m {
             let (old, new) = (self.contact[im], guess[im]);
-            // Free-flight acceleration of the teeth, from the previous step when it too was free.
-            let a0 = if self.prev_started_free[im] && old == Contact::Free {
-                (v0[im] - self.v_rel_prev[im]) / h
-            } else {
-                0.0
-            };
+            // Whether the previous step, too, started free (then the free-flight
+            // acceleration of the teeth follows from its start velocity).
+            let prev_free = self.prev_started_free[im];
+            let v_prev = self.v_rel_prev[im];
             self.v_rel_prev[im] = v0[im];
             self.prev_started_free[im] = old == Contact::Free;
             if old == new {
@@ -693,6 +765,11 @@ impl Stepper {
                 };
                 let edge = new.sign() * self.meshes[im].half_lash;
                 let (tau, v) = if old == Contact::Free {
+                    let a0 = if prev_free {
+                        (v0[im] - v_prev) / h
+                    } else {
+                        0.0
+                    };
                     free_flight_crossing(x0[im], v0[im], a0, h, edge)
                 } else {
                     None
@@ -808,14 +885,20 @@ impl Stepper {
 
     /// Removes whole engine turns from the rigid-body coordinate (see the module docs).
     fn rebase(&mut self) {
+        // Inside [0, 0.99·2π) the quotient's floor is certainly zero: a compare
+        // per step instead of a division and a floor (NaN takes the full path).
+        if (0.0..0.99 * TWO_PI).contains(&self.pq[ROW_ENGINE]) {
+            return;
+        }
         let turns = (self.pq[ROW_ENGINE] / TWO_PI).floor();
         if turns != 0.0 {
             let r = self.rigid_mode;
+            let (rb, rl) = (r / LANES, r % LANES);
             let dq = turns * self.turn_q;
-            self.q[r] -= dq;
-            self.q_prev[r] -= dq;
+            self.q[rb][rl] -= dq;
+            self.q_prev[rb][rl] -= dq;
             // Only the engine row sees the rigid coordinate (the mesh rows are exactly zero there).
-            let de = self.proj[r * PROJ + ROW_ENGINE] * dq;
+            let de = self.engine_row[rb][rl] * dq;
             self.pq[ROW_ENGINE] -= de;
             self.pq_prev[ROW_ENGINE] -= de;
             self.turns += turns as i64;
@@ -825,7 +908,9 @@ impl Stepper {
     /// Simulated time, s (step index × step, so it never accumulates rounding).
     #[inline]
     pub fn time_s(&self) -> f64 {
-        self.step_index as f64 * self.settings.step_s
+        // Through i64 (exact below 2⁶³ steps): SSE2 converts signed integers in one
+        // instruction, unsigned ones in a branchy sequence.
+        (self.step_index as i64) as f64 * self.settings.step_s
     }
 
     /// Steps taken since time zero (including any start offset).
@@ -836,7 +921,7 @@ impl Stepper {
     /// Working angle of coordinate `i`, rad: the absolute angle less whole engine turns along the rigid-body shape.
     #[inline]
     pub fn theta(&self, i: usize) -> f64 {
-        dot(self.psi_row(i), &self.q)
+        dot(self.psi_row(i), &self.q.as_flattened()[..self.n])
     }
 
     /// Absolute angle of coordinate `i`, rad.
@@ -847,7 +932,7 @@ impl Stepper {
     /// Speed of coordinate `i`, rad/s.
     #[inline]
     pub fn omega(&self, i: usize) -> f64 {
-        dot(self.psi_row(i), &self.w)
+        dot(self.psi_row(i), &self.w.as_flattened()[..self.n])
     }
 
     /// Working angles and speeds of every coordinate, written in place (no allocation).
@@ -901,7 +986,17 @@ impl Stepper {
 
     /// True when every modal angle and speed is finite (then so is every physical one).
     pub fn is_finite(&self) -> bool {
-        self.q.iter().chain(&self.w).all(|v| v.is_finite())
+        // `v · 0` is ±0 for a finite `v` and NaN otherwise, so the sum is zero
+        // exactly when every value is finite: one branch instead of one per value.
+        let mut acc = [0.0; LANES];
+        for v in [&self.q, &self.w] {
+            for b in v {
+                for l in 0..LANES {
+                    acc[l] += b[l] * 0.0;
+                }
+            }
+        }
+        lane_sum(&acc) == 0.0
     }
 }
 
