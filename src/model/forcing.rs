@@ -82,6 +82,22 @@ mod tests {
         }
     }
 
+    #[test]
+    fn chebyshev_recurrence_holds_up_to_the_highest_order() {
+        let hs = [Harmonic {
+            order: EngineHarmonics::MAX_ORDER as f64,
+            amplitude: 0.1,
+        }];
+        let prepared = EngineHarmonics::new(&hs);
+        // Near 0 and π the recurrence's error grows fastest.
+        for k in 0..20_000 {
+            let th = k as f64 * (std::f64::consts::TAU / 20_000.0) + 1e-9;
+            let want = 80.0 * (1.0 + 0.1 * (24.0 * th).sin());
+            let got = prepared.torque_nm(80.0, th);
+            assert!((got - want).abs() < 1e-12, "{th}: {got} vs {want}");
+        }
+    }
+
     /// The carried pair stays within 1e-14 of a fresh `sin_cos` over millions of
     /// calls at real-time step sizes, across whole-turn rebases and speed changes,
     /// and the same calls give the same bits.
@@ -117,7 +133,7 @@ mod tests {
 
 /// The harmonics prepared for the real-time path: integer orders up to
 /// [`EngineHarmonics::MAX_ORDER`] become a table of amplitudes by order, summed
-/// with one `sin_cos` and the angle-addition recurrence; any other order is
+/// with one `sin_cos` and the Chebyshev recurrence; any other order is
 /// evaluated with its own `sin`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EngineHarmonics {
