@@ -563,6 +563,8 @@ impl Stepper {
 
         // Start of the step, from the projections kept from the last one.
         let (x0, v0) = (self.pq, self.pw);
+        // Cut once to the constant length, so that the mesh loops carry no bounds checks.
+        let meshes = &self.meshes[..M];
         let theta_e = self.pq[ROW_ENGINE];
         let road_t = -crate::model::assembly::signum0(self.pw[ROW_ROAD]) * self.road_nm;
         // Engine torque at the end: harmonics at the predicted engine angle, so
@@ -607,7 +609,7 @@ impl Stepper {
             let te0 = self.engine_torque_end_nm;
             let mut defect = [0.0; MAX_MESHES];
             for im in 0..m {
-                defect[im] = self.meshes[im].defect(x0[im]);
+                defect[im] = meshes[im].defect(x0[im]);
             }
             // One loop per scheme (the branch outside it), each ending in the
             // shared `y = D⁻¹ (a + β t)` and its mesh projections; `a_qh` gives
@@ -664,7 +666,7 @@ impl Stepper {
         // Active-set iteration on the end-of-step contact states.
         let mut guess = [Contact::Free; MAX_MESHES];
         for im in 0..m {
-            guess[im] = self.meshes[im].classify(x0[im] + h * v0[im]);
+            guess[im] = meshes[im].classify(x0[im] + h * v0[im]);
         }
         let mut settled = false;
         let mut end = EndState::default();
@@ -807,9 +809,11 @@ impl Stepper {
         let var = &self.variants[vi];
         let beta = var.beta;
         let w = &var.w[Self::bits(guess, m)];
+        // Cut once to the constant length, so that the mesh loops carry no bounds checks.
+        let meshes = &self.meshes[..M];
         let mut br = [0.0; MAX_MESHES];
         for im in 0..m {
-            br[im] = beta * self.meshes[im].r(guess[im], x_hat[im]);
+            br[im] = beta * meshes[im].r(guess[im], x_hat[im]);
         }
         // v = ĝᵀ D⁻¹ RHS = z + H β r.
         let mut v = [0.0; MAX_MESHES];
@@ -835,7 +839,7 @@ impl Stepper {
             }
             out.v[a] = gw;
             out.x[a] = x_hat[a] + beta * gw;
-            out.next[a] = self.meshes[a].classify(out.x[a]);
+            out.next[a] = meshes[a].classify(out.x[a]);
         }
         out
     }
