@@ -116,7 +116,8 @@ pub fn node_and_tcu_through_a_tip_in(r: &mut Report) -> Outcome {
             "--config",
             &repo().join("hil-configs/bench/vcan.toml").to_string_lossy(),
         ],
-        2.5,
+        // Margin for a loaded guest whose node falls behind the wall clock.
+        6.0,
     )?;
     let stats = finish_node(node, &dir)?;
     let clunks = t["clunks"].as_array().map_or(0, |a| a.len());
@@ -242,7 +243,9 @@ pub fn python_can_and_cantools_drive_the_node(r: &mut Report) -> Outcome {
     let out = Command::new(&python)
         .arg(repo().join("tests/vcan/tcu_peer.py"))
         .arg(repo().join("dbc/driveline-hil.dbc"))
-        .args(["vcan0", "2.5"])
+        // 6 s: the tip-in and -out are over by 0.73 s; the rest is margin for a
+        // loaded guest whose node falls behind the wall clock (skipped frames).
+        .args(["vcan0", "6"])
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
     let stats = finish_node(node, &dir)?;
