@@ -5,7 +5,9 @@
 //!    itself); the base is loaded first and the file's tables are merged into it
 //!    key by key, so a variation states only what it changes (arrays are
 //!    replaced whole). `--set NAME=VALUE` overrides are applied last, by the same
-//!    dotted paths (`elements.transmission.lash_m`).
+//!    dotted paths (`elements.transmission.lash_m`). Where two fields are
+//!    alternatives ([`ALTERNATIVES`]: `scenario.tip.rise_s` or
+//!    `scenario.tip.rise_rate_nm_per_s`), setting one replaces the other.
 //! 2. **parse** into the schema of [`schema`], rejecting unknown keys;
 //! 3. **validate** into [`RunConfig`], whose [`Model`] is already assembled.
 
@@ -226,10 +228,52 @@ fn read_merged(path: &Path, chain: &mut Vec<PathBuf>) -> Result<toml::Value, Con
         if let Some(t) = doc.as_table_mut() {
             t.remove("extends");
         }
+        clear_alternatives(&mut base, &doc);
         merge(&mut base, doc);
         doc = base;
     }
     Ok(doc)
+}
+
+/// Fields that are alternatives to each other: `(table, one, other)`. A file may
+/// give one of them; giving one in a variation (or by `--set`) replaces the
+/// other inherited from a base file, and giving both in one file is an error.
+pub const ALTERNATIVES: [(&str, &str, &str); 2] = [
+    ("scenario.tip", "rise_s", "rise_rate_nm_per_s"),
+    ("scenario.tip", "fall_s", "fall_rate_nm_per_s"),
+];
+
+fn table_at_mut<'v>(doc: &'v mut toml::Value, dotted: &str) -> Option<&'v mut toml::Table> {
+    let mut cur = doc.as_table_mut()?;
+    for seg in dotted.split('.') {
+        cur = cur.get_mut(seg)?.as_table_mut()?;
+    }
+    Some(cur)
+}
+
+fn table_at<'v>(doc: &'v toml::Value, dotted: &str) -> Option<&'v toml::Table> {
+    let mut cur = doc.as_table()?;
+    for seg in dotted.split('.') {
+        cur = cur.get(seg)?.as_table()?;
+    }
+    Some(cur)
+}
+
+/// Removes from `base` each alternative that `over` replaces with its counterpart.
+fn clear_alternatives(base: &mut toml::Value, over: &toml::Value) {
+    for (table, a, b) in ALTERNATIVES {
+        let Some(o) = table_at(over, table) else {
+            continue;
+        };
+        let drop = match (o.contains_key(a), o.contains_key(b)) {
+            (true, false) => b,
+            (false, true) => a,
+            _ => continue,
+        };
+        if let Some(t) = table_at_mut(base, table) {
+            t.remove(drop);
+        }
+    }
 }
 
 /// Merges `over` into `base`: tables key by key, everything else replaced.
@@ -253,6 +297,18 @@ fn merge(base: &mut toml::Value, over: toml::Value) {
 pub fn apply_overrides(doc: &mut toml::Value, overrides: &[Override]) -> Result<(), ConfigError> {
     for o in overrides {
         let value = parse_scalar(&o.value);
+        for (table, a, b) in ALTERNATIVES {
+            let drop = if o.name == format!("{table}.{a}") {
+                b
+            } else if o.name == format!("{table}.{b}") {
+                a
+            } else {
+                continue;
+            };
+            if let Some(t) = table_at_mut(doc, table) {
+                t.remove(drop);
+            }
+        }
         let err = |reason: String| ConfigError::Override {
             name: o.name.clone(),
             reason,

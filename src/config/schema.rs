@@ -290,10 +290,20 @@ pub struct TipSpec {
     pub peak_torque_nm: f64,
     /// Start of the tip-in, s.
     pub start_s: f64,
-    /// Duration of the tip-in ramp, s.
-    pub rise_s: f64,
+    /// Duration of the tip-in ramp, s (or give `rise_rate_nm_per_s`).
+    #[serde(default)]
+    pub rise_s: Option<f64>,
+    /// Tip-in rate of the mean torque, N·m/s: `rise_s = |peak − base| / rate`
+    /// (an alternative to `rise_s`).
+    #[serde(default)]
+    pub rise_rate_nm_per_s: Option<f64>,
     /// Duration of the hold at peak, s.
     pub hold_s: f64,
-    /// Duration of the tip-out ramp, s.
-    pub fall_s: f64,
+    /// Duration of the tip-out ramp, s (or give `fall_rate_nm_per_s`).
+    #[serde(default)]
+    pub fall_s: Option<f64>,
+    /// Tip-out rate of the mean torque, N·m/s: `fall_s = |peak − base| / rate`
+    /// (an alternative to `fall_s`).
+    #[serde(default)]
+    pub fall_rate_nm_per_s: Option<f64>,
 }

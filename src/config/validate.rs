@@ -79,6 +79,41 @@ impl Check<'_> {
         )
     }
 
+    /// A tip ramp's duration from `<which>_s` or `<which>_rate_nm_per_s` (exactly one), s.
+    fn ramp(
+        &self,
+        which: &str,
+        duration_s: Option<f64>,
+        rate_nm_per_s: Option<f64>,
+        span_nm: f64,
+    ) -> Result<f64, ConfigError> {
+        let dur_field = format!("scenario.tip.{which}_s");
+        let rate_field = format!("scenario.tip.{which}_rate_nm_per_s");
+        match (duration_s, rate_nm_per_s) {
+            (Some(_), Some(_)) => self.fail(
+                rate_field,
+                format!("give either `{which}_s` or `{which}_rate_nm_per_s`, not both"),
+            ),
+            (None, None) => self.fail(
+                dur_field,
+                format!("missing: give `{which}_s` or `{which}_rate_nm_per_s`"),
+            ),
+            (Some(d), None) => self.positive(&dur_field, d),
+            (None, Some(rate)) => {
+                let rate = self.positive(&rate_field, rate)?;
+                if span_nm == 0.0 {
+                    return self.fail(
+                        rate_field,
+                        format!(
+                            "peak_torque_nm equals base_torque_nm, so a rate gives no ramp; give `{which}_s`"
+                        ),
+                    );
+                }
+                Ok(span_nm / rate)
+            }
+        }
+    }
+
     /// Points with strictly ascending, finite abscissae and finite values.
     fn points(
         &self,
@@ -328,9 +363,10 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             let base = ck.finite("scenario.tip.base_torque_nm", tip.base_torque_nm)?;
             let peak = ck.finite("scenario.tip.peak_torque_nm", tip.peak_torque_nm)?;
             let t0 = ck.non_negative("scenario.tip.start_s", tip.start_s)?;
-            let rise = ck.positive("scenario.tip.rise_s", tip.rise_s)?;
+            let span_nm = (peak - base).abs();
+            let rise = ck.ramp("rise", tip.rise_s, tip.rise_rate_nm_per_s, span_nm)?;
             let hold = ck.non_negative("scenario.tip.hold_s", tip.hold_s)?;
-            let fall = ck.positive("scenario.tip.fall_s", tip.fall_s)?;
+            let fall = ck.ramp("fall", tip.fall_s, tip.fall_rate_nm_per_s, span_nm)?;
             let mut pts = vec![(0.0, base)];
             if t0 > 0.0 {
                 pts.push((t0, base));
