@@ -7,6 +7,7 @@
 //! See `docs/architecture.md`.
 #![deny(missing_docs)]
 
+pub mod calibrate;
 pub mod can;
 pub mod clunk;
 pub mod config;

@@ -139,6 +139,56 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the scenario over a grid of config fields on all cores: `sweep.csv`, `sweep.json`, plots.
+    ///
+    /// `driveline sweep merge DIR… --out DIR` joins the directories of `--shard` parts.
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+    Sweep {
+        #[command(subcommand)]
+        command: Option<SweepCommand>,
+        /// Config file (default: the embedded paper baseline).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// A swept field, `NAME=START:STOP:STEPS` (repeatable; the grid is their product).
+        #[arg(long = "param", value_name = "NAME=START:STOP:STEPS", required = true)]
+        params: Vec<driveline_hil::calibrate::grid::ParamRange>,
+        /// Output directory.
+        #[arg(long, required = true)]
+        out: Option<PathBuf>,
+        /// Run only part K of N of the grid's points (for clusters; join with `sweep merge`).
+        #[arg(long, value_name = "K/N")]
+        shard: Option<driveline_hil::calibrate::grid::Shard>,
+        /// Override a config field under every point.
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        set: Vec<Override>,
+    },
+    /// Find the highest tip-in rate (or other `--param`) whose clunk events stay within a limit.
+    Calibrate {
+        /// Config file (default: the embedded paper baseline).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Most clunk events (rows of events.csv) allowed.
+        #[arg(long)]
+        max_impacts: u32,
+        /// Largest event severity allowed, J.
+        #[arg(long)]
+        max_severity: Option<f64>,
+        /// The calibrated field.
+        #[arg(long, default_value = driveline_hil::calibrate::bisect::DEFAULT_PARAM)]
+        param: String,
+        /// Search range `LO:HI`.
+        #[arg(long, default_value = "200:20000")]
+        range: String,
+        /// Write the runs either side of the limit and calibration.json here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override a config field under every run.
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        set: Vec<Override>,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Model utilities.
     Model {
         #[command(subcommand)]
@@ -153,6 +203,19 @@ enum ModelCommand {
         /// Config file (default: the embedded paper baseline).
         #[arg(long)]
         config: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum SweepCommand {
+    /// Join the directories of a sweep's `--shard` parts and draw the plots.
+    Merge {
+        /// The parts' output directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -381,6 +444,37 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 println!("{}", driveline_hil::tcu::describe(&summary));
             }
+        }
+        Command::Sweep {
+            command,
+            config,
+            params,
+            out,
+            shard,
+            set,
+        } => driveline_hil::calibrate::cli_sweep(
+            command.map(|SweepCommand::Merge { dirs, out }| (dirs, out)),
+            config.as_deref(),
+            params,
+            out,
+            shard,
+            &set,
+        )?,
+        Command::Calibrate {
+            config,
+            max_impacts,
+            max_severity,
+            param,
+            range,
+            out,
+            set,
+            json,
+        } => {
+            let (lo, hi) = driveline_hil::calibrate::bisect::parse_range(&range)?;
+            let mut spec =
+                driveline_hil::calibrate::bisect::CalibrateSpec::new(&param, lo, hi, max_impacts);
+            spec.max_severity_j = max_severity;
+            driveline_hil::calibrate::cli_calibrate(config.as_deref(), &set, &spec, out, json)?;
         }
         Command::Model {
             command: ModelCommand::Export { config },

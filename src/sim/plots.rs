@@ -37,7 +37,7 @@ use crate::solver::Contact;
 /// DejaVu Sans, embedded so that plotting does not depend on system fonts.
 const FONT_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// The family name the charts ask for.
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 
 /// Width of every figure, px.
 pub const WIDTH_PX: u32 = 1200;
@@ -72,7 +72,7 @@ const DRIVE_COLOUR: RGBColor = RGBColor(214, 39, 40);
 const COAST_COLOUR: RGBColor = RGBColor(31, 119, 180);
 const LASH_COLOUR: RGBColor = RGBColor(90, 90, 90);
 
-fn colour(i: usize) -> RGBColor {
+pub(crate) fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
 }
 
@@ -91,7 +91,7 @@ type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Registers the embedded font once per process (also from the study's worker threads).
-fn register_embedded_font() -> Result<(), String> {
+pub(crate) fn register_embedded_font() -> Result<(), String> {
     static DONE: OnceLock<Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {
         register_font(FONT, FontStyle::Normal, FONT_TTF)

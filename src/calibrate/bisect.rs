@@ -1,0 +1,406 @@
+//! `driveline calibrate`: the highest value of one parameter (by default the
+//! tip-in rate) whose clunk events stay within a limit.
+//!
+//! 1. A coarse scan of the range (geometric spacing when the range is positive,
+//!    on all cores) checks the bracket — the low end within the limit, the high
+//!    end beyond it — and finds where the response is not monotonic: a point
+//!    beyond the limit followed by one within it, or an event count that falls
+//!    as the value rises.
+//! 2. The first crossing of the scan (the last point within the limit before
+//!    the first beyond it) is then narrowed by k-section (k − 1 runs in parallel
+//!    per round, k − 1 = the worker threads) until the bracket is within the
+//!    relative tolerance of the value within the limit.
+//!
+//! Taking the first crossing makes the result conservative where the response
+//! is not monotonic: every scanned value below it stays within the limit.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::grid::format_value;
+use super::sweep::{load_with, run_config};
+use super::CalibrateError;
+use crate::config::{Override, RunConfig};
+use crate::sim::SimResult;
+
+/// The tip-in rate parameter, the default of `--param`.
+pub const DEFAULT_PARAM: &str = "scenario.tip.rise_rate_nm_per_s";
+
+/// What a calibration looks for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrateSpec {
+    /// Dotted config path of the parameter.
+    pub param: String,
+    /// Low end of the range (must stay within the limit).
+    pub lo: f64,
+    /// High end of the range (must exceed the limit).
+    pub hi: f64,
+    /// Most clunk events (rows of `events.csv`) allowed.
+    pub max_impacts: u32,
+    /// Largest event severity allowed, J (`None`: no severity limit).
+    pub max_severity_j: Option<f64>,
+    /// Relative width of the final bracket (0.05: within 5 %).
+    pub rel_tol: f64,
+    /// Points of the coarse scan, ends included (≥ 2).
+    pub scan_points: usize,
+}
+
+impl CalibrateSpec {
+    /// A spec for `param` over `lo..hi` with the defaults: 5 % and a 12-point scan.
+    pub fn new(param: &str, lo: f64, hi: f64, max_impacts: u32) -> Self {
+        Self {
+            param: param.to_owned(),
+            lo,
+            hi,
+            max_impacts,
+            max_severity_j: None,
+            rel_tol: 0.05,
+            scan_points: 12,
+        }
+    }
+
+    fn check(&self) -> Result<(), CalibrateError> {
+        let bad = |m: String| Err(CalibrateError::Invalid(m));
+        if !(self.lo.is_finite() && self.hi.is_finite() && self.lo < self.hi) {
+            return bad(format!(
+                "range {}:{} must be finite with LO < HI",
+                self.lo, self.hi
+            ));
+        }
+        if !(self.rel_tol.is_finite() && self.rel_tol > 0.0) {
+            return bad(format!("tolerance {} must be > 0", self.rel_tol));
+        }
+        if self.scan_points < 2 {
+            return bad("the scan needs at least 2 points".into());
+        }
+        if let Some(s) = self.max_severity_j {
+            if !(s.is_finite() && s >= 0.0) {
+                return bad(format!("--max-severity {s} must be a finite number ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether a run stays within the limit.
+    pub fn within(&self, r: &SimResult) -> bool {
+        r.events.len() as u64 <= u64::from(self.max_impacts)
+            && self.max_severity_j.is_none_or(|s| r.max_severity_j() <= s)
+    }
+}
+
+/// Parses `LO:HI`.
+pub fn parse_range(text: &str) -> Result<(f64, f64), CalibrateError> {
+    let bad = || CalibrateError::Invalid(format!("range `{text}`: expected LO:HI, e.g. 300:20000"));
+    let (lo, hi) = text.split_once(':').ok_or_else(bad)?;
+    let lo: f64 = lo.trim().parse().map_err(|_| bad())?;
+    let hi: f64 = hi.trim().parse().map_err(|_| bad())?;
+    if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+        return Err(bad());
+    }
+    Ok((lo, hi))
+}
+
+/// One run of the calibration.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Probe {
+    /// Parameter value.
+    pub value: f64,
+    /// Clunk events (rows of `events.csv`).
+    pub impacts: u32,
+    /// Largest severity, J.
+    pub max_severity_j: f64,
+    /// Whether the run stays within the limit.
+    pub within: bool,
+}
+
+/// Where the scan found the response not monotonic in the parameter.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Region {
+    /// Lower value of the pair.
+    pub from: f64,
+    /// Higher value of the pair.
+    pub to: f64,
+    /// What happens between them.
+    pub what: String,
+}
+
+/// The limit searched for.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Limit {
+    /// Most clunk events allowed.
+    pub max_impacts: u32,
+    /// Largest severity allowed, J.
+    pub max_severity_j: Option<f64>,
+}
+
+/// A calibration's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    /// The parameter's dotted path.
+    pub parameter: String,
+    /// The highest value tried that stays within the limit (the result).
+    pub below: Probe,
+    /// The lowest value tried above it that exceeds the limit.
+    pub above: Probe,
+    /// The limit.
+    pub limit: Limit,
+    /// `(above − below) / |below|`.
+    pub relative_width: f64,
+    /// The parameter's value in the config itself (the tip-in rate of its
+    /// scenario for the default parameter), when known.
+    pub config_value: Option<f64>,
+    /// `below / config_value − 1`, %: how far the config could go before the limit.
+    pub margin_pct: Option<f64>,
+    /// The coarse scan.
+    pub scan: Vec<Probe>,
+    /// The bisection's runs, in order.
+    pub bisection: Vec<Probe>,
+    /// Non-monotonic regions of the scan (empty: monotonic at the scan's resolution).
+    pub non_monotonic: Vec<Region>,
+    /// Runs in all.
+    pub runs: usize,
+    /// The runs at `below` and `above` (the evidence), not serialised.
+    #[serde(skip)]
+    pub evidence: Option<Box<(SimResult, SimResult)>>,
+}
+
+/// The tip-in rate of a config's scenario: the slope of the first change of the mean torque, N·m/s.
+pub fn tip_in_rate_nm_per_s(cfg: &RunConfig) -> Option<f64> {
+    let pts = cfg.scenario.mean_torque.points();
+    pts.windows(2)
+        .find(|w| w[1].1 != w[0].1 && w[1].0 > w[0].0)
+        .map(|w| ((w[1].1 - w[0].1) / (w[1].0 - w[0].0)).abs())
+}
+
+fn scan_values(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| {
+            let f = i as f64 / (n - 1) as f64;
+            if i + 1 == n {
+                hi
+            } else if lo > 0.0 {
+                lo * (hi / lo).powf(f)
+            } else {
+                lo + (hi - lo) * f
+            }
+        })
+        .collect()
+}
+
+/// Non-monotonic pairs of a scan sorted by value.
+pub fn non_monotonic(scan: &[Probe]) -> Vec<Region> {
+    let mut out = Vec::new();
+    for w in scan.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        if !a.within && b.within {
+            out.push(Region {
+                from: a.value,
+                to: b.value,
+                what: format!(
+                    "beyond the limit at {} ({} events) but within it again at {} ({} events)",
+                    a.value, a.impacts, b.value, b.impacts
+                ),
+            });
+        } else if b.impacts < a.impacts {
+            out.push(Region {
+                from: a.value,
+                to: b.value,
+                what: format!("events fall from {} to {} as the value rises", a.impacts, b.impacts),
+            });
+        }
+    }
+    out
+}
+
+/// Runs the calibration of `spec` on the config (`base` overrides under every run).
+pub fn calibrate(
+    config: Option<&Path>,
+    base: &[Override],
+    spec: &CalibrateSpec,
+) -> Result<Calibration, CalibrateError> {
+    spec.check()?;
+    let base_cfg = load_with(config, base, &[])?;
+    let eval = |v: f64| -> Result<(Probe, SimResult), CalibrateError> {
+        let o = Override {
+            name: spec.param.clone(),
+            value: format_value(v),
+        };
+        let cfg = load_with(config, base, &[o])?;
+        let r = run_config(&cfg)?;
+        Ok((
+            Probe {
+                value: v,
+                impacts: r.events.len() as u32,
+                max_severity_j: r.max_severity_j(),
+                within: spec.within(&r),
+            },
+            r,
+        ))
+    };
+    let values = scan_values(spec.lo, spec.hi, spec.scan_points);
+    // Reject a bad value before spending time on runs.
+    for &v in [spec.lo, spec.hi].iter() {
+        load_with(
+            config,
+            base,
+            &[Override {
+                name: spec.param.clone(),
+                value: format_value(v),
+            }],
+        )?;
+    }
+    let mut scanned = values
+        .par_iter()
+        .map(|&v| eval(v))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut runs = scanned.len();
+    let scan: Vec<Probe> = scanned.iter().map(|(p, _)| p.clone()).collect();
+    let describe = |p: &Probe| {
+        format!(
+            "{} = {}: {} events, max severity {:.3e} J",
+            spec.param, p.value, p.impacts, p.max_severity_j
+        )
+    };
+    if !scan[0].within {
+        return Err(CalibrateError::NotBracketed(format!(
+            "the low end already exceeds the limit ({} events{}): {}; lower LO",
+            spec.max_impacts,
+            spec.max_severity_j
+                .map_or(String::new(), |s| format!(", {s} J")),
+            describe(&scan[0])
+        )));
+    }
+    let Some(first_fail) = scan.iter().position(|p| !p.within) else {
+        return Err(CalibrateError::NotBracketed(format!(
+            "the high end stays within the limit ({} events{}): {}; raise HI",
+            spec.max_impacts,
+            spec.max_severity_j
+                .map_or(String::new(), |s| format!(", {s} J")),
+            describe(&scan[scan.len() - 1])
+        )));
+    };
+    let mut above = scanned.swap_remove(first_fail);
+    let mut below = scanned.swap_remove(first_fail - 1);
+    let k = rayon::current_num_threads().max(1) + 1;
+    let mut bisection = Vec::new();
+    while (above.0.value - below.0.value) > spec.rel_tol * below.0.value.abs().max(f64::MIN_POSITIVE)
+    {
+        let (lo, hi) = (below.0.value, above.0.value);
+        let mids: Vec<f64> = (1..k).map(|i| lo + (hi - lo) * i as f64 / k as f64).collect();
+        let probes = mids
+            .par_iter()
+            .map(|&v| eval(v))
+            .collect::<Result<Vec<_>, _>>()?;
+        runs += probes.len();
+        bisection.extend(probes.iter().map(|(p, _)| p.clone()));
+        // The first interior point beyond the limit closes the bracket from above.
+        let mut iter = probes.into_iter();
+        let mut last_within = None;
+        let mut first_beyond = None;
+        for pr in iter.by_ref() {
+            if pr.0.within {
+                last_within = Some(pr);
+            } else {
+                first_beyond = Some(pr);
+                break;
+            }
+        }
+        if let Some(b) = last_within {
+            below = b;
+        }
+        if let Some(a) = first_beyond {
+            above = a;
+        }
+    }
+    let config_value = (spec.param == DEFAULT_PARAM)
+        .then(|| tip_in_rate_nm_per_s(&base_cfg))
+        .flatten();
+    Ok(Calibration {
+        parameter: spec.param.clone(),
+        relative_width: (above.0.value - below.0.value) / below.0.value.abs(),
+        margin_pct: config_value
+            .filter(|c| *c != 0.0)
+            .map(|c| (below.0.value / c - 1.0) * 100.0),
+        config_value,
+        limit: Limit {
+            max_impacts: spec.max_impacts,
+            max_severity_j: spec.max_severity_j,
+        },
+        non_monotonic: non_monotonic(&scan),
+        scan,
+        bisection,
+        runs,
+        below: below.0,
+        above: above.0,
+        evidence: Some(Box::new((below.1, above.1))),
+    })
+}
+
+/// Writes the evidence: `dir/below/` and `dir/above/` (summary, events, trace) and `dir/calibration.json`.
+pub fn write_evidence(
+    dir: &Path,
+    c: &Calibration,
+    cfg: &RunConfig,
+) -> Result<(), CalibrateError> {
+    if let Some(ev) = &c.evidence {
+        let (scheme, step) = (cfg.solver.scheme.name(), cfg.solver.step_s);
+        crate::sim::output::write_run(&dir.join("below"), &ev.0, scheme, step)?;
+        crate::sim::output::write_run(&dir.join("above"), &ev.1, scheme, step)?;
+    }
+    let path = dir.join("calibration.json");
+    let json = serde_json::to_string_pretty(c).expect("calibration serialises");
+    std::fs::write(&path, json + "\n").map_err(|source| CalibrateError::Io { path, source })
+}
+
+/// A human summary: the result, the margin, the bracket, monotonicity warnings.
+pub fn describe(c: &Calibration) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let lim = format!(
+        "≤ {} clunk events{}",
+        c.limit.max_impacts,
+        c.limit
+            .max_severity_j
+            .map_or(String::new(), |v| format!(" and severity ≤ {v:.3e} J"))
+    );
+    let _ = writeln!(
+        s,
+        "{}: highest value within the limit ({lim}): {} ({} events, max severity {:.3e} J)",
+        c.parameter, c.below.value, c.below.impacts, c.below.max_severity_j
+    );
+    let _ = writeln!(
+        s,
+        "  next value beyond it: {} ({} events, max severity {:.3e} J); bracket {:.1} % wide; {} runs",
+        c.above.value,
+        c.above.impacts,
+        c.above.max_severity_j,
+        c.relative_width * 100.0,
+        c.runs
+    );
+    let _ = writeln!(
+        s,
+        "  margin: {} event(s) below the limit at the result",
+        c.limit.max_impacts.saturating_sub(c.below.impacts)
+    );
+    if let (Some(v), Some(m)) = (c.config_value, c.margin_pct) {
+        let _ = writeln!(
+            s,
+            "  the config's own value is {v:.1}: the result is {m:+.1} % from it"
+        );
+    }
+    let scan: Vec<String> = c
+        .scan
+        .iter()
+        .map(|p| format!("{:.4}:{}", p.value, p.impacts))
+        .collect();
+    let _ = writeln!(s, "  scan (value:events): {}", scan.join(" "));
+    if c.non_monotonic.is_empty() {
+        let _ = writeln!(s, "  the response is monotonic at the scan's resolution");
+    }
+    for r in &c.non_monotonic {
+        let _ = writeln!(s, "  warning: not monotonic between {} and {}: {}", r.from, r.to, r.what);
+    }
+    s
+}
