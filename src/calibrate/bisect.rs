@@ -207,7 +207,10 @@ pub fn non_monotonic(scan: &[Probe]) -> Vec<Region> {
             out.push(Region {
                 from: a.value,
                 to: b.value,
-                what: format!("events fall from {} to {} as the value rises", a.impacts, b.impacts),
+                what: format!(
+                    "events fall from {} to {} as the value rises",
+                    a.impacts, b.impacts
+                ),
             });
         }
     }
@@ -285,10 +288,13 @@ pub fn calibrate(
     let mut below = scanned.swap_remove(first_fail - 1);
     let k = rayon::current_num_threads().max(1) + 1;
     let mut bisection = Vec::new();
-    while (above.0.value - below.0.value) > spec.rel_tol * below.0.value.abs().max(f64::MIN_POSITIVE)
+    while (above.0.value - below.0.value)
+        > spec.rel_tol * below.0.value.abs().max(f64::MIN_POSITIVE)
     {
         let (lo, hi) = (below.0.value, above.0.value);
-        let mids: Vec<f64> = (1..k).map(|i| lo + (hi - lo) * i as f64 / k as f64).collect();
+        let mids: Vec<f64> = (1..k)
+            .map(|i| lo + (hi - lo) * i as f64 / k as f64)
+            .collect();
         let probes = mids
             .par_iter()
             .map(|&v| eval(v))
@@ -339,11 +345,7 @@ pub fn calibrate(
 }
 
 /// Writes the evidence: `dir/below/` and `dir/above/` (summary, events, trace) and `dir/calibration.json`.
-pub fn write_evidence(
-    dir: &Path,
-    c: &Calibration,
-    cfg: &RunConfig,
-) -> Result<(), CalibrateError> {
+pub fn write_evidence(dir: &Path, c: &Calibration, cfg: &RunConfig) -> Result<(), CalibrateError> {
     if let Some(ev) = &c.evidence {
         let (scheme, step) = (cfg.solver.scheme.name(), cfg.solver.step_s);
         crate::sim::output::write_run(&dir.join("below"), &ev.0, scheme, step)?;
@@ -400,7 +402,11 @@ pub fn describe(c: &Calibration) -> String {
         let _ = writeln!(s, "  the response is monotonic at the scan's resolution");
     }
     for r in &c.non_monotonic {
-        let _ = writeln!(s, "  warning: not monotonic between {} and {}: {}", r.from, r.to, r.what);
+        let _ = writeln!(
+            s,
+            "  warning: not monotonic between {} and {}: {}",
+            r.from, r.to, r.what
+        );
     }
     s
 }

@@ -9,7 +9,9 @@ use crate::config::Override;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GridError {
     /// The string is not `NAME=START:STOP:STEPS`.
-    #[error("`{0}`: expected NAME=START:STOP:STEPS, e.g. scenario.tip.rise_rate_nm_per_s=500:4000:8")]
+    #[error(
+        "`{0}`: expected NAME=START:STOP:STEPS, e.g. scenario.tip.rise_rate_nm_per_s=500:4000:8"
+    )]
     Syntax(String),
     /// START or STOP is not a finite number.
     #[error("`{text}`: {what} `{value}` is not a finite number")]
@@ -22,7 +24,9 @@ pub enum GridError {
         value: String,
     },
     /// STEPS is not a whole number ≥ 1, or is 1 while START ≠ STOP.
-    #[error("`{text}`: STEPS must be a whole number ≥ 1 (1 only when START = STOP), got `{value}`")]
+    #[error(
+        "`{text}`: STEPS must be a whole number ≥ 1 (1 only when START = STOP), got `{value}`"
+    )]
     Steps {
         /// The whole `--param` string.
         text: String,
@@ -120,7 +124,11 @@ impl std::str::FromStr for ParamRange {
 
 impl std::fmt::Display for ParamRange {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}={}:{}:{}", self.name, self.start, self.stop, self.steps)
+        write!(
+            f,
+            "{}={}:{}:{}",
+            self.name, self.start, self.stop, self.steps
+        )
     }
 }
 

@@ -155,11 +155,18 @@ pub fn cli_calibrate(
     } else {
         print!("{}", bisect::describe(&c));
         if let Some(dir) = &out {
-            println!("wrote {}/below, {}/above, calibration.json", dir.display(), dir.display());
+            println!(
+                "wrote {}/below, {}/above, calibration.json",
+                dir.display(),
+                dir.display()
+            );
         }
     }
-    for r in &c.non_monotonic {
-        eprintln!("warning: response not monotonic between {} and {}: {}", r.from, r.to, r.what);
+    for r in c.non_monotonic.iter().filter(|_| json) {
+        eprintln!(
+            "warning: response not monotonic between {} and {}: {}",
+            r.from, r.to, r.what
+        );
     }
     Ok(())
 }

@@ -145,12 +145,17 @@ fn draw_lines(path: &Path, t: &SweepTable) -> Result<(), String> {
                 .collect();
             pts.sort_by(|a, b| a.0.total_cmp(&b.0));
             let c = colour(k);
-            let name = second.map_or_else(|| "runs".to_owned(), |s| format!("{} = {sv}", params[s].name));
+            let name = second.map_or_else(
+                || "runs".to_owned(),
+                |s| format!("{} = {sv}", params[s].name),
+            );
             chart
                 .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
                 .map_err(|e| e.to_string())?
                 .label(name)
-                .legend(move |(a, b)| PathElement::new(vec![(a, b), (a + 20, b)], c.stroke_width(2)));
+                .legend(move |(a, b)| {
+                    PathElement::new(vec![(a, b), (a + 20, b)], c.stroke_width(2))
+                });
             chart
                 .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
                 .map_err(|e| e.to_string())?;
@@ -176,7 +181,11 @@ fn heat(f: f64) -> RGBColor {
         RGBColor(255, lerp(255.0, 160.0, t), lerp(255.0, 40.0, t))
     } else {
         let t = (f - 0.5) * 2.0;
-        RGBColor(lerp(255.0, 130.0, t), lerp(160.0, 0.0, t), lerp(40.0, 20.0, t))
+        RGBColor(
+            lerp(255.0, 130.0, t),
+            lerp(160.0, 0.0, t),
+            lerp(40.0, 20.0, t),
+        )
     }
 }
 
@@ -186,12 +195,20 @@ fn draw_heatmap(path: &Path, t: &SweepTable, x: usize, y: usize) -> Result<(), S
     let rows = slice(t, &[x, y]);
     let xs = px.values();
     let ys = py.values();
-    let max_events = rows.iter().map(|r| r.metrics.events).max().unwrap_or(0).max(1);
+    let max_events = rows
+        .iter()
+        .map(|r| r.metrics.events)
+        .max()
+        .unwrap_or(0)
+        .max(1);
     let root = BitMapBackend::new(path, (1000, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("clunk events (0 white … {max_events} dark red){}", held(t, &[x, y])),
+            format!(
+                "clunk events (0 white … {max_events} dark red){}",
+                held(t, &[x, y])
+            ),
             (FONT, 20),
         )
         .margin(16)
@@ -224,7 +241,11 @@ fn draw_heatmap(path: &Path, t: &SweepTable, x: usize, y: usize) -> Result<(), S
     let cells: Vec<(usize, usize, u32)> = rows
         .iter()
         .filter_map(|r| {
-            Some((index(&xs, r.values[x])?, index(&ys, r.values[y])?, r.metrics.events))
+            Some((
+                index(&xs, r.values[x])?,
+                index(&ys, r.values[y])?,
+                r.metrics.events,
+            ))
         })
         .collect();
     chart

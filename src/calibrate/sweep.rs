@@ -323,9 +323,13 @@ pub fn read_table(dir: &Path) -> Result<SweepTable, CalibrateError> {
                 .ok_or_else(|| bad(format!("row {}: too few fields", line + 1)))
         };
         let num = |i: usize| -> Result<f64, CalibrateError> {
-            field(i)?
-                .parse::<f64>()
-                .map_err(|_| bad(format!("row {}, column {}: not a number", line + 1, want[i])))
+            field(i)?.parse::<f64>().map_err(|_| {
+                bad(format!(
+                    "row {}, column {}: not a number",
+                    line + 1,
+                    want[i]
+                ))
+            })
         };
         let int = |i: usize| -> Result<u64, CalibrateError> {
             field(i)?.parse::<u64>().map_err(|_| {

@@ -1,0 +1,49 @@
+//! Sweep throughput: baseline-length runs per second on all cores, and the
+//! projected wall time of a 1000-run sweep on this machine.
+//!
+//! ```text
+//! cargo bench --bench sweep
+//! ```
+//!
+//! The grid is the tip-in rate × transmission lash around the paper baseline
+//! (each run the full 1.93 s scenario at h = 1e-5 s, as `driveline sweep`
+//! runs it, jerk trace included). The sweep is timed three times; the median
+//! is reported (min and max beside it). Without `--bench` (as under
+//! `cargo test --all-targets`) it runs once over a smaller grid, as a smoke test.
+
+use std::time::Instant;
+
+use driveline_hil::calibrate::grid::{Grid, Shard};
+use driveline_hil::calibrate::sweep;
+
+fn main() -> anyhow::Result<()> {
+    let bench = std::env::args().any(|a| a == "--bench");
+    let (steps, reps) = if bench { (8, 3) } else { (2, 1) };
+    let grid = Grid::new(vec![
+        format!("scenario.tip.rise_rate_nm_per_s=500:8000:{steps}").parse()?,
+        "elements.transmission.lash_m=0.0005:0.002:4".parse()?,
+    ])?;
+    let threads = rayon::current_num_threads();
+    let mut rates = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let t0 = Instant::now();
+        let t = sweep::run_sweep(None, &[], &grid, Shard::ALL, &|| {})?;
+        let wall = t0.elapsed().as_secs_f64();
+        rates.push(t.rows.len() as f64 / wall);
+    }
+    rates.sort_by(f64::total_cmp);
+    let median = rates[rates.len() / 2];
+    println!(
+        "# Sweep throughput: {} baseline-length runs (1.93 s at h = 1e-5 s) on {threads} threads\n",
+        grid.len()
+    );
+    println!("| runs/s (median of {reps}) | min | max | projected 1000 runs |");
+    println!("|---|---|---|---|");
+    println!(
+        "| {median:.1} | {:.1} | {:.1} | {:.0} s |",
+        rates[0],
+        rates[rates.len() - 1],
+        1000.0 / median
+    );
+    Ok(())
+}
