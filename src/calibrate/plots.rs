@@ -218,11 +218,11 @@ fn draw_heatmap(path: &Path, t: &SweepTable, x: usize, y: usize) -> Result<(), S
         .map_err(|e| e.to_string())?;
     let xf = |v: &f64| {
         xs.get(v.round().max(0.0) as usize)
-            .map_or(String::new(), |x| format!("{x:.4}"))
+            .map_or(String::new(), |x| format!("{x}"))
     };
     let yf = |v: &f64| {
         ys.get(v.round().max(0.0) as usize)
-            .map_or(String::new(), |y| format!("{y:.4}"))
+            .map_or(String::new(), |y| format!("{y}"))
     };
     chart
         .configure_mesh()
