@@ -158,6 +158,28 @@ pub fn load(path: &Path, overrides: &[Override]) -> Result<RunConfig, ConfigErro
     validate::from_document(doc, path)
 }
 
+/// Parses, overrides and validates config text that is not read from a file
+/// (a fuzzer's input, a config held in memory); `name` stands for the file in
+/// every error.
+///
+/// There is no directory to resolve `extends` against, so a document that has
+/// one is refused with a [`ConfigError::Field`] on `extends` rather than
+/// silently loaded without its base; use [`load`] for a file that extends
+/// another. A relative `node.dbc` is resolved against `name`'s directory, as
+/// [`load`] does.
+pub fn load_str(text: &str, name: &Path, overrides: &[Override]) -> Result<RunConfig, ConfigError> {
+    let mut doc = parse_toml(text, name)?;
+    if doc.get("extends").is_some() {
+        return Err(ConfigError::Field {
+            file: name.to_owned(),
+            field: "extends".into(),
+            reason: "not supported for config text; load the file with `config::load`".into(),
+        });
+    }
+    apply_overrides(&mut doc, overrides)?;
+    validate::from_document(doc, name)
+}
+
 /// Loads the embedded baseline (with overrides).
 pub fn load_embedded(overrides: &[Override]) -> Result<RunConfig, ConfigError> {
     let file = PathBuf::from(EMBEDDED_NAME);
@@ -304,4 +326,27 @@ fn parse_scalar(text: &str) -> toml::Value {
         .ok()
         .and_then(|mut t| t.remove("v"))
         .unwrap_or_else(|| toml::Value::String(text.to_owned()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn load_str_validates_text_and_names_it_in_errors() {
+        let name = Path::new("in-memory.toml");
+        let cfg = load_str(EMBEDDED_BASELINE, name, &[]).expect("the baseline loads from text");
+        assert_eq!(cfg.source, name);
+
+        let err = load_str("name = [", name, &[]).unwrap_err();
+        assert!(matches!(err, ConfigError::Syntax { .. }), "{err}");
+        assert!(err.to_string().starts_with("in-memory.toml: "), "{err}");
+
+        let err = load_str("extends = \"baseline.toml\"\n", name, &[]).unwrap_err();
+        assert!(
+            matches!(&err, ConfigError::Field { field, .. } if field == "extends"),
+            "{err}"
+        );
+        assert!(err.to_string().starts_with("in-memory.toml: "), "{err}");
+    }
 }
