@@ -34,13 +34,13 @@ fn manifest_dir() -> &'static Path {
 }
 
 /// A `cargo` command for the fuzz crate, without the outer build's target
-/// directory (the fuzz crate builds into `fuzz/target`) and with the stable
-/// toolchain allowed cargo-fuzz's `-Z` flags (see docs/fuzzing.md).
+/// directory (the fuzz crate builds into `fuzz/target`). `--sanitizer none`
+/// needs no `-Z` flag, so this runs on the stable toolchain as it is (see
+/// docs/fuzzing.md).
 fn cargo(path_prefix: Option<&Path>) -> Command {
     let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
     cmd.current_dir(manifest_dir())
         .env_remove("CARGO_TARGET_DIR")
-        .env("RUSTC_BOOTSTRAP", "1")
         .stdin(Stdio::null());
     if let Some(dir) = path_prefix {
         let path = std::env::var_os("PATH").unwrap_or_default();
@@ -71,7 +71,10 @@ fn find_cargo_fuzz() -> Result<Option<PathBuf>, String> {
     if has_cargo_fuzz(Some(&bin)) {
         return Ok(Some(bin));
     }
-    eprintln!("installing cargo-fuzz from crates.io into {}", root.display());
+    eprintln!(
+        "installing cargo-fuzz from crates.io into {}",
+        root.display()
+    );
     let out = cargo(None)
         .args(["install", "cargo-fuzz", "--locked", "--root"])
         .arg(&root)
@@ -87,7 +90,10 @@ fn find_cargo_fuzz() -> Result<Option<PathBuf>, String> {
     if has_cargo_fuzz(Some(&bin)) {
         Ok(Some(bin))
     } else {
-        Err(format!("cargo-fuzz installed in {} does not run", bin.display()))
+        Err(format!(
+            "cargo-fuzz installed in {} does not run",
+            bin.display()
+        ))
     }
 }
 

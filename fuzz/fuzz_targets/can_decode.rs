@@ -17,9 +17,7 @@
 //! each receiver counts every frame once, as accepted or as one reject.
 #![no_main]
 
-use driveline_hil::can::{
-    AliveCounter, CanFrame, Codec, E2eReceiver, MessageKind, RejectKind,
-};
+use driveline_hil::can::{AliveCounter, CanFrame, Codec, E2eReceiver, MessageKind, RejectKind};
 use libfuzzer_sys::fuzz_target;
 use std::sync::OnceLock;
 
@@ -40,7 +38,10 @@ fn check_frame(frame: &CanFrame) {
     let dlc = usize::from(frame.dlc());
     assert!(dlc <= 8 && frame.id() <= 0x7FF, "{frame:?}");
     assert_eq!(frame.data().len(), dlc);
-    assert!(frame.padded_data()[dlc..].iter().all(|&b| b == 0), "{frame:?}");
+    assert!(
+        frame.padded_data()[dlc..].iter().all(|&b| b == 0),
+        "{frame:?}"
+    );
     let text = frame.candump();
     assert_eq!(text.as_str(), frame.to_string());
     assert_eq!(CanFrame::parse_candump(text.as_str()), Ok(*frame));
@@ -73,33 +74,55 @@ fn decode_as(codec: &Codec, k: usize, frame: &CanFrame, rx: &mut E2eReceiver) {
         MessageKind::ThrottleCmd => codec.decode_throttle(frame, rx).map(|v| {
             assert!(in_range(v.throttle_req_pct, 0.0, 100.0), "{v:?}");
             let again = codec.encode_throttle(&v, counter());
-            assert_eq!(codec.decode_throttle(&again, &mut E2eReceiver::new()), Ok(v));
+            assert_eq!(
+                codec.decode_throttle(&again, &mut E2eReceiver::new()),
+                Ok(v)
+            );
         }),
         MessageKind::ShaftSpeeds => codec.decode_shaft_speeds(frame, rx).map(|v| {
-            for s in [v.turbine_speed_rpm, v.output_shaft_speed_rpm, v.prop_shaft_speed_rpm] {
+            for s in [
+                v.turbine_speed_rpm,
+                v.output_shaft_speed_rpm,
+                v.prop_shaft_speed_rpm,
+            ] {
                 assert!(in_range(s, -8192.0, 8191.75), "{v:?}");
             }
             let again = codec.encode_shaft_speeds(&v, counter());
-            assert_eq!(codec.decode_shaft_speeds(&again, &mut E2eReceiver::new()), Ok(v));
+            assert_eq!(
+                codec.decode_shaft_speeds(&again, &mut E2eReceiver::new()),
+                Ok(v)
+            );
         }),
         MessageKind::WheelSpeeds => codec.decode_wheel_speeds(frame, rx).map(|v| {
             assert!(in_range(v.wheel_speed_rpm, -4096.0, 4095.875), "{v:?}");
             assert!(in_range(v.vehicle_speed_km_h, -327.68, 327.67), "{v:?}");
             let again = codec.encode_wheel_speeds(&v, counter());
-            assert_eq!(codec.decode_wheel_speeds(&again, &mut E2eReceiver::new()), Ok(v));
+            assert_eq!(
+                codec.decode_wheel_speeds(&again, &mut E2eReceiver::new()),
+                Ok(v)
+            );
         }),
         MessageKind::ClunkEvent => codec.decode_clunk_event(frame, rx).map(|v| {
             assert!(in_range(v.impact_velocity_m_s, 0.0, 6.5535), "{v:?}");
             assert!(in_range(v.severity_j, 0.0, 16.777215), "{v:?}");
             let again = codec.encode_clunk_event(&v, counter());
-            assert_eq!(codec.decode_clunk_event(&again, &mut E2eReceiver::new()), Ok(v));
+            assert_eq!(
+                codec.decode_clunk_event(&again, &mut E2eReceiver::new()),
+                Ok(v)
+            );
         }),
         MessageKind::NodeStatus => codec.decode_node_status(frame, rx).map(|v| {
-            assert!(v.overrun_count <= 4095 && v.e2e_error_count <= 4095, "{v:?}");
+            assert!(
+                v.overrun_count <= 4095 && v.e2e_error_count <= 4095,
+                "{v:?}"
+            );
             assert!(v.cmd_timeout_count <= 255, "{v:?}");
             assert!(v.max_compute_time_us <= 65535, "{v:?}");
             let again = codec.encode_node_status(&v, counter());
-            assert_eq!(codec.decode_node_status(&again, &mut E2eReceiver::new()), Ok(v));
+            assert_eq!(
+                codec.decode_node_status(&again, &mut E2eReceiver::new()),
+                Ok(v)
+            );
         }),
     };
     match accepted {
@@ -125,7 +148,9 @@ fuzz_target!(|input: &[u8]| {
     };
     for rec in records.chunks_exact(12) {
         let sel = rec[0];
-        let target = MessageKind::ALL.get(usize::from(sel & 7)).map(|&k| *codec.message(k));
+        let target = MessageKind::ALL
+            .get(usize::from(sel & 7))
+            .map(|&k| *codec.message(k));
         let id = match target {
             Some(l) => l.id(),
             None => u16::from_le_bytes([rec[1], rec[2]]),

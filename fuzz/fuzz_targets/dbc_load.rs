@@ -18,8 +18,15 @@ const PROBES: [f64; 7] = [0.0, 1.0, -1.0, 1e9, -1e9, f64::INFINITY, f64::NAN];
 fn check_codec(codec: &Codec) {
     let rx = || E2eReceiver::new();
     for p in PROBES {
-        let t = codec.encode_throttle(&ThrottleCmd { throttle_req_pct: p }, AliveCounter::ZERO);
-        let v = codec.decode_throttle(&t, &mut rx()).expect("own throttle frame decodes");
+        let t = codec.encode_throttle(
+            &ThrottleCmd {
+                throttle_req_pct: p,
+            },
+            AliveCounter::ZERO,
+        );
+        let v = codec
+            .decode_throttle(&t, &mut rx())
+            .expect("own throttle frame decodes");
         assert!(v.throttle_req_pct.is_finite(), "{v:?}");
 
         let s = ShaftSpeeds {
@@ -28,11 +35,17 @@ fn check_codec(codec: &Codec) {
             prop_shaft_speed_rpm: p,
         };
         let f = codec.encode_shaft_speeds(&s, AliveCounter::ZERO);
-        let v = codec.decode_shaft_speeds(&f, &mut rx()).expect("own shaft frame decodes");
+        let v = codec
+            .decode_shaft_speeds(&f, &mut rx())
+            .expect("own shaft frame decodes");
         assert!(
-            [v.turbine_speed_rpm, v.output_shaft_speed_rpm, v.prop_shaft_speed_rpm]
-                .iter()
-                .all(|x| x.is_finite()),
+            [
+                v.turbine_speed_rpm,
+                v.output_shaft_speed_rpm,
+                v.prop_shaft_speed_rpm
+            ]
+            .iter()
+            .all(|x| x.is_finite()),
             "{v:?}"
         );
 
@@ -41,8 +54,13 @@ fn check_codec(codec: &Codec) {
             vehicle_speed_km_h: -p,
         };
         let f = codec.encode_wheel_speeds(&w, AliveCounter::ZERO);
-        let v = codec.decode_wheel_speeds(&f, &mut rx()).expect("own wheel frame decodes");
-        assert!(v.wheel_speed_rpm.is_finite() && v.vehicle_speed_km_h.is_finite(), "{v:?}");
+        let v = codec
+            .decode_wheel_speeds(&f, &mut rx())
+            .expect("own wheel frame decodes");
+        assert!(
+            v.wheel_speed_rpm.is_finite() && v.vehicle_speed_km_h.is_finite(),
+            "{v:?}"
+        );
     }
     for count in [0, 1, 4095, u32::MAX] {
         let n = NodeStatus {

@@ -87,8 +87,9 @@ pub enum LayoutError {
         /// The message length, bytes.
         frame_len: u8,
     },
-    /// A factor of zero or a non-finite factor, offset or range.
-    #[error("factor {factor}, offset {offset}: need a finite non-zero factor and finite offset and range")]
+    /// A factor of zero or a non-finite factor, offset or range, or scaling
+    /// that takes a valid raw value past the largest `f64`.
+    #[error("factor {factor}, offset {offset}: need a finite non-zero factor and finite offset and range, and finite physical values")]
     BadScaling {
         /// The factor.
         factor: f64,
@@ -171,6 +172,16 @@ impl SignalLayout {
             return Err(LayoutError::EmptyRange {
                 min: spec.min,
                 max: spec.max,
+            });
+        }
+        // Physical is linear in raw, so finite ends mean every valid raw value
+        // decodes finite; a huge factor over the whole raw range (`[0|0]`)
+        // would otherwise hand ±inf to the model (found by fuzz/dbc_load).
+        let physical = |raw: i64| raw as f64 * spec.factor + spec.offset;
+        if !physical(raw_min).is_finite() || !physical(raw_max).is_finite() {
+            return Err(LayoutError::BadScaling {
+                factor: spec.factor,
+                offset: spec.offset,
             });
         }
         Ok(Self {
