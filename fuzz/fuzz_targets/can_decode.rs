@@ -17,7 +17,9 @@
 //! each receiver counts every frame once, as accepted or as one reject.
 #![no_main]
 
-use driveline_hil::can::{AliveCounter, CanFrame, Codec, E2eReceiver, MessageKind, RejectKind};
+use driveline_hil::can::{
+    AliveCounter, CanFrame, Codec, E2eReceiver, MessageKind, RejectKind, SpeedsPage,
+};
 use libfuzzer_sys::fuzz_target;
 use std::sync::OnceLock;
 
@@ -48,7 +50,7 @@ fn check_frame(frame: &CanFrame) {
 }
 
 struct Rx {
-    rx: [E2eReceiver; 5],
+    rx: [E2eReceiver; MessageKind::ALL.len()],
     seen: u64,
 }
 
@@ -79,28 +81,31 @@ fn decode_as(codec: &Codec, k: usize, frame: &CanFrame, rx: &mut E2eReceiver) {
                 Ok(v)
             );
         }),
-        MessageKind::ShaftSpeeds => codec.decode_shaft_speeds(frame, rx).map(|v| {
-            for s in [
-                v.turbine_speed_rpm,
-                v.output_shaft_speed_rpm,
-                v.prop_shaft_speed_rpm,
-            ] {
-                assert!(in_range(s, -8192.0, 8191.75), "{v:?}");
+        // Both pages of the multiplexed speeds message share one id and one counter.
+        MessageKind::ShaftSpeeds => codec.decode_speeds(frame, rx).map(|page| match page {
+            SpeedsPage::Shaft(v) => {
+                for s in [
+                    v.turbine_speed_rpm,
+                    v.output_shaft_speed_rpm,
+                    v.prop_shaft_speed_rpm,
+                ] {
+                    assert!(in_range(s, -8192.0, 8191.75), "{v:?}");
+                }
+                let again = codec.encode_shaft_speeds(&v, counter());
+                assert_eq!(
+                    codec.decode_speeds(&again, &mut E2eReceiver::new()),
+                    Ok(SpeedsPage::Shaft(v))
+                );
             }
-            let again = codec.encode_shaft_speeds(&v, counter());
-            assert_eq!(
-                codec.decode_shaft_speeds(&again, &mut E2eReceiver::new()),
-                Ok(v)
-            );
-        }),
-        MessageKind::WheelSpeeds => codec.decode_wheel_speeds(frame, rx).map(|v| {
-            assert!(in_range(v.wheel_speed_rpm, -4096.0, 4095.875), "{v:?}");
-            assert!(in_range(v.vehicle_speed_km_h, -327.68, 327.67), "{v:?}");
-            let again = codec.encode_wheel_speeds(&v, counter());
-            assert_eq!(
-                codec.decode_wheel_speeds(&again, &mut E2eReceiver::new()),
-                Ok(v)
-            );
+            SpeedsPage::Wheel(v) => {
+                assert!(in_range(v.wheel_speed_rpm, -4096.0, 4095.875), "{v:?}");
+                assert!(in_range(v.vehicle_speed_km_h, -327.68, 327.67), "{v:?}");
+                let again = codec.encode_wheel_speeds(&v, counter());
+                assert_eq!(
+                    codec.decode_speeds(&again, &mut E2eReceiver::new()),
+                    Ok(SpeedsPage::Wheel(v))
+                );
+            }
         }),
         MessageKind::ClunkEvent => codec.decode_clunk_event(frame, rx).map(|v| {
             assert!(in_range(v.impact_velocity_m_s, 0.0, 6.5535), "{v:?}");
@@ -143,7 +148,7 @@ fuzz_target!(|input: &[u8]| {
         return;
     };
     let mut rx = Rx {
-        rx: [E2eReceiver::with_max_delta(max_delta); 5],
+        rx: [E2eReceiver::with_max_delta(max_delta); MessageKind::ALL.len()],
         seen: 0,
     };
     for rec in records.chunks_exact(12) {

@@ -7,8 +7,8 @@
 #![no_main]
 
 use driveline_hil::can::{
-    AliveCounter, Codec, DbcNames, E2eReceiver, NodeState, NodeStatus, ShaftSpeeds, ThrottleCmd,
-    WheelSpeeds,
+    AliveCounter, Codec, DbcNames, E2eReceiver, NodeState, NodeStatus, ShaftSpeeds, SpeedsPage,
+    ThrottleCmd, WheelSpeeds,
 };
 use libfuzzer_sys::fuzz_target;
 
@@ -35,9 +35,9 @@ fn check_codec(codec: &Codec) {
             prop_shaft_speed_rpm: p,
         };
         let f = codec.encode_shaft_speeds(&s, AliveCounter::ZERO);
-        let v = codec
-            .decode_shaft_speeds(&f, &mut rx())
-            .expect("own shaft frame decodes");
+        let Ok(SpeedsPage::Shaft(v)) = codec.decode_speeds(&f, &mut rx()) else {
+            panic!("own shaft-page frame decodes as the shaft page")
+        };
         assert!(
             [
                 v.turbine_speed_rpm,
@@ -54,9 +54,9 @@ fn check_codec(codec: &Codec) {
             vehicle_speed_km_h: -p,
         };
         let f = codec.encode_wheel_speeds(&w, AliveCounter::ZERO);
-        let v = codec
-            .decode_wheel_speeds(&f, &mut rx())
-            .expect("own wheel frame decodes");
+        let Ok(SpeedsPage::Wheel(v)) = codec.decode_speeds(&f, &mut rx()) else {
+            panic!("own wheel-page frame decodes as the wheel page")
+        };
         assert!(
             v.wheel_speed_rpm.is_finite() && v.vehicle_speed_km_h.is_finite(),
             "{v:?}"
