@@ -298,8 +298,12 @@ pub fn describe(r: &SimResult) -> String {
         r.counts.steps,
         r.counts.contact_switches
     );
-    for (m, c) in r.mesh_names.iter().zip(r.impacts_per_mesh()) {
-        let raw = r.raw_impacts[r.mesh_names.iter().position(|n| n == m).unwrap_or(0)];
+    for ((m, c), raw) in r
+        .mesh_names
+        .iter()
+        .zip(r.impacts_per_mesh())
+        .zip(&r.raw_impacts)
+    {
         let _ = writeln!(
             s,
             "  {m}: {} clunk events ({} single, {} double), {raw} raw re-entries",

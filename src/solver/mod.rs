@@ -681,7 +681,7 @@ impl Stepper {
         }
         if !settled {
             self.counts.active_set_fallbacks += 1;
-            if let Some((g, e)) = self.exhaustive(vi, &x_hat, &z) {
+            if let Some((g, e)) = self.exhaustive::<M>(vi, &x_hat, &z) {
                 guess = g;
                 end = e;
             } else {
@@ -844,30 +844,14 @@ impl Stepper {
         out
     }
 
-    fn end_state_dyn(
-        &self,
-        vi: usize,
-        guess: &[Contact; MAX_MESHES],
-        x_hat: &[f64; MAX_MESHES],
-        z: &[f64; MAX_MESHES],
-    ) -> EndState {
-        match self.meshes.len() {
-            0 => self.end_state::<0>(vi, guess, x_hat, z),
-            1 => self.end_state::<1>(vi, guess, x_hat, z),
-            2 => self.end_state::<2>(vi, guess, x_hat, z),
-            3 => self.end_state::<3>(vi, guess, x_hat, z),
-            _ => self.end_state::<MAX_MESHES>(vi, guess, x_hat, z),
-        }
-    }
-
     /// The unique self-consistent contact set, by trying all 3^M.
-    fn exhaustive(
+    fn exhaustive<const M: usize>(
         &self,
         vi: usize,
         x_hat: &[f64; MAX_MESHES],
         z: &[f64; MAX_MESHES],
     ) -> Option<([Contact; MAX_MESHES], EndState)> {
-        let m = self.meshes.len();
+        let m = M;
         let total = 3usize.pow(m as u32);
         (0..total).find_map(|mut code| {
             let mut g = [Contact::Free; MAX_MESHES];
@@ -875,7 +859,7 @@ impl Stepper {
                 *gi = [Contact::Coast, Contact::Free, Contact::Drive][code % 3];
                 code /= 3;
             }
-            let e = self.end_state_dyn(vi, &g, x_hat, z);
+            let e = self.end_state::<M>(vi, &g, x_hat, z);
             (e.next[..m] == g[..m]).then_some((g, e))
         })
     }
