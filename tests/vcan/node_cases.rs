@@ -15,7 +15,9 @@ fn repo() -> &'static Path {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("driveline-vcan-{name}-{}", std::process::id()));
+    // Plain /tmp, not $TMPDIR: in the guest only /tmp, /run and /dev/shm are
+    // writable, and a CI environment's TMPDIR may point into the read-only share.
+    let d = Path::new("/tmp").join(format!("driveline-vcan-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("scratch dir in the guest's /tmp");
     d
