@@ -113,6 +113,7 @@ fn main() -> anyhow::Result<()> {
         },
         record_dir: Some(rec.clone()),
         print_events: false,
+        telemetry: false,
     };
     let out = session::run(&cfg, &opts, Arc::new(AtomicBool::new(false)))?;
     let s = &out.stats;

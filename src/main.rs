@@ -93,6 +93,24 @@ enum Command {
         /// Override a config field by its dotted path.
         #[arg(long = "set", value_name = "NAME=VALUE")]
         set: Vec<Override>,
+        /// Do not publish telemetry over iceoryx2 (overrides `node.telemetry`).
+        #[arg(long)]
+        no_telemetry: bool,
+        /// Also publish every internal solver step, for high-rate logging (overrides `node.telemetry_steps`).
+        #[arg(long)]
+        telemetry_steps: bool,
+    },
+    /// Print the status of a running node (from its iceoryx2 status service).
+    Status {
+        /// Instance name of the node.
+        #[arg(long, default_value = "default")]
+        instance: String,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Wait this long for the node, s.
+        #[arg(long, default_value_t = 2.0)]
+        wait: f64,
     },
     /// Re-run a recorded bench run offline and compare it with what the node sent.
     Replay {
@@ -282,10 +300,16 @@ fn run(cli: Cli) -> Result<()> {
             stats_json,
             record,
             set,
+            no_telemetry,
+            telemetry_steps,
         } => {
             let mut cfg = config::load_or_embedded(config.as_deref(), &set)?;
             if let Some(i) = instance {
+                driveline_hil::telemetry::ipc::check_instance(&i)?;
                 cfg.node.instance = i;
+            }
+            if telemetry_steps {
+                cfg.node.telemetry_steps = true;
             }
             let can = can.or_else(|| cfg.node.can.clone());
             let duration = duration.or(if can.is_none() {
@@ -303,6 +327,7 @@ fn run(cli: Cli) -> Result<()> {
                 },
                 record_dir: record.or_else(|| cfg.node.record_dir.clone()),
                 print_events: true,
+                telemetry: cfg.node.telemetry && !no_telemetry,
             };
             let stop = Arc::new(AtomicBool::new(false));
             {
@@ -328,6 +353,26 @@ fn run(cli: Cli) -> Result<()> {
                 v["rt"] = serde_json::to_value(&out.rt)?;
                 std::fs::write(&path, serde_json::to_string_pretty(&v)? + "\n")
                     .with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
+        Command::Status {
+            instance,
+            json,
+            wait,
+        } => {
+            use driveline_hil::telemetry::status;
+            anyhow::ensure!(
+                wait.is_finite() && wait >= 0.0,
+                "--wait must be a non-negative number of seconds, not {wait}"
+            );
+            let s = status::read_status(&instance, std::time::Duration::from_secs_f64(wait))?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&status::to_json(&instance, &s))?
+                );
+            } else {
+                print!("{}", status::describe(&instance, &s));
             }
         }
         Command::Replay { log, config, out } => {

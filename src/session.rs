@@ -57,6 +57,9 @@ pub enum SessionError {
     /// A thread could not be started.
     #[error("cannot start the {0} thread: {1}")]
     Thread(&'static str, std::io::Error),
+    /// The telemetry publisher could not be created.
+    #[error("telemetry: {0}")]
+    Telemetry(#[from] crate::telemetry::PublisherError),
 }
 
 /// How to run.
@@ -72,6 +75,8 @@ pub struct RunOptions {
     pub record_dir: Option<PathBuf>,
     /// Print clunk events as they happen.
     pub print_events: bool,
+    /// Publish telemetry over iceoryx2 (the config's `node.telemetry`, unless overridden).
+    pub telemetry: bool,
 }
 
 /// What a session did.
@@ -221,26 +226,76 @@ pub fn run(
         None => log(6, &describe_rt(&rt)),
     }
     let mut exec = Executive::new(settings);
-    let mut clock = MonotonicClock;
+    let mut telemetry = if opts.telemetry {
+        let t = crate::telemetry::TelemetryPublisher::create(
+            cfg,
+            &crate::telemetry::TelemetryOptions {
+                instance: cfg.node.instance.clone(),
+                steps: cfg.node.telemetry_steps,
+                interface: iface.clone(),
+            },
+            &rt,
+        )?;
+        log(
+            6,
+            &format!(
+                "telemetry: iceoryx2 services driveline/{}/{{telemetry,clunk,status{}}}",
+                cfg.node.instance,
+                if cfg.node.telemetry_steps {
+                    ",steps"
+                } else {
+                    ""
+                }
+            ),
+        );
+        Some(t)
+    } else {
+        None
+    };
     let result = match &opts.can {
         Some(iface) => {
             let mut bus = SocketCanBus::open(iface).map_err(|source| SessionError::Can {
                 iface: iface.clone(),
                 source,
             })?;
-            exec.run(&mut clock, &mut bus, &mut core, &outbox, &stop)
+            run_loop(
+                &mut exec,
+                &mut bus,
+                &mut core,
+                &outbox,
+                telemetry.as_mut(),
+                &stop,
+            )
         }
         None => {
             let (mut node_bus, tcu_bus) = InProcessBus::pair(4096);
             let tcu_stop = Arc::new(AtomicBool::new(false));
             let tcu = spawn_stand_in(cfg, codec, tcu_bus, tcu_stop.clone())?;
-            let stats = exec.run(&mut clock, &mut node_bus, &mut core, &outbox, &stop);
+            let stats = run_loop(
+                &mut exec,
+                &mut node_bus,
+                &mut core,
+                &outbox,
+                telemetry.as_mut(),
+                &stop,
+            );
             tcu_stop.store(true, Ordering::Release);
             let _ = tcu.join();
             stats
         }
     };
-    core.finish(&mut OutboxSink(&outbox));
+    if let Some(t) = telemetry.as_mut() {
+        // The events still open at the end close now; subscribers get them too.
+        let frame = core.frame_index();
+        core.finish(&mut ClosingSink {
+            outbox: &outbox,
+            telemetry: t,
+            frame,
+        });
+    }
+    if telemetry.is_none() {
+        core.finish(&mut OutboxSink(&outbox));
+    }
     frames_done.store(core.frame_index(), Ordering::Release);
     loop_done.store(true, Ordering::Release);
     let events = logger
@@ -251,6 +306,38 @@ pub fn run(
         rt,
         events,
     })
+}
+
+fn run_loop<B: Bus>(
+    exec: &mut Executive,
+    bus: &mut B,
+    core: &mut NodeCore,
+    outbox: &ArrayQueue<Outgoing>,
+    telemetry: Option<&mut crate::telemetry::TelemetryPublisher>,
+    stop: &AtomicBool,
+) -> RunStats {
+    let mut clock = MonotonicClock;
+    match telemetry {
+        Some(t) => exec.run_observed(&mut clock, bus, core, outbox, t, stop),
+        None => exec.run(&mut clock, bus, core, outbox, stop),
+    }
+}
+
+/// Closes the open clunk events at the end of a run, for the record and the subscribers.
+struct ClosingSink<'a> {
+    outbox: &'a ArrayQueue<Outgoing>,
+    telemetry: &'a mut crate::telemetry::TelemetryPublisher,
+    frame: u64,
+}
+
+impl crate::node::NodeSink for ClosingSink<'_> {
+    fn send(&mut self, _frame: crate::can::CanFrame) {}
+    fn clunk(&mut self, notice: ClunkNotice) {
+        if let ClunkNotice::Closed(ev) = &notice {
+            crate::rt::executive::FrameObserver::clunk_closed(self.telemetry, ev, self.frame);
+        }
+        let _ = self.outbox.push(Outgoing::Clunk(notice));
+    }
 }
 
 struct OutboxSink<'a>(&'a ArrayQueue<Outgoing>);

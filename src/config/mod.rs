@@ -125,6 +125,10 @@ pub struct NodeSettings {
     pub tyre_radius_m: f64,
     /// Coordinate indices behind TurbineSpeed, OutputShaftSpeed, PropShaftSpeed, WheelSpeed, VehicleSpeed.
     pub speed_coordinates: [usize; 5],
+    /// Publish telemetry over iceoryx2.
+    pub telemetry: bool,
+    /// Also publish every internal step.
+    pub telemetry_steps: bool,
 }
 
 /// One `NAME=VALUE` override.

@@ -65,6 +65,10 @@ pub struct NodeSpec {
     pub tyre_radius_m: f64,
     /// Coordinates behind each speed signal.
     pub speeds: SpeedSourcesSpec,
+    /// Publish telemetry over iceoryx2 (`driveline/<instance>/…`).
+    pub telemetry: bool,
+    /// Also publish every internal solver step (`driveline/<instance>/steps`, high-rate logging).
+    pub telemetry_steps: bool,
 }
 
 impl Default for NodeSpec {
@@ -77,6 +81,8 @@ impl Default for NodeSpec {
             command_timeout_s: 0.0,
             timeout_ramp_pct_per_s: 100.0,
             record_dir: String::new(),
+            telemetry: true,
+            telemetry_steps: false,
             tyre_radius_m: 0.31,
             speeds: SpeedSourcesSpec::default(),
         }

@@ -421,6 +421,16 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     ]) {
         *slot = ck.coordinate(field, &coordinates, name)?;
     }
+    let steps_per_frame = ratio.round() as u32;
+    let max_steps = crate::telemetry::payload::MAX_STEPS_PER_FRAME;
+    if nd.telemetry_steps && steps_per_frame as usize > max_steps {
+        return ck.fail(
+            "node.telemetry_steps",
+            format!(
+                "step-level telemetry carries at most {max_steps} steps per frame; this config has {steps_per_frame}"
+            ),
+        );
+    }
     let base_dir = file
         .parent()
         .filter(|p| !p.as_os_str().is_empty() && p.exists());
@@ -428,7 +438,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         instance: nd.instance.clone(),
         can: (!nd.can.is_empty()).then(|| nd.can.clone()),
         frame_period_s,
-        steps_per_frame: ratio.round() as u32,
+        steps_per_frame,
         dbc: (!nd.dbc.is_empty())
             .then(|| base_dir.map_or_else(|| PathBuf::from(&nd.dbc), |d| d.join(&nd.dbc))),
         command_timeout_s,
@@ -437,6 +447,8 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         record_dir: (!nd.record_dir.is_empty()).then(|| PathBuf::from(&nd.record_dir)),
         tyre_radius_m: ck.positive("node.tyre_radius_m", nd.tyre_radius_m)?,
         speed_coordinates,
+        telemetry: nd.telemetry,
+        telemetry_steps: nd.telemetry_steps,
     };
 
     let powertrain = Powertrain {

@@ -65,6 +65,12 @@ pub trait NodeSink {
     fn accepted(&mut self, _frame_index: u64, _frame: &CanFrame) {}
     /// Frame `frame_index` was computed without its periodic frames (catch-up).
     fn quiet(&mut self, _frame_index: u64) {}
+    /// Whether [`NodeSink::step`] is wanted (step-level telemetry); asked once per frame.
+    fn wants_steps(&self) -> bool {
+        false
+    }
+    /// One internal step done (only when [`NodeSink::wants_steps`]): the stepper after it.
+    fn step(&mut self, _stepper: &Stepper) {}
 }
 
 /// What became of a received frame.
@@ -330,6 +336,7 @@ impl NodeCore {
         }
         if self.state != NodeState::Fault {
             let target = self.throttle_map.torque_nm(self.throttle_pct);
+            let steps = sink.wants_steps();
             for _ in 0..self.steps_per_frame {
                 self.mean_torque_nm += self.lag_alpha * (target - self.mean_torque_nm);
                 let report = self.stepper.step(self.mean_torque_nm);
@@ -345,6 +352,9 @@ impl NodeCore {
                     }
                     sink.clunk(n);
                 });
+                if steps {
+                    sink.step(&self.stepper);
+                }
             }
             if self.stepper.is_finite() {
                 self.speeds = self.measure_speeds();
@@ -464,6 +474,11 @@ impl NodeCore {
     /// Mean engine torque after the lag, N·m.
     pub fn mean_torque_nm(&self) -> f64 {
         self.mean_torque_nm
+    }
+
+    /// Internal solver steps per frame.
+    pub fn steps_per_frame(&self) -> u32 {
+        self.steps_per_frame
     }
 
     /// The stepper (read-only), for telemetry.

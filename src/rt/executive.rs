@@ -30,6 +30,12 @@
 //! Nothing in the loop allocates, locks or blocks: the bus is non-blocking,
 //! outputs for logging go into a fixed-capacity lock-free queue ([`Outbox`])
 //! whose overflow is counted, and the histograms are sized before the loop.
+//!
+//! # Observers
+//! A [`FrameObserver`] (telemetry) sees every computed frame, with its own
+//! compute time and the loop's counters, every closed clunk event and, if it
+//! asks, every internal step. It is called in the loop, so it must not block
+//! or allocate either; [`NoObserver`] is the empty one.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -106,14 +112,61 @@ pub struct RunStats {
     pub outbox_dropped: u64,
 }
 
-struct LoopSink<'a, B: Bus> {
+/// What the loop tells its observer about one computed frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameInfo {
+    /// Index of the frame just computed.
+    pub frame_index: u64,
+    /// Wake-up latency of the wake-up that computed it, ns.
+    pub wake_latency_ns: u64,
+    /// Compute time of this frame alone, ns.
+    pub compute_ns: u64,
+    /// Frames still to compute in this wake-up (catch-up), 0 normally.
+    pub catch_up_remaining: u64,
+    /// Loop start, on the loop's clock.
+    pub started: Nanos,
+    /// Now, on the loop's clock.
+    pub now: Nanos,
+    /// Deadlines missed so far.
+    pub overruns: u64,
+    /// Frames skipped so far.
+    pub skipped_frames: u64,
+    /// Outbox items dropped so far.
+    pub outbox_dropped: u64,
+    /// The bus's counters.
+    pub bus: BusCounters,
+}
+
+/// Sees what the loop computes (telemetry). Called in the loop: must neither
+/// block nor allocate.
+pub trait FrameObserver {
+    /// Whether [`FrameObserver::step`] is wanted.
+    fn wants_steps(&self) -> bool {
+        false
+    }
+    /// One internal step of the frame being computed.
+    fn step(&mut self, _stepper: &crate::solver::Stepper) {}
+    /// A clunk event closed (its burst is over) during frame `frame_index`.
+    fn clunk_closed(&mut self, _event: &crate::clunk::ClunkEvent, _frame_index: u64) {}
+    /// A frame was computed.
+    fn frame(&mut self, _core: &NodeCore, _info: &FrameInfo) {}
+}
+
+/// The observer that observes nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoObserver;
+
+impl FrameObserver for NoObserver {}
+
+struct LoopSink<'a, B: Bus, O: FrameObserver> {
     bus: &'a mut B,
     outbox: &'a ArrayQueue<Outgoing>,
+    observer: &'a mut O,
     frame: u64,
     dropped: &'a mut u64,
 }
 
-impl<B: Bus> LoopSink<'_, B> {
+impl<B: Bus, O: FrameObserver> LoopSink<'_, B, O> {
     fn push(&mut self, item: Outgoing) {
         if self.outbox.push(item).is_err() {
             *self.dropped += 1;
@@ -121,14 +174,23 @@ impl<B: Bus> LoopSink<'_, B> {
     }
 }
 
-impl<B: Bus> NodeSink for LoopSink<'_, B> {
+impl<B: Bus, O: FrameObserver> NodeSink for LoopSink<'_, B, O> {
     fn send(&mut self, frame: CanFrame) {
         // Failures are counted by the bus; the loop never waits for it.
         let _ = self.bus.send(&frame);
         self.push(Outgoing::Sent(self.frame, frame));
     }
     fn clunk(&mut self, notice: ClunkNotice) {
+        if let ClunkNotice::Closed(ev) = &notice {
+            self.observer.clunk_closed(ev, self.frame);
+        }
         self.push(Outgoing::Clunk(notice));
+    }
+    fn wants_steps(&self) -> bool {
+        self.observer.wants_steps()
+    }
+    fn step(&mut self, stepper: &crate::solver::Stepper) {
+        self.observer.step(stepper);
     }
     fn accepted(&mut self, frame_index: u64, frame: &CanFrame) {
         self.push(Outgoing::Command(frame_index, *frame));
@@ -170,8 +232,22 @@ impl Executive {
         outbox: &ArrayQueue<Outgoing>,
         stop: &AtomicBool,
     ) -> RunStats {
+        self.run_observed(clock, bus, core, outbox, &mut NoObserver, stop)
+    }
+
+    /// [`Executive::run`], with an observer (telemetry) told of every frame.
+    pub fn run_observed<C: Clock, B: Bus, O: FrameObserver>(
+        &mut self,
+        clock: &mut C,
+        bus: &mut B,
+        core: &mut NodeCore,
+        outbox: &ArrayQueue<Outgoing>,
+        observer: &mut O,
+        stop: &AtomicBool,
+    ) -> RunStats {
         let period = self.settings.period.0;
-        let mut deadline = clock.now().0 + period;
+        let started = clock.now();
+        let mut deadline = started.0 + period;
         let mut deadlines = 0u64;
         while !stop.load(Ordering::Relaxed)
             && self.settings.duration_frames.is_none_or(|d| deadlines < d)
@@ -185,9 +261,11 @@ impl Executive {
             self.overruns += missed;
             let catch_up = missed.min(self.settings.catch_up_max);
             self.skipped += missed - catch_up;
+            let (overruns, skipped) = (self.overruns, self.skipped);
             let mut sink = LoopSink {
                 bus,
                 outbox,
+                observer,
                 frame: core.frame_index(),
                 dropped: &mut self.outbox_dropped,
             };
@@ -195,9 +273,25 @@ impl Executive {
             while let Some(frame) = sink.bus.recv() {
                 core.receive(&frame, &mut sink);
             }
+            let mut frame_start = wake;
             for k in 0..=catch_up {
                 sink.frame = core.frame_index();
                 core.run_frame(k == catch_up, &mut sink);
+                let now = clock.now().0;
+                let info = FrameInfo {
+                    frame_index: sink.frame,
+                    wake_latency_ns: late,
+                    compute_ns: now.saturating_sub(frame_start),
+                    catch_up_remaining: catch_up - k,
+                    started,
+                    now: Nanos(now),
+                    overruns,
+                    skipped_frames: skipped,
+                    outbox_dropped: *sink.dropped,
+                    bus: sink.bus.counters(),
+                };
+                sink.observer.frame(core, &info);
+                frame_start = now;
             }
             let compute_ns = clock.now().0.saturating_sub(wake);
             self.compute.record_ns(compute_ns);
