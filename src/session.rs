@@ -226,8 +226,8 @@ pub fn run(
         None => log(6, &describe_rt(&rt)),
     }
     let mut exec = Executive::new(settings);
-    let mut telemetry = if opts.telemetry {
-        let t = crate::telemetry::TelemetryPublisher::create(
+    let (mut telemetry, telemetry_thread) = if opts.telemetry {
+        let t = crate::telemetry::spawn_publisher(
             cfg,
             &crate::telemetry::TelemetryOptions {
                 instance: cfg.node.instance.clone(),
@@ -248,9 +248,9 @@ pub fn run(
                 }
             ),
         );
-        Some(t)
+        (Some(t.0), Some(t.1))
     } else {
-        None
+        (None, None)
     };
     let result = match &opts.can {
         Some(iface) => {
@@ -293,6 +293,15 @@ pub fn run(
             frame,
         });
     }
+    if let Some(thread) = telemetry_thread {
+        let dropped = thread.finish();
+        if dropped > 0 {
+            log(
+                4,
+                &format!("warning: {dropped} telemetry samples were dropped"),
+            );
+        }
+    }
     if telemetry.is_none() {
         core.finish(&mut OutboxSink(&outbox));
     }
@@ -313,7 +322,7 @@ fn run_loop<B: Bus>(
     bus: &mut B,
     core: &mut NodeCore,
     outbox: &ArrayQueue<Outgoing>,
-    telemetry: Option<&mut crate::telemetry::TelemetryPublisher>,
+    telemetry: Option<&mut crate::telemetry::TelemetryTap>,
     stop: &AtomicBool,
 ) -> RunStats {
     let mut clock = MonotonicClock;
@@ -326,7 +335,7 @@ fn run_loop<B: Bus>(
 /// Closes the open clunk events at the end of a run, for the record and the subscribers.
 struct ClosingSink<'a> {
     outbox: &'a ArrayQueue<Outgoing>,
-    telemetry: &'a mut crate::telemetry::TelemetryPublisher,
+    telemetry: &'a mut crate::telemetry::TelemetryTap,
     frame: u64,
 }
 

@@ -16,5 +16,8 @@ pub mod subscriber;
 
 pub use ipc::{IpcError, Topic, IPC_ROOT_ENV};
 pub use payload::{ClunkSample, FrameSample, StatusSample, StepBlock, StepRow};
-pub use publisher::{PublisherError, TelemetryOptions, TelemetryPublisher};
+pub use publisher::{
+    spawn as spawn_publisher, PublisherError, PublisherThread, TelemetryOptions,
+    TelemetryPublisher, TelemetryQueues, TelemetryTap,
+};
 pub use subscriber::{Received, TelemetrySubscriber};

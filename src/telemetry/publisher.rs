@@ -1,13 +1,27 @@
-//! The node's side of telemetry: a [`FrameObserver`] that publishes every
-//! frame, every closed clunk event, the status at 10 Hz and (with the
-//! high-rate option) every internal step over iceoryx2.
+//! The node's side of telemetry, in two halves:
 //!
-//! Lifecycle (see the executive): [`TelemetryPublisher::create`] opens the
-//! services and creates the publishers before the loop, which preallocates
-//! their shared memory; in the loop each publication is one loan from that
-//! memory, a write in place and a send — no allocation, no lock, no wait. A
-//! failed loan or send (no free chunk) is counted and the sample dropped.
+//! - [`TelemetryTap`], a [`FrameObserver`] in the real-time loop: it builds
+//!   each frame's, step block's, clunk event's and status sample in
+//!   preallocated memory and pushes it into fixed-capacity lock-free queues
+//!   ([`TelemetryQueues`]). A full queue drops the sample and counts it;
+//!   nothing waits, allocates or makes a system call.
+//! - [`TelemetryPublisher`], on its own ordinary thread ([`spawn`]): it owns
+//!   the iceoryx2 node and publishers, drains the queues and publishes every
+//!   sample (loan, write in place, send).
+//!
+//! Why not publish from the loop itself: iceoryx2 0.10 allocates a small
+//! reference-counted state on the heap for every loaned sample (measured: two
+//! allocations per frame, `tests/telemetry_ipc.rs`), and connects a new
+//! subscriber inside `send` (opening its shared memory). Both are fine on a
+//! logging thread and not on a loop that must never allocate or block. The
+//! hop costs one copy of a 520-byte sample per frame (23 KiB with steps) into
+//! memory sized before the loop; the subscribers still read the publisher's
+//! shared memory without a copy.
 
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+use crossbeam::queue::ArrayQueue;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use iceoryx2::service::ipc::Service as Ipc;
@@ -23,7 +37,7 @@ use crate::rt::executive::{FrameInfo, FrameObserver};
 use crate::rt::sched::RtReport;
 use crate::solver::Stepper;
 
-/// Errors creating the publisher.
+/// Errors creating the telemetry.
 #[derive(Debug, thiserror::Error)]
 pub enum PublisherError {
     /// iceoryx2 refused.
@@ -39,6 +53,9 @@ pub enum PublisherError {
         /// The capacity.
         max: usize,
     },
+    /// The publisher thread could not be started or died at start.
+    #[error("cannot start the telemetry thread: {0}")]
+    Thread(String),
 }
 
 /// Telemetry options.
@@ -52,18 +69,53 @@ pub struct TelemetryOptions {
     pub interface: String,
 }
 
-type Pub<T> = Publisher<Ipc, T, ()>;
+/// Frames the loop can get ahead of the publisher thread: one second.
+pub const FRAME_QUEUE: usize = 1024;
+/// Step blocks the loop can get ahead (0.128 s; 3 MiB).
+pub const STEP_QUEUE: usize = 128;
+/// Clunk events queued.
+pub const CLUNK_QUEUE: usize = 256;
+/// Status samples queued.
+pub const STATUS_QUEUE: usize = 16;
 
-/// Publishes the node's telemetry.
-pub struct TelemetryPublisher {
-    // Fields drop in declaration order: the ports before their services and
-    // the services before the iceoryx2 node they belong to.
-    frames: Pub<FrameSample>,
-    steps: Option<Pub<StepBlock>>,
-    clunk: Pub<ClunkSample>,
-    status: Pub<StatusSample>,
-    _services: Services,
-    _node: Node<Ipc>,
+/// The lock-free hand-over from the loop to the publisher thread, sized at creation.
+#[derive(Debug)]
+pub struct TelemetryQueues {
+    frames: ArrayQueue<FrameSample>,
+    steps: Option<ArrayQueue<StepBlock>>,
+    clunk: ArrayQueue<ClunkSample>,
+    status: ArrayQueue<StatusSample>,
+    /// Samples lost: queue full (loop side) or no sample to loan (publisher side).
+    dropped: AtomicU64,
+}
+
+impl TelemetryQueues {
+    /// Queues for a node with or without step blocks.
+    pub fn new(steps: bool) -> Self {
+        Self {
+            frames: ArrayQueue::new(FRAME_QUEUE),
+            steps: steps.then(|| ArrayQueue::new(STEP_QUEUE)),
+            clunk: ArrayQueue::new(CLUNK_QUEUE),
+            status: ArrayQueue::new(STATUS_QUEUE),
+            dropped: AtomicU64::new(0),
+        }
+    }
+
+    /// Samples lost so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    fn push<T>(&self, q: &ArrayQueue<T>, v: T) {
+        if q.push(v).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// The in-loop half: builds samples, hands them to the queues.
+pub struct TelemetryTap {
+    q: Arc<TelemetryQueues>,
     shafts: [(u16, u16); MAX_SHAFTS],
     n_coords: usize,
     n_shafts: usize,
@@ -73,45 +125,26 @@ pub struct TelemetryPublisher {
     block: Box<StepBlock>,
     block_len: usize,
     block_first_step: u64,
-    dropped: u64,
     window_wake_max_ns: u64,
     window_compute_max_ns: u64,
 }
 
-impl std::fmt::Debug for TelemetryPublisher {
+impl std::fmt::Debug for TelemetryTap {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TelemetryPublisher")
-            .field("steps", &self.steps.is_some())
-            .field("dropped", &self.dropped)
+        f.debug_struct("TelemetryTap")
+            .field("steps", &self.q.steps.is_some())
+            .field("dropped", &self.q.dropped())
             .finish_non_exhaustive()
     }
 }
 
-fn publisher<T: std::fmt::Debug + ZeroCopySend>(
-    service: &ipc::PubSub<T>,
-    instance: &str,
-    topic: ipc::Topic,
-) -> Result<Pub<T>, IpcError> {
-    service
-        .publisher_builder()
-        // Two chunks in flight at most: one being written, one spare.
-        .max_loaned_samples(2)
-        // Never wait for a subscriber (safe overflow makes this moot; say it anyway).
-        .backpressure_strategy(BackpressureStrategy::DiscardData)
-        .create()
-        .map_err(|e| IpcError::Port {
-            kind: "publisher",
-            service: ipc::service_name(instance, topic),
-            reason: format!("{e:?}"),
-        })
-}
-
-impl TelemetryPublisher {
-    /// Opens the services and creates the publishers (before the loop starts).
-    pub fn create(
+impl TelemetryTap {
+    /// Sizes everything for `cfg` (before the loop); `q` are the queues the publisher drains.
+    pub fn new(
         cfg: &RunConfig,
         opts: &TelemetryOptions,
         rt: &RtReport,
+        q: Arc<TelemetryQueues>,
     ) -> Result<Self, PublisherError> {
         let pt = &cfg.model.powertrain;
         let check = |what, n: usize, max: usize| {
@@ -132,16 +165,6 @@ impl TelemetryPublisher {
             )?;
         }
         ipc::check_instance(&opts.instance)?;
-        let node = ipc::open_node(&format!("driveline-node-{}", opts.instance))?;
-        let services = ipc::open_services(&node, &opts.instance, opts.steps)?;
-        let i = opts.instance.as_str();
-        let frames = publisher(&services.telemetry, i, ipc::Topic::Telemetry)?;
-        let steps = match &services.steps {
-            Some(s) => Some(publisher(s, i, ipc::Topic::Steps)?),
-            None => None,
-        };
-        let clunk = publisher(&services.clunk, i, ipc::Topic::Clunk)?;
-        let status = publisher(&services.status, i, ipc::Topic::Status)?;
         let mut shafts = [(0u16, 0u16); MAX_SHAFTS];
         for (slot, s) in shafts.iter_mut().zip(&pt.shafts) {
             *slot = (s.a as u16, s.b as u16);
@@ -205,12 +228,7 @@ impl TelemetryPublisher {
             step_s: cfg.solver.step_s,
         };
         Ok(Self {
-            frames,
-            steps,
-            clunk,
-            status,
-            _services: services,
-            _node: node,
+            q,
             shafts,
             n_coords: pt.coordinates.len(),
             n_shafts: pt.shafts.len(),
@@ -227,25 +245,9 @@ impl TelemetryPublisher {
             }),
             block_len: 0,
             block_first_step: 0,
-            dropped: 0,
             window_wake_max_ns: 0,
             window_compute_max_ns: 0,
         })
-    }
-
-    /// Samples that could not be published.
-    pub fn dropped(&self) -> u64 {
-        self.dropped
-    }
-
-    fn send<T: std::fmt::Debug + ZeroCopySend>(publisher: &Pub<T>, value: T, dropped: &mut u64) {
-        let sent = match publisher.loan_uninit() {
-            Ok(sample) => sample.write_payload(value).send().is_ok(),
-            Err(_) => false,
-        };
-        if !sent {
-            *dropped += 1;
-        }
     }
 
     fn frame_sample(&self, core: &NodeCore, info: &FrameInfo) -> FrameSample {
@@ -301,7 +303,7 @@ impl TelemetryPublisher {
         s.overruns = info.overruns;
         s.skipped_frames = info.skipped_frames;
         s.outbox_dropped = info.outbox_dropped;
-        s.telemetry_dropped = self.dropped;
+        s.telemetry_dropped = self.q.dropped();
         s.commands_accepted = c.commands_accepted;
         s.commands_rejected = c.e2e_errors();
         s.ignored_unknown_id = c.ignored_unknown_id;
@@ -321,6 +323,195 @@ impl TelemetryPublisher {
             s.sim_time_s = 0.0;
         }
         s
+    }
+}
+
+type Pub<T> = Publisher<Ipc, T, ()>;
+
+fn publisher<T: std::fmt::Debug + ZeroCopySend>(
+    service: &ipc::PubSub<T>,
+    instance: &str,
+    topic: ipc::Topic,
+) -> Result<Pub<T>, IpcError> {
+    service
+        .publisher_builder()
+        // Two chunks in flight at most: one being written, one spare.
+        .max_loaned_samples(2)
+        // Never wait for a subscriber (safe overflow makes this moot; say it anyway).
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()
+        .map_err(|e| IpcError::Port {
+            kind: "publisher",
+            service: ipc::service_name(instance, topic),
+            reason: format!("{e:?}"),
+        })
+}
+
+/// The publishing half: iceoryx2 ports, fed from the queues.
+pub struct TelemetryPublisher {
+    // Fields drop in declaration order: the ports before their services and
+    // the services before the iceoryx2 node they belong to.
+    frames: Pub<FrameSample>,
+    steps: Option<Pub<StepBlock>>,
+    clunk: Pub<ClunkSample>,
+    status: Pub<StatusSample>,
+    _services: Services,
+    _node: Node<Ipc>,
+    q: Arc<TelemetryQueues>,
+}
+
+impl std::fmt::Debug for TelemetryPublisher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TelemetryPublisher")
+            .field("steps", &self.steps.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl TelemetryPublisher {
+    /// Opens the services of `instance` and creates the publishers (removing
+    /// the resources of dead nodes first). iceoryx2 ports are not `Send`:
+    /// create this on the thread that pumps it.
+    pub fn create(instance: &str, q: Arc<TelemetryQueues>) -> Result<Self, PublisherError> {
+        ipc::check_instance(instance)?;
+        let node = ipc::open_node(&format!("driveline-node-{instance}"))?;
+        let services = ipc::open_services(&node, instance, q.steps.is_some())?;
+        let frames = publisher(&services.telemetry, instance, ipc::Topic::Telemetry)?;
+        let steps = match &services.steps {
+            Some(s) => Some(publisher(s, instance, ipc::Topic::Steps)?),
+            None => None,
+        };
+        let clunk = publisher(&services.clunk, instance, ipc::Topic::Clunk)?;
+        let status = publisher(&services.status, instance, ipc::Topic::Status)?;
+        Ok(Self {
+            frames,
+            steps,
+            clunk,
+            status,
+            _services: services,
+            _node: node,
+            q,
+        })
+    }
+
+    fn send<T: std::fmt::Debug + ZeroCopySend>(&self, publisher: &Pub<T>, value: T) {
+        let sent = match publisher.loan_uninit() {
+            Ok(sample) => sample.write_payload(value).send().is_ok(),
+            Err(_) => false,
+        };
+        if !sent {
+            self.q.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Publishes everything queued (clunk events and status before frames, so
+    /// a reader's frame rows come after the events they closed); returns how many.
+    pub fn pump(&mut self) -> usize {
+        let mut n = 0;
+        while let Some(s) = self.q.status.pop() {
+            self.send(&self.status, s);
+            n += 1;
+        }
+        while let Some(c) = self.q.clunk.pop() {
+            self.send(&self.clunk, c);
+            n += 1;
+        }
+        if let (Some(q), Some(p)) = (&self.q.steps, &self.steps) {
+            while let Some(b) = q.pop() {
+                self.send(p, b);
+                n += 1;
+            }
+        }
+        while let Some(f) = self.q.frames.pop() {
+            self.send(&self.frames, f);
+            n += 1;
+        }
+        n
+    }
+}
+
+/// The publisher thread, and how to stop it.
+#[derive(Debug)]
+pub struct PublisherThread {
+    stop: Arc<AtomicBool>,
+    handle: Option<std::thread::JoinHandle<()>>,
+    q: Arc<TelemetryQueues>,
+}
+
+impl PublisherThread {
+    /// Publishes what is still queued, then stops the thread.
+    pub fn finish(mut self) -> u64 {
+        self.stop.store(true, Ordering::Release);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+        self.q.dropped()
+    }
+}
+
+impl Drop for PublisherThread {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Creates the tap for the loop and starts the publisher thread (which opens
+/// the iceoryx2 services; its errors come back here, before the loop starts).
+pub fn spawn(
+    cfg: &RunConfig,
+    opts: &TelemetryOptions,
+    rt: &RtReport,
+) -> Result<(TelemetryTap, PublisherThread), PublisherError> {
+    let q = Arc::new(TelemetryQueues::new(opts.steps));
+    let tap = TelemetryTap::new(cfg, opts, rt, q.clone())?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let handle = {
+        let (q, stop, instance) = (q.clone(), stop.clone(), opts.instance.clone());
+        std::thread::Builder::new()
+            .name("driveline-telemetry".into())
+            .spawn(move || {
+                let mut p = match TelemetryPublisher::create(&instance, q) {
+                    Ok(p) => {
+                        let _ = tx.send(Ok(()));
+                        p
+                    }
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                };
+                loop {
+                    let done = stop.load(Ordering::Acquire);
+                    let n = p.pump();
+                    if done && n == 0 {
+                        break;
+                    }
+                    if n == 0 {
+                        // A frame is 1 ms: polling at 1 ms keeps readers about a frame behind.
+                        std::thread::sleep(std::time::Duration::from_millis(1));
+                    }
+                }
+            })
+            .map_err(|e| PublisherError::Thread(e.to_string()))?
+    };
+    match rx.recv() {
+        Ok(Ok(())) => Ok((
+            tap,
+            PublisherThread {
+                stop,
+                handle: Some(handle),
+                q,
+            },
+        )),
+        Ok(Err(e)) => {
+            let _ = handle.join();
+            Err(e)
+        }
+        Err(_) => Err(PublisherError::Thread("the telemetry thread died".into())),
     }
 }
 
@@ -348,9 +539,9 @@ fn sanitize(s: &mut FrameSample) {
     fix(&mut s.throttle_pct);
 }
 
-impl FrameObserver for TelemetryPublisher {
+impl FrameObserver for TelemetryTap {
     fn wants_steps(&self) -> bool {
-        self.steps.is_some()
+        self.q.steps.is_some()
     }
 
     fn step(&mut self, st: &Stepper) {
@@ -373,17 +564,14 @@ impl FrameObserver for TelemetryPublisher {
     }
 
     fn clunk_closed(&mut self, event: &crate::clunk::ClunkEvent, frame_index: u64) {
-        Self::send(
-            &self.clunk,
-            ClunkSample::from_event(event, frame_index),
-            &mut self.dropped,
-        );
+        self.q
+            .push(&self.q.clunk, ClunkSample::from_event(event, frame_index));
     }
 
     fn frame(&mut self, core: &NodeCore, info: &FrameInfo) {
         let sample = self.frame_sample(core, info);
-        Self::send(&self.frames, sample, &mut self.dropped);
-        if let Some(steps) = &self.steps {
+        self.q.push(&self.q.frames, sample);
+        if let Some(steps) = &self.q.steps {
             let n = self.block_len;
             self.block.frame_index = info.frame_index;
             self.block.first_step_index = self.block_first_step;
@@ -392,13 +580,7 @@ impl FrameObserver for TelemetryPublisher {
             for row in &mut self.block.rows[n..] {
                 *row = StepRow::ZERO;
             }
-            let sent = match steps.loan_uninit() {
-                Ok(sample) => sample.write_payload(*self.block).send().is_ok(),
-                Err(_) => false,
-            };
-            if !sent {
-                self.dropped += 1;
-            }
+            self.q.push(steps, *self.block);
             self.block_len = 0;
         }
         // The status window: the largest wake-up latency and frame compute time.
@@ -406,7 +588,7 @@ impl FrameObserver for TelemetryPublisher {
         self.window_compute_max_ns = self.window_compute_max_ns.max(info.compute_ns);
         if info.frame_index.is_multiple_of(self.status_every_frames) {
             let status = self.status_sample(core, info);
-            Self::send(&self.status, status, &mut self.dropped);
+            self.q.push(&self.q.status, status);
             self.window_wake_max_ns = 0;
             self.window_compute_max_ns = 0;
         }
