@@ -122,6 +122,10 @@ enum Command {
         /// Write the replay's frames as a candump log here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Write a per-frame trace (frame index, time, every speed and mesh displacement) as CSV,
+        /// to compare with the live run's telemetry log.
+        #[arg(long)]
+        trace: Option<PathBuf>,
     },
     /// A transmission-controller stand-in on a CAN interface (for benches and tests).
     Tcu {
@@ -375,11 +379,51 @@ fn run(cli: Cli) -> Result<()> {
                 print!("{}", status::describe(&instance, &s));
             }
         }
-        Command::Replay { log, config, out } => {
+        Command::Replay {
+            log,
+            config,
+            out,
+            trace,
+        } => {
             let cfg = config::load_or_embedded(config.as_deref(), &[])?;
             let record = driveline_hil::node::record::read_command_log(&log)?;
             let codec = session::codec_for(&cfg)?;
-            let r = driveline_hil::node::replay::replay(&cfg, codec, &record, None)?;
+            let pt = &cfg.model.powertrain;
+            let mut trace_out = match &trace {
+                Some(path) => {
+                    let mut w = csv::Writer::from_path(path)
+                        .with_context(|| format!("creating {}", path.display()))?;
+                    let mut header = vec!["frame_index".to_owned(), "sim_time_s".to_owned()];
+                    header.extend(pt.coordinates.iter().map(|c| format!("omega_{}", c.name)));
+                    header.extend(pt.meshes.iter().map(|m| format!("x_rel_{}", m.name)));
+                    w.write_record(&header)?;
+                    Some(w)
+                }
+                None => None,
+            };
+            let mut trace_err = None;
+            let r = driveline_hil::node::replay::replay_observed(
+                &cfg,
+                codec,
+                &record,
+                None,
+                |k, core| {
+                    let Some(w) = trace_out.as_mut() else { return };
+                    let st = core.stepper();
+                    let mut row = vec![k.to_string(), st.time_s().to_string()];
+                    row.extend((0..pt.coordinates.len()).map(|i| st.omega(i).to_string()));
+                    row.extend((0..pt.meshes.len()).map(|m| st.x_rel_m(m).to_string()));
+                    if let Err(e) = w.write_record(&row) {
+                        trace_err.get_or_insert(e);
+                    }
+                },
+            )?;
+            if let Some(e) = trace_err {
+                return Err(e).context("writing the trace");
+            }
+            if let Some(mut w) = trace_out {
+                w.flush().context("writing the trace")?;
+            }
             println!(
                 "replayed {} frames, {} commands: {} frames sent, {} clunk events",
                 r.frames,

@@ -71,6 +71,18 @@ pub fn replay(
     log: &CommandLog,
     frames: Option<u64>,
 ) -> Result<ReplayOutput, ReplayError> {
+    replay_observed(cfg, codec, log, frames, |_, _| {})
+}
+
+/// [`replay`], calling `on_frame(k, core)` after every frame `k` (for a
+/// per-frame trace to compare with the live run's telemetry).
+pub fn replay_observed(
+    cfg: &RunConfig,
+    codec: crate::can::Codec,
+    log: &CommandLog,
+    frames: Option<u64>,
+    mut on_frame: impl FnMut(u64, &NodeCore),
+) -> Result<ReplayOutput, ReplayError> {
     let h = &log.header;
     let checks: [(&'static str, String, String); 3] = [
         (
@@ -122,6 +134,7 @@ pub fn replay(
             frame: k,
         };
         core.run_frame(periodic, &mut sink);
+        on_frame(k, &core);
     }
     let mut sink = Collect {
         out: &mut out,

@@ -1,0 +1,581 @@
+//! `driveline log`: subscribes to an instance's telemetry and writes every
+//! sample to ASAM MDF 4 and/or CSV files, until told to stop.
+//!
+//! Channel names come from the node: the first status sample (the service
+//! keeps the newest for late subscribers, and the node publishes one with its
+//! very first frame) carries the names of its coordinates, shafts and meshes,
+//! and the files are created then. Frames that arrive before it are held.
+//!
+//! Groups (MF4 channel groups; CSV files `<stem>.csv`, `<stem>.steps.csv`,
+//! `<stem>.clunk.csv`, `<stem>.status.csv`):
+//! - `frames`: master `sim_time` [s]; `frame_index`, `theta_<coordinate>` [rad],
+//!   `omega_<coordinate>` [rad/s], `twist_<shaft>` [rad], `x_rel_<mesh>` [m],
+//!   `v_rel_<mesh>` [m/s], `contact_<mesh>` (0 gap, 1 drive, 2 coast), torques
+//!   [N·m], `throttle` [%], `wake_latency` and `compute` [µs], `catch_up_remaining`,
+//!   `node_state`, `fault`;
+//! - `steps` (with `--steps`): master `t` [s]; `frame_index`, `step_index`,
+//!   `omega_<coordinate>`, `x_rel_<mesh>`, `contact_<mesh>`, `engine_torque`;
+//! - `clunk`: master `t` [s] (first impact); the fields of `events.csv`;
+//! - `status`: master `sim_time` [s]; the node's counters and timing.
+//!
+//! Lost samples (gaps in the frame index, or in the clunk event index) are
+//! reported as they are seen and counted in the summary; a node restart (the
+//! frame index going back) is reported and logging goes on in the same files.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use super::columns::{ChannelKind as K, ChannelSpec as Ch, GroupId, GroupSpec, Value as V};
+use super::csv_log::CsvLog;
+use super::ipc::IpcError;
+use super::mf4::Mf4Writer;
+use super::payload::{ClunkSample, FrameSample, StatusSample, StepBlock};
+use super::subscriber::{Received, Streams, SubscriberCounts, TelemetrySubscriber};
+
+/// Errors of a logger.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// iceoryx2 refused.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// An output path has an extension the logger does not write.
+    #[error("`{0}`: the output must end in .mf4 or .csv")]
+    Format(PathBuf),
+    /// No output was given.
+    #[error("give at least one --out FILE (.mf4 or .csv)")]
+    NoOutput,
+    /// An MF4 file could not be created.
+    #[error("cannot create {path}: {source}")]
+    Mf4Create {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: super::mf4::CreateError,
+    },
+    /// A CSV file could not be created.
+    #[error("cannot create CSV files for {path}: {source}")]
+    CsvCreate {
+        /// The stem.
+        path: PathBuf,
+        /// Why.
+        source: super::csv_log::CreateError,
+    },
+    /// Writing failed.
+    #[error("writing {path}: {reason}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// What to log where.
+#[derive(Debug, Clone)]
+pub struct LogOptions {
+    /// Instance whose services to follow.
+    pub instance: String,
+    /// Output files: `.mf4` and/or `.csv` (one of each at most).
+    pub out: Vec<PathBuf>,
+    /// Also log every internal step.
+    pub steps: bool,
+    /// Stop after this long (`None`: until `stop`).
+    pub duration: Option<Duration>,
+    /// Print lost-sample and restart notices on stderr.
+    pub verbose: bool,
+}
+
+/// What a logger wrote.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct LogSummary {
+    /// Rows written per group (frames, steps, clunk, status).
+    pub rows: [u64; 4],
+    /// What the subscriber counted (received, lost, restarts per stream).
+    pub counts: SubscriberCounts,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+    /// Frames received before the first status, then written.
+    pub held_frames: u64,
+}
+
+const G_FRAMES: GroupId = GroupId(0);
+const G_STATUS: GroupId = GroupId(1);
+const G_CLUNK: GroupId = GroupId(2);
+const G_STEPS: GroupId = GroupId(3);
+
+/// The groups for a node described by its status sample.
+pub fn groups(status: &StatusSample, steps: bool) -> Vec<GroupSpec> {
+    let coords = status.coordinates();
+    let shafts = status.shafts();
+    let meshes = status.meshes();
+    let contact = "0 gap (in the lash), 1 drive flank, 2 coast flank";
+    let mut frames = vec![Ch::new("frame_index", "", K::U64)];
+    frames.extend(coords.iter().map(|c| Ch::new(format!("theta_{c}"), "rad", K::F64)));
+    frames.extend(
+        coords
+            .iter()
+            .map(|c| Ch::new(format!("omega_{c}"), "rad/s", K::F64)),
+    );
+    frames.extend(shafts.iter().map(|s| Ch::new(format!("twist_{s}"), "rad", K::F64)));
+    frames.extend(meshes.iter().map(|m| Ch::new(format!("x_rel_{m}"), "m", K::F64)));
+    frames.extend(meshes.iter().map(|m| Ch::new(format!("v_rel_{m}"), "m/s", K::F64)));
+    frames.extend(
+        meshes
+            .iter()
+            .map(|m| Ch::new(format!("contact_{m}"), "", K::U8).with_comment(contact)),
+    );
+    frames.extend([
+        Ch::new("engine_torque", "N*m", K::F64),
+        Ch::new("mean_torque", "N*m", K::F64),
+        Ch::new("throttle", "%", K::F64),
+        Ch::new("wake_latency", "us", K::F64),
+        Ch::new("compute", "us", K::F64),
+        Ch::new("catch_up_remaining", "", K::U32),
+        Ch::new("node_state", "", K::U8)
+            .with_comment("0 starting, 1 running, 2 command timeout, 3 fault"),
+        Ch::new("fault", "", K::U8).with_comment("0 none, 1 non-finite state"),
+    ]);
+    let mut frames = GroupSpec::new("frames", frames);
+    frames.master = Ch::new("sim_time", "s", K::F64);
+
+    let status_channels = vec![
+        Ch::new("frame_index", "", K::U64),
+        Ch::new("uptime", "s", K::F64),
+        Ch::new("wake_latency_max", "us", K::F64),
+        Ch::new("compute_max", "us", K::F64),
+        Ch::new("overruns", "", K::U64),
+        Ch::new("skipped_frames", "", K::U64),
+        Ch::new("outbox_dropped", "", K::U64),
+        Ch::new("telemetry_dropped", "", K::U64),
+        Ch::new("commands_accepted", "", K::U64),
+        Ch::new("commands_rejected", "", K::U64),
+        Ch::new("ignored_unknown_id", "", K::U64),
+        Ch::new("command_timeouts", "", K::U64),
+        Ch::new("clunk_events", "", K::U64),
+        Ch::new("frames_sent", "", K::U64),
+        Ch::new("bus_rx_frames", "", K::U64),
+        Ch::new("bus_tx_frames", "", K::U64),
+        Ch::new("bus_tx_queue_full", "", K::U64),
+        Ch::new("bus_tx_errors", "", K::U64),
+        Ch::new("bus_interface_down", "", K::U64),
+        Ch::new("node_state", "", K::U8),
+        Ch::new("fault", "", K::U8),
+    ];
+    let mut status_g = GroupSpec::new("status", status_channels);
+    status_g.master = Ch::new("sim_time", "s", K::F64);
+
+    let mesh_list = meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| format!("{i} {m}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let mut clunk = GroupSpec::new(
+        "clunk",
+        vec![
+            Ch::new("index", "", K::U32),
+            Ch::new("frame_index", "", K::U64),
+            Ch::new("mesh", "", K::U8).with_comment(mesh_list),
+            Ch::new("flank", "", K::U8).with_comment("1 drive, 2 coast"),
+            Ch::new("sided", "", K::U8).with_comment("1 single, 2 double"),
+            Ch::new("impact_velocity", "m/s", K::F64),
+            Ch::new("severity", "J", K::F64),
+            Ch::new("rebounds", "", K::U32),
+            Ch::new("last_impact_t", "s", K::F64),
+        ],
+    );
+    clunk.master = Ch::new("t", "s", K::F64);
+
+    let mut out = vec![frames, status_g, clunk];
+    if steps {
+        let mut ch = vec![
+            Ch::new("frame_index", "", K::U64),
+            Ch::new("step_index", "", K::U64),
+        ];
+        ch.extend(
+            coords
+                .iter()
+                .map(|c| Ch::new(format!("omega_{c}"), "rad/s", K::F64)),
+        );
+        ch.extend(meshes.iter().map(|m| Ch::new(format!("x_rel_{m}"), "m", K::F64)));
+        ch.extend(
+            meshes
+                .iter()
+                .map(|m| Ch::new(format!("contact_{m}"), "", K::U8).with_comment(contact)),
+        );
+        ch.push(Ch::new("engine_torque", "N*m", K::F64));
+        let mut g = GroupSpec::new("steps", ch);
+        g.master = Ch::new("t", "s", K::F64);
+        out.push(g);
+    }
+    out
+}
+
+fn frame_row(f: &FrameSample, nc: usize, ns: usize, nm: usize, row: &mut Vec<V>) {
+    row.clear();
+    row.push(V::U64(f.frame_index));
+    row.extend(f.theta_rad[..nc].iter().map(|&v| V::F64(v)));
+    row.extend(f.omega_rad_s[..nc].iter().map(|&v| V::F64(v)));
+    row.extend(f.shaft_twist_rad[..ns].iter().map(|&v| V::F64(v)));
+    row.extend(f.mesh_x_rel_m[..nm].iter().map(|&v| V::F64(v)));
+    row.extend(f.mesh_v_rel_m_s[..nm].iter().map(|&v| V::F64(v)));
+    row.extend(f.mesh_contact[..nm].iter().map(|&v| V::U8(v)));
+    row.extend([
+        V::F64(f.engine_torque_nm),
+        V::F64(f.mean_torque_nm),
+        V::F64(f.throttle_pct),
+        V::F64(f.wake_latency_us),
+        V::F64(f.compute_us),
+        V::U32(f.catch_up_remaining),
+        V::U8(f.node_state),
+        V::U8(f.fault),
+    ]);
+}
+
+fn status_row(s: &StatusSample, row: &mut Vec<V>) {
+    row.clear();
+    row.extend([
+        V::U64(s.frame_index),
+        V::F64(s.uptime_s),
+        V::F64(s.wake_latency_max_us),
+        V::F64(s.compute_max_us),
+        V::U64(s.overruns),
+        V::U64(s.skipped_frames),
+        V::U64(s.outbox_dropped),
+        V::U64(s.telemetry_dropped),
+        V::U64(s.commands_accepted),
+        V::U64(s.commands_rejected),
+        V::U64(s.ignored_unknown_id),
+        V::U64(s.command_timeouts),
+        V::U64(s.clunk_events),
+        V::U64(s.frames_sent),
+        V::U64(s.bus_rx_frames),
+        V::U64(s.bus_tx_frames),
+        V::U64(s.bus_tx_queue_full),
+        V::U64(s.bus_tx_errors),
+        V::U64(s.bus_interface_down),
+        V::U8(s.node_state),
+        V::U8(s.fault),
+    ]);
+}
+
+fn clunk_row(c: &ClunkSample, row: &mut Vec<V>) {
+    row.clear();
+    row.extend([
+        V::U32(c.index),
+        V::U64(c.frame_index),
+        V::U8(c.mesh),
+        V::U8(c.flank),
+        V::U8(c.sided),
+        V::F64(c.impact_velocity_m_s),
+        V::F64(c.severity_j),
+        V::U32(c.rebounds),
+        V::F64(c.last_impact_t_s),
+    ]);
+}
+
+/// The open files of a log.
+struct Writers {
+    mf4: Option<(PathBuf, Mf4Writer)>,
+    csv: Option<(PathBuf, CsvLog)>,
+    nc: usize,
+    ns: usize,
+    nm: usize,
+    row: Vec<V>,
+    rows: [u64; 4],
+}
+
+impl Writers {
+    fn create(opts: &LogOptions, status: &StatusSample) -> Result<Self, LogError> {
+        let groups = groups(status, opts.steps);
+        let (mut mf4, mut csv) = (None, None);
+        for path in &opts.out {
+            match path.extension().and_then(|e| e.to_str()) {
+                Some("mf4") | Some("MF4") => {
+                    let w = Mf4Writer::create(path, &groups).map_err(|source| {
+                        LogError::Mf4Create {
+                            path: path.clone(),
+                            source,
+                        }
+                    })?;
+                    mf4 = Some((path.clone(), w));
+                }
+                Some("csv") => {
+                    let stem = path.with_extension("");
+                    let w = CsvLog::create(&stem, &groups).map_err(|source| {
+                        LogError::CsvCreate {
+                            path: path.clone(),
+                            source,
+                        }
+                    })?;
+                    csv = Some((path.clone(), w));
+                }
+                _ => return Err(LogError::Format(path.clone())),
+            }
+        }
+        Ok(Self {
+            mf4,
+            csv,
+            nc: usize::from(status.n_coords),
+            ns: usize::from(status.n_shafts),
+            nm: usize::from(status.n_meshes),
+            row: Vec::with_capacity(128),
+            rows: [0; 4],
+        })
+    }
+
+    fn append(&mut self, g: GroupId, master: f64) -> Result<(), LogError> {
+        if let Some((path, w)) = &mut self.mf4 {
+            w.append(g, master, &self.row).map_err(|e| LogError::Write {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+        }
+        if let Some((path, w)) = &mut self.csv {
+            w.append(g, master, &self.row).map_err(|e| LogError::Write {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+        }
+        self.rows[g.0] += 1;
+        Ok(())
+    }
+
+    fn frame(&mut self, f: &FrameSample) -> Result<(), LogError> {
+        frame_row(f, self.nc, self.ns, self.nm, &mut self.row);
+        self.append(G_FRAMES, f.sim_time_s)
+    }
+
+    fn status(&mut self, s: &StatusSample) -> Result<(), LogError> {
+        status_row(s, &mut self.row);
+        self.append(G_STATUS, s.sim_time_s)
+    }
+
+    fn clunk(&mut self, c: &ClunkSample) -> Result<(), LogError> {
+        clunk_row(c, &mut self.row);
+        self.append(G_CLUNK, c.t_s)
+    }
+
+    fn steps(&mut self, b: &StepBlock) -> Result<(), LogError> {
+        let n = (b.n_steps as usize).min(b.rows.len());
+        for (k, r) in b.rows[..n].iter().enumerate() {
+            self.row.clear();
+            self.row.push(V::U64(b.frame_index));
+            self.row.push(V::U64(b.first_step_index + k as u64 + 1));
+            self.row
+                .extend(r.omega_rad_s[..self.nc].iter().map(|&v| V::F64(v)));
+            self.row
+                .extend(r.mesh_x_rel_m[..self.nm].iter().map(|&v| V::F64(v)));
+            self.row
+                .extend(r.mesh_contact[..self.nm].iter().map(|&v| V::U8(v)));
+            self.row.push(V::F64(r.engine_torque_nm));
+            self.append(G_STEPS, r.t_s)?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), LogError> {
+        if let Some((path, w)) = &mut self.mf4 {
+            w.flush().map_err(|e| LogError::Write {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+        }
+        if let Some((path, w)) = &mut self.csv {
+            w.flush().map_err(|e| LogError::Write {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> Result<Vec<PathBuf>, LogError> {
+        let mut files = Vec::new();
+        if let Some((path, w)) = self.mf4 {
+            w.finish().map_err(|e| LogError::Write {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+            files.push(path);
+        }
+        if let Some((path, w)) = self.csv {
+            let paths = super::csv_log::csv_paths(&path.with_extension(""), w.groups());
+            w.finish().map_err(|e| LogError::Write {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+            files.extend(paths);
+        }
+        Ok(files)
+    }
+}
+
+fn check_outputs(out: &[PathBuf]) -> Result<(), LogError> {
+    if out.is_empty() {
+        return Err(LogError::NoOutput);
+    }
+    for p in out {
+        match p.extension().and_then(|e| e.to_str()) {
+            Some("mf4") | Some("MF4") | Some("csv") => {}
+            _ => return Err(LogError::Format(p.clone())),
+        }
+    }
+    Ok(())
+}
+
+/// Logs until `stop` is set (or the duration passes), then writes the rest and closes the files.
+pub fn run(opts: &LogOptions, stop: &AtomicBool) -> Result<LogSummary, LogError> {
+    check_outputs(&opts.out)?;
+    let mut sub = TelemetrySubscriber::create(
+        &opts.instance,
+        "log",
+        Streams {
+            steps: opts.steps,
+            ..Streams::DEFAULT
+        },
+    )?;
+    let start = Instant::now();
+    let mut writers: Option<Writers> = None;
+    // Samples received before the first status names the channels.
+    let mut held: Vec<Held> = Vec::new();
+    let mut held_frames = 0u64;
+    let mut last_flush = Instant::now();
+    let mut last_counts = sub.counts();
+    let mut failure: Option<LogError> = None;
+    loop {
+        let stopping = stop.load(Ordering::Acquire)
+            || opts.duration.is_some_and(|d| start.elapsed() >= d);
+        let n = sub.drain(|r| {
+            if failure.is_some() {
+                return;
+            }
+            if writers.is_none() {
+                if let Received::Status(s) = r {
+                    match Writers::create(opts, s) {
+                        Ok(w) => writers = Some(w),
+                        Err(e) => {
+                            failure = Some(e);
+                            return;
+                        }
+                    }
+                    // Write what came before, in order.
+                    let w = writers.as_mut().expect("just created");
+                    for h in held.drain(..) {
+                        let res = match &h {
+                            Held::Frame(f) => w.frame(f),
+                            Held::Clunk(c) => w.clunk(c),
+                            Held::Steps(b) => w.steps(b),
+                        };
+                        if let Err(e) = res {
+                            failure = Some(e);
+                            return;
+                        }
+                    }
+                }
+            }
+            let Some(w) = writers.as_mut() else {
+                match r {
+                    Received::Frame(f) => {
+                        held_frames += 1;
+                        held.push(Held::Frame(*f));
+                    }
+                    Received::Clunk(c) => held.push(Held::Clunk(*c)),
+                    Received::Steps(b) => held.push(Held::Steps(Box::new(*b))),
+                    Received::Status(_) => {}
+                }
+                return;
+            };
+            let res = match r {
+                Received::Frame(f) => w.frame(f),
+                Received::Steps(b) => w.steps(b),
+                Received::Clunk(c) => w.clunk(c),
+                Received::Status(s) => w.status(s),
+            };
+            if let Err(e) = res {
+                failure = Some(e);
+            }
+        })?;
+        if let Some(e) = failure.take() {
+            return Err(e);
+        }
+        let counts = sub.counts();
+        if opts.verbose {
+            report_changes(&last_counts, &counts);
+        }
+        last_counts = counts;
+        if let Some(w) = writers.as_mut() {
+            if last_flush.elapsed() >= Duration::from_secs(1) {
+                w.flush()?;
+                last_flush = Instant::now();
+            }
+        }
+        if stopping && n == 0 {
+            break;
+        }
+        if n == 0 {
+            sub.wait(Duration::from_millis(5));
+        }
+    }
+    let mut summary = LogSummary {
+        counts: sub.counts(),
+        held_frames,
+        ..LogSummary::default()
+    };
+    if let Some(w) = writers {
+        summary.rows = [w.rows[0], w.rows[3], w.rows[2], w.rows[1]];
+        summary.files = w.finish()?;
+    }
+    Ok(summary)
+}
+
+enum Held {
+    Frame(FrameSample),
+    Clunk(ClunkSample),
+    Steps(Box<StepBlock>),
+}
+
+fn report_changes(before: &SubscriberCounts, now: &SubscriberCounts) {
+    let lost = now.frames.lost - before.frames.lost;
+    if lost > 0 {
+        eprintln!("driveline log: lost {lost} frames (gap in the frame index)");
+    }
+    let lost = now.steps.lost - before.steps.lost;
+    if lost > 0 {
+        eprintln!("driveline log: lost {lost} step blocks");
+    }
+    let lost = now.clunk.lost - before.clunk.lost;
+    if lost > 0 {
+        eprintln!("driveline log: lost {lost} clunk events");
+    }
+    if now.frames.restarts > before.frames.restarts {
+        eprintln!("driveline log: the node restarted (frame index went back); logging on");
+    }
+}
+
+/// One line per group for the end of a log.
+pub fn describe(s: &LogSummary, files: &[PathBuf]) -> String {
+    let c = &s.counts;
+    let mut out = format!(
+        "wrote {} frames, {} step rows, {} clunk events, {} status samples\n\
+         received {} frames, lost {} (gaps in the frame index), node restarts {}; clunk events lost {}; step blocks lost {}\n",
+        s.rows[0],
+        s.rows[1],
+        s.rows[2],
+        s.rows[3],
+        c.frames.received,
+        c.frames.lost,
+        c.frames.restarts,
+        c.clunk.lost,
+        c.steps.lost
+    );
+    for f in files {
+        out.push_str(&format!("  {}\n", display(f)));
+    }
+    out
+}
+
+fn display(p: &Path) -> String {
+    p.display().to_string()
+}
