@@ -20,3 +20,4 @@ pub mod session;
 pub mod sim;
 pub mod solver;
 pub mod tcu;
+pub mod telemetry;
