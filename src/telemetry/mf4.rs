@@ -361,6 +361,12 @@ impl Mf4Writer {
             .map(|s| s.rows_on_disk + s.pending_rows())
     }
 
+    /// Rows of `group` already in linked data blocks: what a crash now would
+    /// leave in the file.
+    pub fn rows_flushed(&self, group: GroupId) -> Option<u64> {
+        self.state.get(group.0).map(|s| s.rows_on_disk)
+    }
+
     /// Writes every group's buffered rows as DT blocks and links them, so a
     /// crash after this loses nothing appended before it. A logger calls this
     /// every second or so, so that rare rows (clunk events) are not held back.
@@ -577,16 +583,6 @@ impl Blocks {
     /// flags, invalidation bit, precision, reserved, attachment count, then
     /// six f64 ranges and limits (unused: flags say so).
     fn channel(&mut self, c: &ChannelSpec, master: bool, byte_offset: usize) -> u64 {
-        let name = self.text(b"TX", &c.name);
-        let unit = if c.unit.is_empty() {
-            0
-        } else {
-            self.text(b"TX", &c.unit)
-        };
-        let comment = match &c.comment {
-            Some(t) if !t.is_empty() => self.text(b"TX", t),
-            _ => 0,
-        };
         // cn_data_type (5.15.2, table 24): 0 unsigned LE, 2 signed LE, 4 float LE.
         let data_type = match c.kind {
             ChannelKind::U64 | ChannelKind::U32 | ChannelKind::U16 | ChannelKind::U8 => 0u8,
@@ -604,7 +600,21 @@ impl Blocks {
         d.extend_from_slice(&0u32.to_le_bytes());
         d.extend_from_slice(&[0, 0, 0, 0]);
         d.extend_from_slice(&[0; 48]);
-        self.put(b"CN", &[0, 0, name, 0, 0, 0, unit, comment], &d)
+        // The CN goes before its TX blocks: asammdf reads 8 bytes past a CN
+        // (room for one attachment link), which must not be past the end of
+        // a file that has no data yet.
+        let cn = self.put(b"CN", &[0; 8], &d);
+        let name = self.text(b"TX", &c.name);
+        self.set_link(cn, 2, name);
+        if !c.unit.is_empty() {
+            let unit = self.text(b"TX", &c.unit);
+            self.set_link(cn, 6, unit);
+        }
+        if let Some(t) = c.comment.as_deref().filter(|t| !t.is_empty()) {
+            let comment = self.text(b"TX", t);
+            self.set_link(cn, 7, comment);
+        }
+        cn
     }
 }
 
