@@ -173,7 +173,7 @@ fn csv_refuses_rows_that_do_not_fit_and_writes_none_of_them() {
     }
     assert_eq!(log.finish().unwrap().rows, [0, 0, 0, 1]);
     let text = std::fs::read_to_string(dir.path().join("run.status.csv")).unwrap();
-    assert_eq!(text, "time [s],overruns\n0,7\n");
+    assert_eq!(text, "time [s],overruns\n0.0,7\n");
 }
 
 #[test]

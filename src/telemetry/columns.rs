@@ -116,6 +116,40 @@ impl Value {
     }
 }
 
+impl Value {
+    /// Appends the value as CSV text: the same as [`Value`]'s `Display`
+    /// (floats in the shortest form that parses back to the same bits;
+    /// `NaN`, `inf`, `-inf`), without going through `fmt`.
+    pub(crate) fn put_text(&self, out: &mut Vec<u8>) {
+        let mut i = itoa::Buffer::new();
+        let mut r = ryu::Buffer::new();
+        let text = match *self {
+            // ryu prints non-finite values as Display does.
+            Value::F64(v) if v.is_finite() => r.format_finite(v),
+            Value::F32(v) if v.is_finite() => r.format_finite(v),
+            Value::F64(v) => non_finite(v.is_nan(), v > 0.0),
+            Value::F32(v) => non_finite(v.is_nan(), v > 0.0),
+            Value::U64(v) => i.format(v),
+            Value::U32(v) => i.format(v),
+            Value::U16(v) => i.format(v),
+            Value::U8(v) => i.format(v),
+            Value::I64(v) => i.format(v),
+            Value::I32(v) => i.format(v),
+            Value::I16(v) => i.format(v),
+            Value::I8(v) => i.format(v),
+        };
+        out.extend_from_slice(text.as_bytes());
+    }
+}
+
+fn non_finite(nan: bool, positive: bool) -> &'static str {
+    match (nan, positive) {
+        (true, _) => "NaN",
+        (false, true) => "inf",
+        (false, false) => "-inf",
+    }
+}
+
 impl fmt::Display for Value {
     /// Decimal; floats in Rust's shortest form that parses back to the same
     /// bits, so a CSV keeps every value exactly.
@@ -370,6 +404,36 @@ mod tests {
                 ChannelSpec::new("speed", "rad/s", ChannelKind::F64),
             ],
         )
+    }
+
+    #[test]
+    fn csv_text_reads_back_to_the_same_bits() {
+        let values = [
+            Value::F64(0.1),
+            Value::F64(-0.0),
+            Value::F64(1e300),
+            Value::F64(f64::MIN_POSITIVE / 4.0),
+            Value::F64(f64::INFINITY),
+            Value::F64(f64::NEG_INFINITY),
+            Value::F32(0.1),
+            Value::F32(f32::NAN),
+            Value::U64(u64::MAX),
+            Value::I8(-128),
+        ];
+        for v in values {
+            let mut out = Vec::new();
+            v.put_text(&mut out);
+            let text = String::from_utf8(out).unwrap();
+            let same = match v {
+                Value::F64(x) => text.parse::<f64>().unwrap().to_bits() == x.to_bits(),
+                Value::F32(x) if x.is_nan() => text.parse::<f32>().unwrap().is_nan(),
+                Value::F32(x) => text.parse::<f32>().unwrap().to_bits() == x.to_bits(),
+                Value::U64(x) => text.parse::<u64>().unwrap() == x,
+                Value::I8(x) => text.parse::<i8>().unwrap() == x,
+                _ => unreachable!(),
+            };
+            assert!(same, "{v:?} printed as {text:?}");
+        }
     }
 
     #[test]

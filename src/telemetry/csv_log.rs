@@ -5,7 +5,8 @@
 //! `run.clunk.csv`); [`csv_paths`] gives the names. Each file starts with a
 //! header of `name [unit]` (just `name` when the unit is empty), master first,
 //! then one line per row. Floats are printed in Rust's shortest form that reads
-//! back to the same bits, integers in decimal, so nothing is rounded.
+//! back to the same bits (`NaN`, `inf`, `-inf` for the rest), integers in
+//! decimal, so nothing is rounded.
 //!
 //! Writing is buffered (1 MiB per file). A writer killed with SIGKILL leaves
 //! every line written before its last [`CsvLog::flush`] and possibly part of
@@ -13,7 +14,6 @@
 
 use std::ffi::OsString;
 use std::fs::File;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::columns::{
@@ -142,13 +142,12 @@ impl CsvLog {
             path: f.path.clone(),
             source,
         };
-        // Writing into a Vec<u8> cannot fail.
         field.clear();
-        let _ = write!(field, "{master}");
+        Value::F64(master).put_text(field);
         f.csv.write_field(&*field).map_err(err)?;
         for v in values {
             field.clear();
-            let _ = write!(field, "{v}");
+            v.put_text(field);
             f.csv.write_field(&*field).map_err(err)?;
         }
         f.csv.write_record(None::<&[u8]>).map_err(err)?;
