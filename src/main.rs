@@ -100,6 +100,24 @@ enum Command {
         #[arg(long)]
         telemetry_steps: bool,
     },
+    /// Log a node's telemetry (iceoryx2) to ASAM MDF 4 and/or CSV until SIGINT/SIGTERM.
+    Log {
+        /// Instance name of the node (may start before the node).
+        #[arg(long, default_value = "default")]
+        instance: String,
+        /// Output file, `.mf4` or `.csv` (CSV writes `<stem>.csv`, `<stem>.clunk.csv`, …); give it twice for both.
+        #[arg(long, required = true)]
+        out: Vec<PathBuf>,
+        /// Also log every internal solver step (the node must run with `--telemetry-steps`).
+        #[arg(long)]
+        steps: bool,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Write the summary (rows, received, lost, restarts) as JSON here.
+        #[arg(long)]
+        summary_json: Option<PathBuf>,
+    },
     /// Print the status of a running node (from its iceoryx2 status service).
     Status {
         /// Instance name of the node.
@@ -356,6 +374,47 @@ fn run(cli: Cli) -> Result<()> {
                 let mut v = serde_json::to_value(&out.stats)?;
                 v["rt"] = serde_json::to_value(&out.rt)?;
                 std::fs::write(&path, serde_json::to_string_pretty(&v)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
+        Command::Log {
+            instance,
+            out,
+            steps,
+            duration,
+            summary_json,
+        } => {
+            use driveline_hil::telemetry::logger;
+            if let Some(d) = duration {
+                anyhow::ensure!(
+                    d.is_finite() && d > 0.0,
+                    "--duration must be a positive number of seconds, not {d}"
+                );
+            }
+            let stop = Arc::new(AtomicBool::new(false));
+            {
+                let stop = stop.clone();
+                ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
+                    .context("installing the signal handler")?;
+            }
+            let opts = logger::LogOptions {
+                instance: instance.clone(),
+                out,
+                steps,
+                duration: duration.map(std::time::Duration::from_secs_f64),
+                verbose: true,
+            };
+            eprintln!(
+                "driveline log: following instance `{instance}` until SIGINT/SIGTERM{}",
+                duration.map_or(String::new(), |d| format!(" or {d} s"))
+            );
+            let summary = logger::run(&opts, &stop)?;
+            print!("{}", logger::describe(&summary, &summary.files));
+            if summary.files.is_empty() {
+                eprintln!("driveline log: no node published as `{instance}`; no files written");
+            }
+            if let Some(path) = summary_json {
+                std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
                     .with_context(|| format!("writing {}", path.display()))?;
             }
         }

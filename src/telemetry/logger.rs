@@ -111,15 +111,31 @@ pub fn groups(status: &StatusSample, steps: bool) -> Vec<GroupSpec> {
     let meshes = status.meshes();
     let contact = "0 gap (in the lash), 1 drive flank, 2 coast flank";
     let mut frames = vec![Ch::new("frame_index", "", K::U64)];
-    frames.extend(coords.iter().map(|c| Ch::new(format!("theta_{c}"), "rad", K::F64)));
+    frames.extend(
+        coords
+            .iter()
+            .map(|c| Ch::new(format!("theta_{c}"), "rad", K::F64)),
+    );
     frames.extend(
         coords
             .iter()
             .map(|c| Ch::new(format!("omega_{c}"), "rad/s", K::F64)),
     );
-    frames.extend(shafts.iter().map(|s| Ch::new(format!("twist_{s}"), "rad", K::F64)));
-    frames.extend(meshes.iter().map(|m| Ch::new(format!("x_rel_{m}"), "m", K::F64)));
-    frames.extend(meshes.iter().map(|m| Ch::new(format!("v_rel_{m}"), "m/s", K::F64)));
+    frames.extend(
+        shafts
+            .iter()
+            .map(|s| Ch::new(format!("twist_{s}"), "rad", K::F64)),
+    );
+    frames.extend(
+        meshes
+            .iter()
+            .map(|m| Ch::new(format!("x_rel_{m}"), "m", K::F64)),
+    );
+    frames.extend(
+        meshes
+            .iter()
+            .map(|m| Ch::new(format!("v_rel_{m}"), "m/s", K::F64)),
+    );
     frames.extend(
         meshes
             .iter()
@@ -198,7 +214,11 @@ pub fn groups(status: &StatusSample, steps: bool) -> Vec<GroupSpec> {
                 .iter()
                 .map(|c| Ch::new(format!("omega_{c}"), "rad/s", K::F64)),
         );
-        ch.extend(meshes.iter().map(|m| Ch::new(format!("x_rel_{m}"), "m", K::F64)));
+        ch.extend(
+            meshes
+                .iter()
+                .map(|m| Ch::new(format!("x_rel_{m}"), "m", K::F64)),
+        );
         ch.extend(
             meshes
                 .iter()
@@ -293,22 +313,20 @@ impl Writers {
         for path in &opts.out {
             match path.extension().and_then(|e| e.to_str()) {
                 Some("mf4") | Some("MF4") => {
-                    let w = Mf4Writer::create(path, &groups).map_err(|source| {
-                        LogError::Mf4Create {
+                    let w =
+                        Mf4Writer::create(path, &groups).map_err(|source| LogError::Mf4Create {
                             path: path.clone(),
                             source,
-                        }
-                    })?;
+                        })?;
                     mf4 = Some((path.clone(), w));
                 }
                 Some("csv") => {
                     let stem = path.with_extension("");
-                    let w = CsvLog::create(&stem, &groups).map_err(|source| {
-                        LogError::CsvCreate {
+                    let w =
+                        CsvLog::create(&stem, &groups).map_err(|source| LogError::CsvCreate {
                             path: path.clone(),
                             source,
-                        }
-                    })?;
+                        })?;
                     csv = Some((path.clone(), w));
                 }
                 _ => return Err(LogError::Format(path.clone())),
@@ -327,16 +345,18 @@ impl Writers {
 
     fn append(&mut self, g: GroupId, master: f64) -> Result<(), LogError> {
         if let Some((path, w)) = &mut self.mf4 {
-            w.append(g, master, &self.row).map_err(|e| LogError::Write {
-                path: path.clone(),
-                reason: e.to_string(),
-            })?;
+            w.append(g, master, &self.row)
+                .map_err(|e| LogError::Write {
+                    path: path.clone(),
+                    reason: e.to_string(),
+                })?;
         }
         if let Some((path, w)) = &mut self.csv {
-            w.append(g, master, &self.row).map_err(|e| LogError::Write {
-                path: path.clone(),
-                reason: e.to_string(),
-            })?;
+            w.append(g, master, &self.row)
+                .map_err(|e| LogError::Write {
+                    path: path.clone(),
+                    reason: e.to_string(),
+                })?;
         }
         self.rows[g.0] += 1;
         Ok(())
@@ -445,8 +465,8 @@ pub fn run(opts: &LogOptions, stop: &AtomicBool) -> Result<LogSummary, LogError>
     let mut last_counts = sub.counts();
     let mut failure: Option<LogError> = None;
     loop {
-        let stopping = stop.load(Ordering::Acquire)
-            || opts.duration.is_some_and(|d| start.elapsed() >= d);
+        let stopping =
+            stop.load(Ordering::Acquire) || opts.duration.is_some_and(|d| start.elapsed() >= d);
         let n = sub.drain(|r| {
             if failure.is_some() {
                 return;
