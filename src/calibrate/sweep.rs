@@ -19,10 +19,15 @@ use crate::sim::{self, SimOptions, SimResult};
 pub const JERK_SAMPLE_S: f64 = 1e-3;
 
 /// The figures of one run that a sweep keeps.
+///
+/// The `Option` fields are what only the simulation itself knows: a table
+/// measured on the live node over CAN (`driveline tcu --sweep-rate`, which sees
+/// clunk frames but no raw contact re-entries, wind-up rate or vehicle jerk)
+/// leaves them `None`, written as an empty cell, rather than inventing a value.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Metrics {
     /// Per mesh: (single-sided events, double-sided events, raw contact re-entries).
-    pub per_mesh: Vec<(u32, u32, u64)>,
+    pub per_mesh: Vec<(u32, u32, Option<u64>)>,
     /// All clunk events (the rows of `events.csv`).
     pub events: u32,
     /// Largest impact velocity, m/s.
@@ -30,9 +35,9 @@ pub struct Metrics {
     /// Largest severity, J.
     pub max_severity_j: f64,
     /// Peak-to-peak shuffle (wind-up rate), rad/s.
-    pub shuffle_p2p_rad_s: f64,
+    pub shuffle_p2p_rad_s: Option<f64>,
     /// Largest |jerk| of the vehicle, m/s³ (see [`vehicle_jerk_peak_m_s3`]).
-    pub max_jerk_m_s3: f64,
+    pub max_jerk_m_s3: Option<f64>,
 }
 
 /// One row of `sweep.csv`.
@@ -104,13 +109,13 @@ pub fn metrics(r: &SimResult, cfg: &RunConfig) -> Metrics {
             .impacts_per_mesh()
             .iter()
             .zip(&r.raw_impacts)
-            .map(|(c, &raw)| (c.single, c.double, raw))
+            .map(|(c, &raw)| (c.single, c.double, Some(raw)))
             .collect(),
         events: r.events.len() as u32,
         max_impact_velocity_m_s: r.max_impact_velocity_m_s(),
         max_severity_j: r.max_severity_j(),
-        shuffle_p2p_rad_s: r.shuffle_peak_to_peak_rad_s,
-        max_jerk_m_s3: vehicle_jerk_peak_m_s3(r, cfg),
+        shuffle_p2p_rad_s: Some(r.shuffle_peak_to_peak_rad_s),
+        max_jerk_m_s3: Some(vehicle_jerk_peak_m_s3(r, cfg)),
     }
 }
 
@@ -253,7 +258,12 @@ fn csv_err(path: &Path) -> impl Fn(csv::Error) -> CalibrateError + '_ {
     }
 }
 
-/// Writes `dir/sweep.csv` and `dir/sweep.json`.
+/// A cell of `sweep.csv`: the value, or empty where it was not measured.
+fn cell<T: std::fmt::Display>(v: Option<T>) -> String {
+    v.map_or_else(String::new, |v| v.to_string())
+}
+
+/// Writes `dir/sweep.csv` and `dir/sweep.json` (an empty cell: not measured).
 pub fn write_table(dir: &Path, t: &SweepTable) -> Result<(), CalibrateError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let path = dir.join("sweep.csv");
@@ -266,18 +276,14 @@ pub fn write_table(dir: &Path, t: &SweepTable) -> Result<(), CalibrateError> {
         for (s, d, raw) in &r.metrics.per_mesh {
             rec.push(s.to_string());
             rec.push(d.to_string());
-            rec.push(raw.to_string());
+            rec.push(cell(*raw));
         }
         let m = &r.metrics;
         rec.push(m.events.to_string());
-        for v in [
-            m.max_impact_velocity_m_s,
-            m.max_severity_j,
-            m.shuffle_p2p_rad_s,
-            m.max_jerk_m_s3,
-        ] {
-            rec.push(format!("{v}"));
-        }
+        rec.push(m.max_impact_velocity_m_s.to_string());
+        rec.push(m.max_severity_j.to_string());
+        rec.push(cell(m.shuffle_p2p_rad_s));
+        rec.push(cell(m.max_jerk_m_s3));
         w.write_record(&rec).map_err(csv_err(&path))?;
     }
     w.flush().map_err(io_err(&path))?;
@@ -340,12 +346,27 @@ pub fn read_table(dir: &Path) -> Result<SweepTable, CalibrateError> {
                 ))
             })
         };
+        // An empty cell is a figure the table's source could not measure.
+        let opt_num = |i: usize| -> Result<Option<f64>, CalibrateError> {
+            if field(i)?.is_empty() {
+                Ok(None)
+            } else {
+                num(i).map(Some)
+            }
+        };
+        let opt_int = |i: usize| -> Result<Option<u64>, CalibrateError> {
+            if field(i)?.is_empty() {
+                Ok(None)
+            } else {
+                int(i).map(Some)
+            }
+        };
         let point = int(0)? as usize;
         let values = (0..np).map(|i| num(1 + i)).collect::<Result<Vec<_>, _>>()?;
         let mut per_mesh = Vec::with_capacity(nm);
         for m in 0..nm {
             let c = 1 + np + 3 * m;
-            per_mesh.push((int(c)? as u32, int(c + 1)? as u32, int(c + 2)?));
+            per_mesh.push((int(c)? as u32, int(c + 1)? as u32, opt_int(c + 2)?));
         }
         let c = 1 + np + 3 * nm;
         rows.push(SweepRow {
@@ -356,8 +377,8 @@ pub fn read_table(dir: &Path) -> Result<SweepTable, CalibrateError> {
                 events: int(c)? as u32,
                 max_impact_velocity_m_s: num(c + 1)?,
                 max_severity_j: num(c + 2)?,
-                shuffle_p2p_rad_s: num(c + 3)?,
-                max_jerk_m_s3: num(c + 4)?,
+                shuffle_p2p_rad_s: opt_num(c + 3)?,
+                max_jerk_m_s3: opt_num(c + 4)?,
             },
         });
     }
