@@ -138,6 +138,24 @@ enum Command {
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
+        /// Sweep the tip-in rate (`scenario.tip.rise_rate_nm_per_s`, N·m/s): one run of the
+        /// scenario per rate, as `driveline sweep --param` does offline, into `--out DIR/sweep.csv`.
+        #[arg(
+            long,
+            value_name = "START:STOP:STEPS",
+            requires = "out",
+            conflicts_with_all = ["profile", "duration", "bad_crc", "frozen_counter", "skip_counter", "wrong_length", "silence"]
+        )]
+        sweep_rate: Option<String>,
+        /// Output directory of `--sweep-rate`: sweep.csv, sweep.json, tcu-sweep.json.
+        #[arg(long, requires = "sweep_rate")]
+        out: Option<PathBuf>,
+        /// Cruise between the runs of `--sweep-rate`, s (default: from the slowest modal damping).
+        #[arg(long, requires = "sweep_rate")]
+        settle: Option<f64>,
+        /// Override a config field (the node must run with the same overrides).
+        #[arg(long = "set", value_name = "NAME=VALUE")]
+        set: Vec<Override>,
     },
     /// Run the scenario over a grid of config fields on all cores: `sweep.csv`, `sweep.json`, plots.
     ///
@@ -393,8 +411,27 @@ fn run(cli: Cli) -> Result<()> {
             wrong_length,
             silence,
             json,
+            sweep_rate,
+            out,
+            settle,
+            set,
         } => {
-            let cfg = config::load_or_embedded(config.as_deref(), &[])?;
+            if let (Some(range), Some(out)) = (sweep_rate, out) {
+                // Every check before the bus is opened: bad input sends nothing.
+                let sweep =
+                    driveline_hil::tcu::sweep::prepare(config.as_deref(), &set, &range, settle)?;
+                let mut bus = driveline_hil::can::socket::SocketCanBus::open(&can)
+                    .with_context(|| format!("opening CAN interface `{can}`"))?;
+                let stop = Arc::new(AtomicBool::new(false));
+                {
+                    let stop = stop.clone();
+                    ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
+                        .context("installing the signal handler")?;
+                }
+                driveline_hil::tcu::sweep::cli(sweep, &mut bus, &stop, &out, json)?;
+                return Ok(());
+            }
+            let cfg = config::load_or_embedded(config.as_deref(), &set)?;
             let codec = session::codec_for(&cfg)?;
             let profile = driveline_hil::tcu::parse_profile(&profile, &cfg)?;
             let faults = driveline_hil::tcu::FaultPlan {

@@ -182,6 +182,7 @@ fn live_sweep_table_equals_the_offline_sweep_table() {
     let r = &out.report;
     assert_eq!(r.lost_clunk_frames, 0);
     assert_eq!(r.node_timeouts, 0);
+    assert_eq!(r.node_overruns, 0, "the mock clock is always on time");
     assert_eq!(r.clunks_before_first_run, 0, "the lead-in holds cruise");
     assert!(r.runs.iter().all(|run| run.after_scenario == 0));
 }

@@ -48,6 +48,9 @@ pub const RATE_PARAM: &str = crate::calibrate::bisect::DEFAULT_PARAM;
 /// (4.7 s) every pair of rates tried matches its offline run.
 pub const SETTLE_DECAY: f64 = 1e4;
 
+/// `HIL_NodeStatus.OverrunCount` saturates here (12 bits).
+const OVERRUN_SIGNAL_MAX: u32 = 4095;
+
 /// Errors of a live rate sweep.
 #[derive(Debug, thiserror::Error)]
 pub enum RateSweepError {
@@ -62,6 +65,9 @@ pub enum RateSweepError {
     /// A rate's config does not load (e.g. no `scenario.tip`), or the table could not be written.
     #[error(transparent)]
     Calibrate(#[from] CalibrateError),
+    /// The config's DBC does not load.
+    #[error(transparent)]
+    Dbc(#[from] crate::can::DbcLoadError),
     /// The settling pause is negative or not finite.
     #[error("--settle {0}: must be a finite number of seconds ≥ 0")]
     Settle(f64),
@@ -422,6 +428,11 @@ pub struct LiveReport {
     pub commands_refused: u64,
     /// Command timeouts the node counted while the sweep ran (status frames).
     pub node_timeouts: u32,
+    /// Deadlines the node missed while the sweep ran (status frames; a lower
+    /// bound when `node_overruns_saturated`).
+    pub node_overruns: u32,
+    /// The node's overrun count reached its signal's maximum.
+    pub node_overruns_saturated: bool,
     /// The node's last status.
     pub last_status: Option<StatusSeen>,
     /// Why this table may differ from the offline sweep's.
@@ -461,6 +472,9 @@ pub struct RateSweep {
     commands_refused: u64,
     timeouts_base: Option<u32>,
     timeouts: u32,
+    overruns_base: Option<u32>,
+    overruns: u32,
+    overruns_saturated: bool,
     fault: Option<String>,
     last_status: Option<StatusSeen>,
 }
@@ -506,6 +520,9 @@ impl RateSweep {
             commands_refused: 0,
             timeouts_base: None,
             timeouts: 0,
+            overruns_base: None,
+            overruns: 0,
+            overruns_saturated: false,
             fault: None,
             last_status: None,
         }
@@ -614,6 +631,10 @@ impl RateSweep {
                         // Timeouts before the first run are the node's start alone.
                         let base = *self.timeouts_base.get_or_insert(v.cmd_timeout_count);
                         self.timeouts = v.cmd_timeout_count.saturating_sub(base);
+                        let base = *self.overruns_base.get_or_insert(v.overrun_count);
+                        self.overruns = v.overrun_count.saturating_sub(base);
+                        // The 12-bit signal saturates: from there on the count only grows.
+                        self.overruns_saturated = v.overrun_count >= OVERRUN_SIGNAL_MAX;
                     }
                     if v.state == NodeState::Fault && self.fault.is_none() {
                         self.fault = Some(match self.run_at(t_s) {
@@ -686,6 +707,17 @@ impl RateSweep {
                 self.timeouts
             ));
         }
+        if self.overruns > 0 || self.overruns_saturated {
+            // Each missed deadline is a catch-up frame computed with the newest
+            // command read, so the node applied the profile early by up to the burst.
+            warnings.push(format!(
+                "the node missed {}{} deadlines during the sweep: its catch-up runs missed frames with the \
+                 newest command, which shifts ramps by up to a burst; velocities and threshold-level \
+                 single-sided counts may then differ from the offline sweep",
+                if self.overruns_saturated { "at least " } else { "" },
+                self.overruns
+            ));
+        }
         if self.rejected > 0 {
             warnings.push(format!(
                 "{} node frame(s) failed our E2E or range checks",
@@ -722,6 +754,8 @@ impl RateSweep {
             commands_sent: self.commands_sent,
             commands_refused: self.commands_refused,
             node_timeouts: self.timeouts,
+            node_overruns: self.overruns,
+            node_overruns_saturated: self.overruns_saturated,
             last_status: self.last_status,
             warnings,
             runs: self.runs,
@@ -734,6 +768,84 @@ impl RateSweep {
             report,
         })
     }
+}
+
+/// Everything `driveline tcu --sweep-rate` checks before it opens the bus:
+/// the range, the settle, every rate's config and profile, the DBC.
+///
+/// Commands go out once per node frame (`node.frame_period_s`), not at the
+/// DBC's 10 ms cycle: the node holds each command for a frame, and a 10 ms
+/// staircase would turn the baseline's 65 ms ramp into 7 steps and a fast
+/// tip-in into one, which the offline scenario's ramp is not.
+pub fn prepare(
+    config: Option<&Path>,
+    set: &[Override],
+    range: &str,
+    settle_s: Option<f64>,
+) -> Result<RateSweep, RateSweepError> {
+    let range = parse_rate_range(range)?;
+    let p = plan(config, set, &range, settle_s)?;
+    let cfg = sweep::load_with(config, set, &[])?;
+    let codec = crate::session::codec_for(&cfg)?;
+    Ok(RateSweep::new(p, codec, cfg.node.frame_period_s))
+}
+
+/// `driveline tcu --sweep-rate …` after [`prepare`]: warns why the tables may
+/// differ, plays the sweep on `bus` (one line per run on stdout, or the report
+/// as JSON at the end), and writes `out`.
+pub fn cli(
+    mut sweep: RateSweep,
+    bus: &mut impl Bus,
+    stop: &AtomicBool,
+    out: &Path,
+    json: bool,
+) -> Result<RateSweepOutcome, RateSweepError> {
+    let p = sweep.plan();
+    for w in &p.warnings {
+        eprintln!("warning: {w}");
+    }
+    eprintln!(
+        "driveline tcu --sweep-rate on {}: {} runs of {} s, {:.2} s settling pause{}, {:.2} s lead-in at {:.1} % throttle: {:.1} s in all",
+        bus.name(),
+        p.runs.len(),
+        p.runs.first().map_or(0.0, |r| r.duration_s),
+        p.settle_s,
+        p.settle_basis.as_ref().map_or_else(String::new, |b| format!(
+            " (mode {} at {:.2} Hz, ζ = {}: envelope τ = {:.3} s)",
+            b.mode, b.frequency_hz, b.damping_ratio, b.envelope_time_constant_s
+        )),
+        p.lead_in_s,
+        p.cruise_pct,
+        sweep.end_s()
+    );
+    let meshes = p.meshes.clone();
+    let total = p.runs.len();
+    let planned_warnings = p.warnings.len();
+    let mut clock = crate::rt::MonotonicClock;
+    run_live(&mut sweep, bus, &mut clock, stop, |i, r| {
+        if !json {
+            println!("{}", describe_run(i, total, r, &meshes));
+        }
+    })?;
+    let outcome = sweep.finish(bus.name())?;
+    write_outcome(out, &outcome)?;
+    // The plan's own warnings were printed at the start; these came from the bus.
+    for w in outcome.report.warnings.iter().skip(planned_warnings) {
+        eprintln!("warning: {w}");
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&outcome.report).expect("report serialises")
+        );
+    } else {
+        println!(
+            "wrote {}/sweep.csv, sweep.json, tcu-sweep.json ({} lost clunk frames)",
+            out.display(),
+            outcome.report.lost_clunk_frames
+        );
+    }
+    Ok(outcome)
 }
 
 /// Plays `sweep` on `bus` on the wall clock of `clock`: one command per
