@@ -112,6 +112,13 @@ const CASES: &[Case] = &[
         run: node_cases::node_counts_a_full_transmit_queue,
     },
     Case {
+        name: "tcu_sweep_rate_agrees_with_the_offline_sweep",
+        what: "driveline tcu --sweep-rate drives the node through two tip-in rates; its sweep.csv \
+               has the offline sweep's columns and manifest, no clunk frame lost, and the same \
+               double-sided clunks per mesh as driveline sweep on the same config",
+        run: node_cases::tcu_sweep_rate_agrees_with_the_offline_sweep,
+    },
+    Case {
         name: "removed_interface_needs_new_sockets",
         what: "vcan2 deleted: readers get ENODEV; vcan2 created again: old sockets stay \
                unbound and dead, new sockets work",

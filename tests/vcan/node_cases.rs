@@ -29,13 +29,18 @@ fn start_node(dir: &Path) -> Result<Child, String> {
 }
 
 fn start_node_on(dir: &Path, iface: &str) -> Result<Child, String> {
+    let rec = dir.join("rec").to_string_lossy().into_owned();
+    start_node_with(dir, iface, &["--record", &rec])
+}
+
+/// The node on `iface` with the bench config and `extra` arguments.
+fn start_node_with(dir: &Path, iface: &str, extra: &[&str]) -> Result<Child, String> {
     Command::new(DRIVELINE)
         .args(["run", "--can", iface, "--config"])
         .arg(repo().join("hil-configs/bench/vcan.toml"))
         .args(["--priority", "0", "--stats-json"])
         .arg(dir.join("stats.json"))
-        .arg("--record")
-        .arg(dir.join("rec"))
+        .args(extra)
         .stdout(std::fs::File::create(dir.join("node.out")).map_err(|e| e.to_string())?)
         .stderr(Stdio::inherit())
         .spawn()
@@ -365,6 +370,158 @@ pub fn node_counts_a_full_transmit_queue(r: &mut Report) -> Outcome {
     }
     if n(&stats, &["frames"]) < 500.0 {
         return Err("the loop did not keep simulating".into());
+    }
+    Ok(())
+}
+
+/// `driveline tcu --sweep-rate` against the node, and `driveline sweep` offline
+/// on the same config and rates: the same table format, and the same clunks.
+pub fn tcu_sweep_rate_agrees_with_the_offline_sweep(r: &mut Report) -> Outcome {
+    let dir = scratch("sweeprate");
+    // Like for like: no throttle lag and no engine harmonics (the offline
+    // scenario has no lag; the harmonics' phase at tip-in is no controller's
+    // to choose). A damped shuffle mode shortens the settling pause (the 2 %
+    // second mode sets it then: 1.3 s), and a 5e-5 s step (20 per frame) lets
+    // the guest's node keep the wall clock on a loaded host: with 100 steps it
+    // skipped a third of its frames there, and a node behind the wall clock
+    // holds the tip-in's peak for less simulated time than the controller did.
+    let sets = [
+        "engine.throttle.lag_s=0.0",
+        "engine.harmonics.0.amplitude=0.0",
+        "engine.harmonics.1.amplitude=0.0",
+        "engine.harmonics.2.amplitude=0.0",
+        "damping.first_mode=0.15",
+        "solver.step_s=5e-5",
+    ];
+    let set_args: Vec<&str> = sets.iter().flat_map(|s| ["--set", *s]).collect();
+    let config = repo().join("hil-configs/bench/vcan.toml");
+    let config = config.to_string_lossy();
+    let rates = "800:3000:2";
+    let node = start_node_with(&dir, "vcan0", &set_args)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let live_dir = dir.join("live");
+    let out = Command::new(DRIVELINE)
+        .args(["tcu", "--can", "vcan0", "--json", "--config", &config])
+        .args(&set_args)
+        .args(["--sweep-rate", rates, "--out"])
+        .arg(&live_dir)
+        .output()
+        .map_err(|e| format!("cannot run driveline tcu: {e}"))?;
+    let stats = finish_node(node, &dir)?;
+    if !out.status.success() {
+        return Err(format!(
+            "driveline tcu --sweep-rate failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let report: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("tcu JSON: {e}"))?;
+    let off_dir = dir.join("offline");
+    let off = Command::new(DRIVELINE)
+        .args(["sweep", "--config", &config])
+        .args(&set_args)
+        .arg("--param")
+        .arg(format!("scenario.tip.rise_rate_nm_per_s={rates}"))
+        .arg("--out")
+        .arg(&off_dir)
+        .output()
+        .map_err(|e| format!("cannot run driveline sweep: {e}"))?;
+    if !off.status.success() {
+        return Err(format!(
+            "driveline sweep failed: {}",
+            String::from_utf8_lossy(&off.stderr)
+        ));
+    }
+    use driveline_hil::calibrate::sweep::read_table;
+    // Both read back by the one reader: same columns, manifest and grid.
+    let live = read_table(&live_dir).map_err(|e| e.to_string())?;
+    let offline = read_table(&off_dir).map_err(|e| e.to_string())?;
+    let skipped = n(&stats, &["skipped_frames"]);
+    r.say(format!(
+        "node: {} frames, {} overruns, {} skipped; controller: {} commands, {} node frames, lost clunk frames {}, warnings {}",
+        stats["frames"], stats["overruns"], skipped, report["commands_sent"], report["node_frames"],
+        report["lost_clunk_frames"], report["warnings"].as_array().map_or(0, |w| w.len())
+    ));
+    for (o, l) in offline.rows.iter().zip(&live.rows) {
+        let per = |m: &driveline_hil::calibrate::sweep::Metrics| {
+            m.per_mesh
+                .iter()
+                .map(|c| format!("{}/{}", c.0, c.1))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        r.say(format!(
+            "{} N·m/s: single/double per mesh offline {} live {}; max impact velocity offline {:.4} live {:.4} m/s",
+            o.values[0],
+            per(&o.metrics),
+            per(&l.metrics),
+            o.metrics.max_impact_velocity_m_s,
+            l.metrics.max_impact_velocity_m_s
+        ));
+    }
+    if live.manifest != offline.manifest {
+        return Err(format!(
+            "manifests differ: {:?} vs {:?}",
+            live.manifest, offline.manifest
+        ));
+    }
+    for k in [
+        "lost_clunk_frames",
+        "frames_rejected",
+        "clunks_before_first_run",
+    ] {
+        if n(&report, &[k]) != 0.0 {
+            return Err(format!("{k} = {} on a clean bus", report[k]));
+        }
+    }
+    for (o, l) in offline.rows.iter().zip(&live.rows) {
+        let rate = o.values[0];
+        if o.metrics.events == 0 {
+            return Err(format!(
+                "{rate} N·m/s: no clunks offline, nothing to compare"
+            ));
+        }
+        if l.metrics.shuffle_p2p_rad_s.is_some() || l.metrics.per_mesh.iter().any(|m| m.2.is_some())
+        {
+            return Err(format!(
+                "{rate} N·m/s: the live table claims unmeasurable figures"
+            ));
+        }
+        // The lash crossings of tip-in and tip-out are the robust events: equal.
+        // Single-sided ones are impacts just above the 0.01 m/s threshold, and
+        // the guest's node runs most frames late, in catch-up bursts with the
+        // newest command, which shifts ramps by a burst; one may come or go.
+        let doubles = |m: &driveline_hil::calibrate::sweep::Metrics| {
+            m.per_mesh.iter().map(|c| c.1).collect::<Vec<_>>()
+        };
+        if doubles(&o.metrics) != doubles(&l.metrics) {
+            return Err(format!("{rate} N·m/s: double-sided clunks per mesh differ"));
+        }
+        let singles = |m: &driveline_hil::calibrate::sweep::Metrics| -> i64 {
+            m.per_mesh.iter().map(|c| i64::from(c.0)).sum()
+        };
+        if (singles(&o.metrics) - singles(&l.metrics)).abs() > 1 {
+            return Err(format!(
+                "{rate} N·m/s: single-sided clunks differ by more than one"
+            ));
+        }
+        let (vo, vl) = (
+            o.metrics.max_impact_velocity_m_s,
+            l.metrics.max_impact_velocity_m_s,
+        );
+        // Measured in the guest: 4-7 % apart (on the host, in lock-step: 2e-4).
+        // A node that skipped frames fell behind the wall clock, and its hold
+        // at the peak was shorter than the run's: velocities are then not comparable.
+        if skipped == 0.0 && (vo - vl).abs() > 0.15 * vo {
+            return Err(format!(
+                "{rate} N·m/s: max impact velocity {vl} m/s live vs {vo} offline"
+            ));
+        }
+    }
+    if skipped > 0.0 {
+        r.say(format!(
+            "the node skipped {skipped} frames (fell behind the wall clock): velocities not compared"
+        ));
     }
     Ok(())
 }
