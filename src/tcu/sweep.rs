@@ -1001,3 +1001,61 @@ pub fn differences(offline: &SweepTable, live: &SweepTable, rel_tol: f64) -> Vec
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A ramp across the map's 30 N·m corner (20 %): with the corner as a
+    /// point, the throttle gives the torque ramp at every instant; without it,
+    /// throttle linear between the ends would bend the torque at the corner.
+    #[test]
+    fn throttle_profile_follows_the_torque_across_map_corners() {
+        let map = ThrottleMap {
+            map: PiecewiseLinear::new(vec![(0.0, 0.0), (20.0, 30.0), (100.0, 140.0)]),
+            lag_s: 0.0,
+        };
+        let torque = PiecewiseLinear::new(vec![(0.0, 10.0), (0.1, 10.0), (0.2, 140.0), (0.3, 5.0)]);
+        let thr = throttle_profile(&map, &torque).unwrap();
+        assert_eq!(
+            thr.points().len(),
+            6,
+            "one corner each way: {:?}",
+            thr.points()
+        );
+        for k in 0..=3000 {
+            let t = k as f64 * 1e-4;
+            let got = map.torque_nm(thr.at(t));
+            assert!(
+                (got - torque.at(t)).abs() < 1e-9,
+                "t = {t}: {got} vs {}",
+                torque.at(t)
+            );
+        }
+        let too_much = PiecewiseLinear::new(vec![(0.0, 30.0), (0.1, 150.0)]);
+        assert_eq!(throttle_profile(&map, &too_much).unwrap_err(), 150.0);
+    }
+
+    #[test]
+    fn clunks_are_charged_to_the_window_they_arrive_in() {
+        let cfg = crate::config::load_embedded(&[]).unwrap();
+        let p = plan(
+            None,
+            &[],
+            &parse_rate_range("1000:2000:2").unwrap(),
+            Some(0.5),
+        )
+        .unwrap();
+        let s = RateSweep::new(p, crate::session::codec_for(&cfg).unwrap(), 1e-3);
+        let lead = s.plan().lead_in_s;
+        let run = cfg.scenario.duration_s + 0.5;
+        assert_eq!(s.run_at(lead - 1e-6), None);
+        assert_eq!(s.run_at(lead), Some(0));
+        assert_eq!(s.run_at(lead + run - 1e-6), Some(0));
+        assert_eq!(s.run_at(lead + run), Some(1));
+        assert_eq!(s.run_at(s.end_s()), None);
+        // Cruise outside the runs, the profile inside.
+        assert_eq!(s.throttle_at(0.0), s.plan().cruise_pct);
+        assert!(s.throttle_at(lead + 0.5) > 90.0, "held at the peak");
+    }
+}
