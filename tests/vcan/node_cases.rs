@@ -509,7 +509,7 @@ pub fn tcu_sweep_rate_agrees_with_the_offline_sweep(r: &mut Report) -> Outcome {
             o.metrics.max_impact_velocity_m_s,
             l.metrics.max_impact_velocity_m_s,
         );
-        // Measured in the guest: 1-11 % apart over five runs (in lock-step: 2e-4).
+        // Measured in the guest: 0.5-11 % apart over three runs (in lock-step: 2e-4).
         // A node that skipped frames fell behind the wall clock, and its hold
         // at the peak was shorter than the run's: velocities are then not comparable.
         if skipped == 0.0 && (vo - vl).abs() > 0.15 * vo {
