@@ -243,6 +243,93 @@ fn asammdf_reads_every_flushed_row_of_a_writer_that_died() {
     }
 }
 
+/// The environment variable that makes the test below its own child: the
+/// child writes to the file it names and waits to be killed.
+const KILL_CHILD: &str = "DRIVELINE_MF4_KILL_CHILD";
+
+/// A real SIGKILL, not a simulation: this test runs itself as a child process
+/// that writes and flushes, appends more rows, writes down how many rows were
+/// flushed and then waits; the parent kills it with SIGKILL and opens the file.
+#[test]
+fn asammdf_opens_the_file_of_a_writer_killed_with_sigkill() {
+    let groups = groups();
+    let rows = rows(true);
+    if let Ok(path) = std::env::var(KILL_CHILD) {
+        let mut w = Mf4Writer::builder(&path)
+            .chunk_bytes(2048)
+            .create(&groups)
+            .unwrap();
+        for (i, (g, t, v)) in rows.iter().enumerate() {
+            w.append(*g, *t, v).unwrap();
+            if i == rows.len() / 3 {
+                w.flush().unwrap();
+            }
+        }
+        let flushed: Vec<String> = (0..groups.len())
+            .map(|g| w.rows_flushed(GroupId(g)).unwrap().to_string())
+            .collect();
+        // A side file, not stdout (which the test harness may capture),
+        // written whole and then renamed so the parent never reads half.
+        let tmp = format!("{path}.flushed.tmp");
+        std::fs::write(&tmp, flushed.join(",")).unwrap();
+        std::fs::rename(&tmp, format!("{path}.flushed")).unwrap();
+        // Wait for SIGKILL; should the parent die first, do not linger.
+        let parent = std::os::unix::process::parent_id();
+        while std::os::unix::process::parent_id() == parent {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        std::process::exit(1);
+    }
+
+    let Some(python) = asammdf_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sigkill.mf4");
+    let report = dir.path().join("sigkill.mf4.flushed");
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "asammdf_opens_the_file_of_a_writer_killed_with_sigkill",
+            "--test-threads=1",
+        ])
+        .env(KILL_CHILD, &path)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the child's report; a child that exits instead has failed.
+    let line = loop {
+        if let Ok(text) = std::fs::read_to_string(&report) {
+            break text;
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the child exited ({status}) before reporting what it flushed");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    // Child::kill sends SIGKILL on Unix.
+    child.kill().unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&status),
+        Some(libc::SIGKILL)
+    );
+    let on_disk: Vec<usize> = line.split(',').map(|n| n.parse().unwrap()).collect();
+    let all = split(&rows, groups.len());
+    assert!(
+        on_disk.iter().zip(&all).any(|(&d, a)| d < a.len()),
+        "some rows must still be buffered, or this is no crash test"
+    );
+    let expected: Vec<Vec<(f64, Vec<Value>)>> = all
+        .into_iter()
+        .zip(&on_disk)
+        .map(|(r, &n)| r.into_iter().take(n).collect())
+        .collect();
+    let dump = asammdf_dump(&python, &path);
+    assert_asammdf_reads(&dump, &groups, &expected);
+}
+
 /// `name [unit]` headers and every value, parsed back to the same bits.
 #[test]
 fn csv_files_hold_every_value_name_and_unit() {

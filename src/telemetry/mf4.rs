@@ -28,8 +28,8 @@
 //! size 0, 5.13.2) and every record is the f64 master followed by the
 //! channels, little endian, packed without gaps. Rows are gathered per group
 //! in a fixed buffer and written as one DT block when it fills or on
-//! [`Mf4Writer::flush`]; memory use is one buffer per group, however long the
-//! log.
+//! [`Mf4Writer::flush`]; memory use is one buffer per group plus 16 bytes per
+//! data block written (for the final DL), however long the log.
 //!
 //! # What a crash leaves
 //! After every data block the writer patches that group's DL link and the
@@ -334,7 +334,8 @@ impl Mf4Writer {
 
     /// Appends one row: `master` (time, s) and one value per channel. Copies
     /// into the group's buffer; writes a DT block when the buffer is full.
-    /// Does not allocate.
+    /// Allocates only when a group's DL is full and is copied into one twice
+    /// as large (after 1024, 2048, ... data blocks by default).
     pub fn append(
         &mut self,
         group: GroupId,
