@@ -40,7 +40,9 @@
 //! killed with SIGKILL therefore loses only the rows not yet flushed (at most
 //! one buffer per group, or what arrived since the last `flush()`); asammdf
 //! opens such a file and reads the flushed rows (tested in
-//! `tests/mf4_asammdf.rs`). [`Mf4Writer::finish`] rewrites each DL with its
+//! `tests/mf4_asammdf.rs`, with a real SIGKILL). asammdf repairs such a file
+//! in a copy in its temporary folder, so opening a large unfinished log costs
+//! a copy of it each time. [`Mf4Writer::finish`] rewrites each DL with its
 //! exact count and sets the ID to `MDF`.
 //!
 //! asammdf repairs an unfinished DL by also taking data blocks that follow
