@@ -28,8 +28,8 @@
 //! size 0, 5.13.2) and every record is the f64 master followed by the
 //! channels, little endian, packed without gaps. Rows are gathered per group
 //! in a fixed buffer and written as one DT block when it fills or on
-//! [`Mf4Writer::flush`]; memory use is one buffer per group, however long the
-//! log.
+//! [`Mf4Writer::flush`]; memory use is one buffer per group plus 16 bytes per
+//! data block written (for the final DL), however long the log.
 //!
 //! # What a crash leaves
 //! After every data block the writer patches that group's DL link and the
@@ -40,7 +40,9 @@
 //! killed with SIGKILL therefore loses only the rows not yet flushed (at most
 //! one buffer per group, or what arrived since the last `flush()`); asammdf
 //! opens such a file and reads the flushed rows (tested in
-//! `tests/mf4_asammdf.rs`). [`Mf4Writer::finish`] rewrites each DL with its
+//! `tests/mf4_asammdf.rs`, with a real SIGKILL). asammdf repairs such a file
+//! in a copy in its temporary folder, so opening a large unfinished log costs
+//! a copy of it each time. [`Mf4Writer::finish`] rewrites each DL with its
 //! exact count and sets the ID to `MDF`.
 //!
 //! asammdf repairs an unfinished DL by also taking data blocks that follow
@@ -334,7 +336,8 @@ impl Mf4Writer {
 
     /// Appends one row: `master` (time, s) and one value per channel. Copies
     /// into the group's buffer; writes a DT block when the buffer is full.
-    /// Does not allocate.
+    /// Allocates only when a group's DL is full and is copied into one twice
+    /// as large (after 1024, 2048, ... data blocks by default).
     pub fn append(
         &mut self,
         group: GroupId,
