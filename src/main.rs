@@ -391,6 +391,7 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(path) = stats_json {
                 let mut v = serde_json::to_value(&out.stats)?;
                 v["rt"] = serde_json::to_value(&out.rt)?;
+                v["telemetry_dropped"] = serde_json::to_value(out.telemetry_dropped)?;
                 std::fs::write(&path, serde_json::to_string_pretty(&v)? + "\n")
                     .with_context(|| format!("writing {}", path.display()))?;
             }

@@ -88,6 +88,8 @@ pub struct RunOutcome {
     pub rt: RtReport,
     /// Clunk events opened, in order.
     pub events: Vec<crate::clunk::ClunkEvent>,
+    /// Telemetry samples dropped (queue full or no sample to loan); `None` without telemetry.
+    pub telemetry_dropped: Option<u64>,
 }
 
 /// The codec of a config: its DBC, or the built-in one.
@@ -293,7 +295,7 @@ pub fn run(
             frame,
         });
     }
-    if let Some(thread) = telemetry_thread {
+    let telemetry_dropped = telemetry_thread.map(|thread| {
         let dropped = thread.finish();
         if dropped > 0 {
             log(
@@ -301,7 +303,8 @@ pub fn run(
                 &format!("warning: {dropped} telemetry samples were dropped"),
             );
         }
-    }
+        dropped
+    });
     if telemetry.is_none() {
         core.finish(&mut OutboxSink(&outbox));
     }
@@ -314,6 +317,7 @@ pub fn run(
         stats: result,
         rt,
         events,
+        telemetry_dropped,
     })
 }
 

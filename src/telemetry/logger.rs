@@ -499,7 +499,7 @@ pub fn run(opts: &LogOptions, stop: &AtomicBool) -> Result<LogSummary, LogError>
                 match r {
                     Received::Frame(f) => {
                         held_frames += 1;
-                        held.push(Held::Frame(*f));
+                        held.push(Held::Frame(Box::new(*f)));
                     }
                     Received::Clunk(c) => held.push(Held::Clunk(*c)),
                     Received::Steps(b) => held.push(Held::Steps(Box::new(*b))),
@@ -551,7 +551,7 @@ pub fn run(opts: &LogOptions, stop: &AtomicBool) -> Result<LogSummary, LogError>
 }
 
 enum Held {
-    Frame(FrameSample),
+    Frame(Box<FrameSample>),
     Clunk(ClunkSample),
     Steps(Box<StepBlock>),
 }
