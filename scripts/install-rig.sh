@@ -2,24 +2,31 @@
 # Installs driveline-hil on a rig: binary, configs, DBC, systemd units, networkd
 # files and the service user. Run as root from a checkout:
 #
-#   sudo ./scripts/install-rig.sh [--prefix /usr/local] [--no-build]
+#   sudo ./scripts/install-rig.sh [--prefix /usr/local] [--no-build] [--binary PATH]
+#
+# --binary installs that driveline binary (absolute, or relative to the
+# checkout) instead of the one cargo builds, and implies --no-build: the
+# systemd test in a VM (tests/systemd_vm.rs) installs the binary under test.
 #
 # See docs/rig.md for what goes where and how to enable the units.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 prefix=/usr/local
 build=1
+# Where cargo puts the binary, CARGO_TARGET_DIR included.
+binary=${CARGO_TARGET_DIR:-target}/release/driveline
 while [ $# -gt 0 ]; do
     case "$1" in
         --prefix) prefix=$2; shift 2 ;;
         --no-build) build=0; shift ;;
-        *) echo "usage: $0 [--prefix DIR] [--no-build]" >&2; exit 2 ;;
+        --binary) binary=$2; build=0; shift 2 ;;
+        *) echo "usage: $0 [--prefix DIR] [--no-build] [--binary PATH]" >&2; exit 2 ;;
     esac
 done
 [ "$(id -u)" = 0 ] || { echo "install-rig.sh: run as root" >&2; exit 1; }
 
 [ "$build" = 1 ] && cargo build --release --locked
-install -D -m 0755 target/release/driveline "$prefix/bin/driveline"
+install -D -m 0755 "$binary" "$prefix/bin/driveline"
 
 # Configs: the tree under /etc/driveline-hil, plus one file per instance name.
 install -d -m 0755 /etc/driveline-hil
