@@ -45,6 +45,12 @@ install -D -m 0644 docs/rig.md "$prefix/share/doc/driveline-hil/rig.md"
 # The service user, units and CAN interfaces.
 install -D -m 0644 systemd/driveline-hil.sysusers /usr/lib/sysusers.d/driveline-hil.conf
 systemd-sysusers /usr/lib/sysusers.d/driveline-hil.conf
+# /dev/cpu_dma_latency for the driveline group; applied now where udev runs,
+# at every boot anyway.
+install -D -m 0644 systemd/60-driveline-hil.rules /etc/udev/rules.d/60-driveline-hil.rules
+if udevadm control --reload-rules 2>/dev/null; then
+    udevadm trigger --settle --action=change --name-match=cpu_dma_latency
+fi
 sed "s#/usr/local/bin/driveline#$prefix/bin/driveline#" systemd/driveline-hil@.service > /etc/systemd/system/driveline-hil@.service
 install -d -m 0755 /etc/systemd/network
 install -m 0644 systemd/80-vcan0.netdev systemd/80-vcan0.network systemd/80-can0.network /etc/systemd/network/
