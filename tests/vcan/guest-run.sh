@@ -1,6 +1,9 @@
 #!/bin/bash
 # Runs inside the vcan guest, chrooted into the host's / (read-only 9p), as
-# the last step of the initramfs's init. run-in-vm.sh copies it to the run
+# the last step of the initramfs's init; or, with run-in-vm.sh --systemd, as
+# vcan-vm-command.service under systemd (VCAN_VM_SYSTEMD=1; the root is then
+# a writable overlay and the interfaces are left to the command, which may
+# have systemd-networkd make them). run-in-vm.sh copies it to the run
 # share, /run/vcan-vm/io, beside what describes the command:
 #   argv   the command and its arguments, NUL-separated
 #   env    the environment to run it in, NUL-separated NAME=VALUE
@@ -28,16 +31,20 @@ cwd=$(cat "$io/cwd")
 
 # Writable scratch space: the host's / is read-only here. /tmp is left as the
 # host's when the command works under it (a tmpfs would hide its files).
-case "$cwd/" in
-    /tmp/*) note "working directory is under /tmp: /tmp stays read-only" ;;
-    *) mount -t tmpfs -o mode=1777 tmp /tmp ;;
-esac
+# Under systemd the overlay root is writable already.
+systemd=${VCAN_VM_SYSTEMD:-}
+if [[ -z $systemd ]]; then
+    case "$cwd/" in
+        /tmp/*) note "working directory is under /tmp: /tmp stays read-only" ;;
+        *) mount -t tmpfs -o mode=1777 tmp /tmp ;;
+    esac
 
-# The CAN interfaces every test may rely on.
-for i in vcan0 vcan1; do
-    ip link add dev "$i" type vcan || die "ip link add $i type vcan failed"
-    ip link set dev "$i" up || die "ip link set $i up failed"
-done
+    # The CAN interfaces every test may rely on.
+    for i in vcan0 vcan1; do
+        ip link add dev "$i" type vcan || die "ip link add $i type vcan failed"
+        ip link set dev "$i" up || die "ip link set $i up failed"
+    done
+fi
 
 mapfile -d '' -t argv <"$io/argv"
 mapfile -d '' -t env <"$io/env"
@@ -59,13 +66,13 @@ for f in "${cache[@]}"; do
         || die "cannot cache $f"
 done
 
-note "interfaces up at uptime $(cut -d" " -f1 /proc/uptime) s"
+note "ready for the command at uptime $(cut -d" " -f1 /proc/uptime) s${systemd:+ (systemd is PID 1)}"
 cd "$cwd" || die "no such directory in the guest: $cwd"
 cut -d' ' -f1 /proc/uptime >"$io/started"
 note "command starts $(cat "$io/started") s after kernel start: ${argv[*]}"
 # Through a pipe, so the command's stdout is no terminal (no colours, no
 # terminal line discipline) just as under CI.
-env -i "${env[@]}" VCAN_VM_GUEST=1 "${argv[@]}" 2>&1 | cat
+env -i "${env[@]}" VCAN_VM_GUEST=1 ${systemd:+VCAN_VM_SYSTEMD=1} "${argv[@]}" 2>&1 | cat
 rc=${PIPESTATUS[0]}
 echo "$rc" >"$io/rc"
 sync

@@ -2,7 +2,7 @@
 # Runs a command inside a throwaway QEMU guest whose kernel has SocketCAN,
 # with vcan0 and vcan1 up, and exits with the command's exit status.
 #
-#   tests/vcan/run-in-vm.sh [--timeout SECS] [--cache FILE]... [--] CMD [ARG...]
+#   tests/vcan/run-in-vm.sh [--timeout SECS] [--cache FILE]... [--systemd] [--] CMD [ARG...]
 #
 # The guest (Debian's own kernel under TCG; see shared/notes/vcan-vm.md)
 # chroots into the host's / shared read-only over 9p, so CMD sees the same
@@ -20,6 +20,13 @@
 #                   is not copied: running a test binary from 9p is faster
 #                   than copying it first); useful with VCAN_VM_9P=cache=none,
 #                   where every file access costs a round trip (~10 ms)
+#   --systemd       boot systemd as PID 1 instead, on a writable root (the
+#                   host's / read-only below a tmpfs, overlayfs), and run
+#                   CMD as a service, vcan-vm-command.service, once the
+#                   system is up (guest-systemd.sh); CMD sees
+#                   VCAN_VM_SYSTEMD=1 and may install and start units. No
+#                   vcan interfaces are made for it: systemd-networkd or CMD
+#                   makes those it needs
 # Environment: VCAN_VM_DIR (cache of the guest image, see setup.sh),
 #   VCAN_VM_KEEP=1 keeps the run directory (console log) for a post-mortem,
 #   VCAN_VM_9P=OPTS mount options for the host's root in the guest (default
@@ -34,16 +41,18 @@ set -euo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 timeout_s=${VCAN_VM_TIMEOUT:-600}
 cache=()
+systemd=0
 while (($#)); do
     case $1 in
         --timeout) timeout_s=$2; shift 2 ;;
         --cache) cache+=("$(realpath "$2")"); shift 2 ;;
+        --systemd) systemd=1; shift ;;
         --) shift; break ;;
         -*) echo "run-in-vm.sh: unknown option $1" >&2; exit 2 ;;
         *) break ;;
     esac
 done
-(($#)) || { echo "usage: run-in-vm.sh [--timeout SECS] [--cache FILE]... [--] CMD [ARG...]" >&2; exit 2; }
+(($#)) || { echo "usage: run-in-vm.sh [--timeout SECS] [--cache FILE]... [--systemd] [--] CMD [ARG...]" >&2; exit 2; }
 
 rc=0
 bash "$here/setup.sh" || rc=$?
@@ -58,20 +67,36 @@ run=$(mktemp -d "$vmdir/runs/run.XXXXXX")
 [[ ${VCAN_VM_KEEP:-} == 1 ]] || trap 'rm -rf "$run"' EXIT
 io=$run/io
 mkdir "$io"
-cp "$here/guest-run.sh" "$io/"
+cp "$here/guest-run.sh" "$here/guest-systemd.sh" "$io/"
 printf '%s\0' "$@" >"$io/argv"
 env -0 >"$io/env"
 pwd >"$io/cwd"
 : >"$io/cache"
 ((${#cache[@]} == 0)) || printf '%s\0' "${cache[@]}" >"$io/cache"
 
-echo "vcan-vm: booting the guest for: $*" >&2
+append="console=ttyS0 quiet loglevel=3 panic=-1 vcanvm.9p=${VCAN_VM_9P:-cache=loose}"
+if ((systemd)); then
+    # Boot straight to the command (guest-systemd.sh). Masked: the host's
+    # timers (apt-daily and the like would run apt in the guest), and sysinit
+    # units that only cost boot time in a throwaway guest.
+    append+=" vcanvm.init=systemd systemd.unit=vcan-vm.target"
+    for u in timers.target systemd-timesyncd.service systemd-pstore.service \
+             systemd-random-seed.service systemd-binfmt.service \
+             proc-sys-fs-binfmt_misc.automount systemd-firstboot.service \
+             systemd-machine-id-commit.service systemd-hwdb-update.service \
+             systemd-journal-catalog-update.service ldconfig.service; do
+        append+=" systemd.mask=$u"
+    done
+fi
+what=guest
+if ((systemd)); then what="guest (systemd as PID 1)"; fi
+echo "vcan-vm: booting the $what for: $*" >&2
 t0=$(date +%s.%N)
 timeout --kill-after=10 "$timeout_s" \
     qemu-system-x86_64 -accel tcg -cpu max -nographic -no-reboot -m 1024 -smp 2 \
     -nodefaults -nic none -monitor none -serial "file:$run/console.log" -serial stdio \
     -kernel "$KERNEL" -initrd "$INITRD" \
-    -append "console=ttyS0 quiet loglevel=3 panic=-1 vcanvm.9p=${VCAN_VM_9P:-cache=loose}" \
+    -append "$append" \
     -virtfs local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap \
     -virtfs "local,path=$io,mount_tag=vmio,security_model=none,multidevs=remap" \
     </dev/null &

@@ -25,7 +25,8 @@ mkdir -p "$out"
 log() { echo "vcan-vm setup: $*" >&2; }
 
 # --- 1. packages -----------------------------------------------------------
-packages=(qemu-system-x86 linux-image-amd64 busybox-static cpio kmod)
+# systemd: PID 1 of the guests that run-in-vm.sh --systemd boots.
+packages=(qemu-system-x86 linux-image-amd64 busybox-static cpio kmod systemd)
 missing=()
 for p in "${packages[@]}"; do
     status=$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)
@@ -98,8 +99,9 @@ busybox=/bin/busybox
 # --- 3. the initramfs --------------------------------------------------------
 # What the guest loads before it can reach the host's files (virtio, 9p) and
 # what gives it CAN; sch_tbf lets a test shape a vcan's transmit queue. Their
-# dependencies come from the kernel's own modules.dep.
-modules=(virtio_pci 9pnet_virtio 9p can can_raw can_bcm can_gw vcan vxcan sch_tbf)
+# dependencies come from the kernel's own modules.dep. overlay gives a guest
+# that boots systemd (run-in-vm.sh --systemd) a writable root over the share.
+modules=(virtio_pci 9pnet_virtio 9p can can_raw can_bcm can_gw vcan vxcan sch_tbf overlay)
 
 key=$( { sha256sum "${BASH_SOURCE[0]}" | cut -d' ' -f1
          echo "$kver"; stat -c '%s %Y' "$kernel" "$busybox"; } | sha256sum | cut -c1-16)
@@ -150,6 +152,30 @@ o=trans=virtio,version=9p2000.L,msize=262144
 for arg in $(cat /proc/cmdline); do
     case $arg in vcanvm.9p=*) extra=",${arg#vcanvm.9p=}" ;; esac
 done
+# vcanvm.init=systemd (run-in-vm.sh --systemd): systemd as PID 1 on a
+# writable root, the host's read-only root under a tmpfs (overlayfs), so
+# that units, users and configs can be installed without touching the host.
+# guest-systemd.sh, from the run share, installs the units that run the
+# command and power the guest off.
+if grep -qw vcanvm.init=systemd /proc/cmdline; then
+    modprobe overlay || fail "modprobe overlay failed"
+    mkdir -p /lower /rw /newroot
+    mount -t 9p -o "$o,ro${extra:-}" hostroot /lower || fail "cannot mount the host's root"
+    mount -t tmpfs -o mode=755 rw /rw
+    mkdir -p /rw/upper /rw/work
+    mount -t overlay -o lowerdir=/lower,upperdir=/rw/upper,workdir=/rw/work root /newroot \
+        || fail "cannot mount the overlay root"
+    # systemd keeps API file systems that are already mounted; /run must
+    # hold the run share before it starts.
+    mount -t proc proc /newroot/proc
+    mount -t sysfs sys /newroot/sys
+    mount -t devtmpfs dev /newroot/dev
+    mount -t tmpfs -o mode=755,nosuid,nodev run /newroot/run
+    mkdir -p /newroot/run/vcan-vm/io
+    mount -t 9p -o "$o" vmio /newroot/run/vcan-vm/io || fail "cannot mount the run share"
+    chroot /newroot /bin/bash /run/vcan-vm/io/guest-systemd.sh || fail "guest-systemd.sh failed"
+    exec switch_root /newroot /lib/systemd/systemd
+fi
 mount -t 9p -o "$o,ro${extra:-}" hostroot /host || fail "cannot mount the host's root"
 mount -t proc proc /host/proc
 mount -t sysfs sys /host/sys
