@@ -55,6 +55,9 @@ const DEADLINE: Duration = Duration::from_secs(60);
 
 type Outcome = Result<(), String>;
 
+/// One step of the guest's checks: its name and its code.
+type Step = (&'static str, fn() -> Outcome);
+
 /// A unit that runs beside the node (see the module docs).
 struct Companion {
     /// Its unit name, e.g. `driveline-logger@vcan.service`.
@@ -124,7 +127,7 @@ fn node_unit_in_guest() {
         std::env::var_os(IN_VM).is_some() && std::env::var_os("VCAN_VM_SYSTEMD").is_some(),
         "node_unit_in_guest runs inside the systemd guest only: run node_unit_under_systemd_in_a_vm"
     );
-    let steps: &[(&str, fn() -> Outcome)] = &[
+    let steps: &[Step] = &[
         ("install as on a rig", install),
         ("start: READY, real time, watchdog pets", start_and_ready),
         ("a controller on vcan0", controller_is_answered),
