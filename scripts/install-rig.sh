@@ -2,24 +2,31 @@
 # Installs driveline-hil on a rig: binary, configs, DBC, systemd units, networkd
 # files and the service user. Run as root from a checkout:
 #
-#   sudo ./scripts/install-rig.sh [--prefix /usr/local] [--no-build]
+#   sudo ./scripts/install-rig.sh [--prefix /usr/local] [--no-build] [--binary PATH]
+#
+# --binary installs that driveline binary (absolute, or relative to the
+# checkout) instead of the one cargo builds, and implies --no-build: the
+# systemd test in a VM (tests/systemd_vm.rs) installs the binary under test.
 #
 # See docs/rig.md for what goes where and how to enable the units.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 prefix=/usr/local
 build=1
+# Where cargo puts the binary, CARGO_TARGET_DIR included.
+binary=${CARGO_TARGET_DIR:-target}/release/driveline
 while [ $# -gt 0 ]; do
     case "$1" in
         --prefix) prefix=$2; shift 2 ;;
         --no-build) build=0; shift ;;
-        *) echo "usage: $0 [--prefix DIR] [--no-build]" >&2; exit 2 ;;
+        --binary) binary=$2; build=0; shift 2 ;;
+        *) echo "usage: $0 [--prefix DIR] [--no-build] [--binary PATH]" >&2; exit 2 ;;
     esac
 done
 [ "$(id -u)" = 0 ] || { echo "install-rig.sh: run as root" >&2; exit 1; }
 
 [ "$build" = 1 ] && cargo build --release --locked
-install -D -m 0755 target/release/driveline "$prefix/bin/driveline"
+install -D -m 0755 "$binary" "$prefix/bin/driveline"
 
 # Configs: the tree under /etc/driveline-hil, plus one file per instance name.
 install -d -m 0755 /etc/driveline-hil
@@ -38,6 +45,12 @@ install -D -m 0644 docs/rig.md "$prefix/share/doc/driveline-hil/rig.md"
 # The service user, units and CAN interfaces.
 install -D -m 0644 systemd/driveline-hil.sysusers /usr/lib/sysusers.d/driveline-hil.conf
 systemd-sysusers /usr/lib/sysusers.d/driveline-hil.conf
+# /dev/cpu_dma_latency for the driveline group; applied now where udev runs,
+# at every boot anyway.
+install -D -m 0644 systemd/60-driveline-hil.rules /etc/udev/rules.d/60-driveline-hil.rules
+if udevadm control --reload-rules 2>/dev/null; then
+    udevadm trigger --settle --action=change --name-match=cpu_dma_latency
+fi
 sed "s#/usr/local/bin/driveline#$prefix/bin/driveline#" systemd/driveline-hil@.service > /etc/systemd/system/driveline-hil@.service
 install -d -m 0755 /etc/systemd/network
 install -m 0644 systemd/80-vcan0.netdev systemd/80-vcan0.network systemd/80-can0.network /etc/systemd/network/
