@@ -51,7 +51,9 @@ install -D -m 0644 systemd/60-driveline-hil.rules /etc/udev/rules.d/60-driveline
 if udevadm control --reload-rules 2>/dev/null; then
     udevadm trigger --settle --action=change --name-match=cpu_dma_latency
 fi
-sed "s#/usr/local/bin/driveline#$prefix/bin/driveline#" systemd/driveline-hil@.service > /etc/systemd/system/driveline-hil@.service
+for unit in driveline-hil@.service driveline-logger@.service; do
+    sed "s#/usr/local/bin/driveline#$prefix/bin/driveline#" "systemd/$unit" > "/etc/systemd/system/$unit"
+done
 install -d -m 0755 /etc/systemd/network
 install -m 0644 systemd/80-vcan0.netdev systemd/80-vcan0.network systemd/80-can0.network /etc/systemd/network/
 systemctl daemon-reload 2>/dev/null || echo "install-rig.sh: systemd is not running here; run systemctl daemon-reload on the rig"

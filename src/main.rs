@@ -117,6 +117,9 @@ enum Command {
         /// Write the summary (rows, received, lost, restarts) as JSON here.
         #[arg(long)]
         summary_json: Option<PathBuf>,
+        /// Put the UTC start time into every output name (`rig.mf4` → `rig-20261213T101500Z.mf4`).
+        #[arg(long)]
+        timestamp: bool,
     },
     /// Print the status of a running node (from its iceoryx2 status service).
     Status {
@@ -402,8 +405,17 @@ fn run(cli: Cli) -> Result<()> {
             steps,
             duration,
             summary_json,
+            timestamp,
         } => {
             use driveline_hil::telemetry::logger;
+            let out = if timestamp {
+                let now = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_secs());
+                out.iter().map(|p| logger::timestamped(p, now)).collect()
+            } else {
+                out
+            };
             if let Some(d) = duration {
                 anyhow::ensure!(
                     d.is_finite() && d > 0.0,

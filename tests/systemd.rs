@@ -55,14 +55,8 @@ fn every_unit_verifies() {
     }
 }
 
-#[test]
-fn the_node_unit_rates_at_most_2_on_systemd_analyze_security() {
-    let dir = tempfile::tempdir().unwrap();
-    let unit = units_for_test(dir.path())
-        .into_iter()
-        .find(|u| u.ends_with("driveline-hil@.service"))
-        .unwrap();
-    let (_, text) = analyze(&["security", "--offline=true"], &unit);
+fn exposure(unit: &Path) -> (f64, String) {
+    let (_, text) = analyze(&["security", "--offline=true"], unit);
     let line = text
         .lines()
         .find(|l| l.contains("Overall exposure level"))
@@ -73,6 +67,17 @@ fn the_node_unit_rates_at_most_2_on_systemd_analyze_security() {
         .and_then(|r| r.split_whitespace().next())
         .and_then(|v| v.parse().ok())
         .unwrap();
+    (score, line.to_owned())
+}
+
+#[test]
+fn the_node_unit_rates_at_most_2_on_systemd_analyze_security() {
+    let dir = tempfile::tempdir().unwrap();
+    let unit = units_for_test(dir.path())
+        .into_iter()
+        .find(|u| u.ends_with("driveline-hil@.service"))
+        .unwrap();
+    let (score, line) = exposure(&unit);
     assert!(score <= 2.0, "{line}");
     // What the node needs stays granted.
     let unit_text = std::fs::read_to_string(&unit).unwrap();
@@ -87,6 +92,26 @@ fn the_node_unit_rates_at_most_2_on_systemd_analyze_security() {
         "AmbientCapabilities=CAP_SYS_NICE CAP_IPC_LOCK",
     ] {
         assert!(unit_text.contains(needed), "{needed}");
+    }
+}
+
+#[test]
+fn the_logger_unit_rates_at_most_2_and_shares_the_nodes_ipc_root() {
+    let dir = tempfile::tempdir().unwrap();
+    let units = units_for_test(dir.path());
+    let find = |name: &str| units.iter().find(|u| u.ends_with(name)).unwrap().clone();
+    let logger = find("driveline-logger@.service");
+    let (score, line) = exposure(&logger);
+    assert!(score <= 2.0, "{line}");
+    // Both units run with a private /tmp, so iceoryx2's root must be elsewhere
+    // and the same for both; neither may get its own /dev/shm.
+    let env = "Environment=DRIVELINE_IPC_ROOT=/run/driveline-hil/ipc";
+    for unit in [find("driveline-hil@.service"), logger] {
+        let text = std::fs::read_to_string(&unit).unwrap();
+        assert!(text.contains(env), "{}: {env}", unit.display());
+        assert!(text.contains("driveline-hil/ipc"), "{}", unit.display());
+        assert!(!text.contains("PrivateDevices=yes"), "{}", unit.display());
+        assert!(text.contains("RemoveIPC=no"), "{}", unit.display());
     }
 }
 

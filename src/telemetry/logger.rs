@@ -432,6 +432,37 @@ impl Writers {
     }
 }
 
+/// `path` with `-<UTC time>` before its extension (`log.mf4` →
+/// `log-20261213T101500Z.mf4`), so that every start of a logger service
+/// writes new files instead of overwriting the last run's.
+pub fn timestamped(path: &Path, unix_s: u64) -> PathBuf {
+    let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
+    // Days since 1970-01-01 to a civil date (H. Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    let stamp = format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    );
+    let stem = path
+        .file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let name = match path.extension() {
+        Some(e) => format!("{stem}-{stamp}.{}", e.to_string_lossy()),
+        None => format!("{stem}-{stamp}"),
+    };
+    path.with_file_name(name)
+}
+
 fn check_outputs(out: &[PathBuf]) -> Result<(), LogError> {
     if out.is_empty() {
         return Err(LogError::NoOutput);
@@ -598,4 +629,25 @@ pub fn describe(s: &LogSummary, files: &[PathBuf]) -> String {
 
 fn display(p: &Path) -> String {
     p.display().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::timestamped;
+    use std::path::Path;
+
+    #[test]
+    fn timestamps_are_utc_civil_time() {
+        // 2026-06-13 10:15:00 UTC, as `date -u -d @1781345700` says.
+        let p = timestamped(Path::new("/var/log/rig.mf4"), 1_781_345_700);
+        assert_eq!(p, Path::new("/var/log/rig-20260613T101500Z.mf4"));
+        assert_eq!(
+            timestamped(Path::new("a.csv"), 0),
+            Path::new("a-19700101T000000Z.csv")
+        );
+        assert_eq!(
+            timestamped(Path::new("b.mf4"), 951_782_400), // 2000-02-29 00:00:00
+            Path::new("b-20000229T000000Z.mf4")
+        );
+    }
 }
