@@ -12,8 +12,10 @@ pub struct Harmonic {
 
 /// Engine torque `T_mean · (1 + Σ a_k sin(k θ_engine))`.
 ///
-/// `theta_engine_rad` may be the solver's rebased angle: it differs from the
-/// absolute angle by a whole number of turns, which no integer order can see.
+/// `theta_engine_rad` is the absolute angle here. The solver's rebased angle
+/// differs from it by whole turns, which no integer order sees but a half order
+/// (a four-stroke engine's 0.5, 1.5) does: the solver uses [`EngineHarmonics`]
+/// with [`EngineHarmonics::set_whole_turns`] for that.
 ///
 /// Integer orders given in ascending order (the usual 1, 3, 6) come from one
 /// `sin_cos` and the angle-addition recurrence instead of a `sin` each: the
@@ -98,6 +100,62 @@ mod tests {
         }
     }
 
+    /// With whole turns removed from the angle and told to
+    /// [`EngineHarmonics::set_whole_turns`], every order (half, odd fractions,
+    /// above the recurrence's range, negative) gives the torque of the absolute
+    /// angle; a half order's sign after a million turns follows the turn count's parity.
+    #[test]
+    fn whole_turns_removed_from_the_angle_keep_every_order_in_phase() {
+        let hs = [
+            Harmonic {
+                order: 0.5,
+                amplitude: 0.04,
+            },
+            Harmonic {
+                order: 1.5,
+                amplitude: 0.03,
+            },
+            Harmonic {
+                order: 0.37,
+                amplitude: 0.02,
+            },
+            Harmonic {
+                order: 3.0,
+                amplitude: 0.1,
+            },
+            Harmonic {
+                order: 30.0,
+                amplitude: 0.01,
+            },
+            Harmonic {
+                order: -2.5,
+                amplitude: 0.01,
+            },
+        ];
+        let mut prepared = EngineHarmonics::new(&hs);
+        for turns in -7..=7_i64 {
+            prepared.set_whole_turns(turns);
+            for k in 0..50 {
+                let th = k as f64 * 0.1256;
+                let abs = th + std::f64::consts::TAU * turns as f64;
+                let want = engine_torque_nm(&hs, 80.0, abs);
+                let got = prepared.torque_nm(80.0, th);
+                assert!((got - want).abs() < 1e-11, "{turns} {th}: {got} vs {want}");
+            }
+        }
+        let half = [Harmonic {
+            order: 0.5,
+            amplitude: 0.1,
+        }];
+        let mut p = EngineHarmonics::new(&half);
+        let th = 1.0_f64;
+        for (turns, sign) in [(1_000_000_i64, 1.0), (1_000_001, -1.0), (-3_600_001, -1.0)] {
+            p.set_whole_turns(turns);
+            let want = 80.0 * (1.0 + sign * 0.1 * (0.5 * th).sin());
+            assert!((p.torque_nm(80.0, th) - want).abs() < 1e-12, "{turns}");
+        }
+    }
+
     /// The carried pair stays within 1e-14 of a fresh `sin_cos` over millions of
     /// calls at real-time step sizes, across whole-turn rebases and speed changes,
     /// and the same calls give the same bits.
@@ -142,6 +200,10 @@ pub struct EngineHarmonics {
     max_order: usize,
     /// Harmonics of non-integer or higher order.
     other: Vec<Harmonic>,
+    /// Phase `2π·frac(order · turns)` of each of `other` for the whole engine
+    /// turns the caller removed from the angle it passes (see
+    /// [`EngineHarmonics::set_whole_turns`]); zero for an integer order.
+    other_phase_rad: Vec<f64>,
 }
 
 impl EngineHarmonics {
@@ -165,7 +227,28 @@ impl EngineHarmonics {
         Self {
             by_order,
             max_order,
+            other_phase_rad: vec![0.0; other.len()],
             other,
+        }
+    }
+
+    /// Tells the harmonics that the angles passed from now on lack `turns`
+    /// whole engine turns (the solver's rebased angle).
+    ///
+    /// An integer order cannot see a whole turn, but a non-integer one can: a
+    /// 0.5 order changes sign with every turn removed. Each such harmonic gets
+    /// the phase `2π·frac(order · turns)` added back, computed from the integer
+    /// turn count with the product's rounding error recovered by an FMA, so it
+    /// is as exact after ten hours (10⁶ turns) as after ten seconds; adding the
+    /// turns to the angle instead would lose ten digits of it.
+    pub fn set_whole_turns(&mut self, turns: i64) {
+        let t = turns as f64;
+        for (phase, h) in self.other_phase_rad.iter_mut().zip(&self.other) {
+            let x = h.order * t;
+            // order · t = x + e exactly (e is the rounding error of the product).
+            let e = h.order.mul_add(t, -x);
+            let frac = ((x - x.floor()) + e).rem_euclid(1.0);
+            *phase = std::f64::consts::TAU * frac;
         }
     }
 
@@ -219,8 +302,8 @@ impl EngineHarmonics {
                 factor += a * sk;
             }
         }
-        for h in &self.other {
-            factor += h.amplitude * (h.order * theta_engine_rad).sin();
+        for (h, phase) in self.other.iter().zip(&self.other_phase_rad) {
+            factor += h.amplitude * (h.order * theta_engine_rad + phase).sin();
         }
         mean_torque_nm * factor
     }

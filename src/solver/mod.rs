@@ -890,6 +890,8 @@ impl Stepper {
             self.pq[ROW_ENGINE] -= de;
             self.pq_prev[ROW_ENGINE] -= de;
             self.turns += turns as i64;
+            // A non-integer engine order sees whole turns (a half order changes sign).
+            self.harmonics.set_whole_turns(self.turns);
         }
     }
 
