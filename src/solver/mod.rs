@@ -41,12 +41,28 @@
 //!
 //! # Long runs
 //! Shifting every angle along the rigid-body mode changes no twist and no mesh
-//! displacement, and shifting it by whole engine turns changes no harmonic. In
-//! modal coordinates that shift touches the rigid-body coordinate alone, so the
-//! stepper removes whole engine turns from it whenever the engine passes one,
-//! and counts them: its working angles stay small, and a mesh displacement is as
-//! precise after ten hours as after ten seconds. [`Stepper::theta_abs`] adds the
-//! turns back for output.
+//! displacement. In modal coordinates that shift touches the rigid-body
+//! coordinate alone (its damping and stiffness are exactly zero, and the mesh
+//! directions are made exactly zero there), so the stepper removes whole engine
+//! turns from it whenever the engine passes one, and counts them in an integer:
+//! its working angles stay below a turn, and a mesh displacement is as precise
+//! after ten hours as after ten seconds. Everything else that grows is kept the
+//! same way:
+//! - the harmonics see the working engine angle; integer orders cannot see the
+//!   removed turns, and non-integer ones (a four-stroke engine's 0.5) get the
+//!   phase of the removed turns from the integer count
+//!   ([`EngineHarmonics::set_whole_turns`]);
+//! - time is the integer step index times the step ([`Stepper::time_s`]), never
+//!   a running sum; at ten hours its f64 value is within 7e-12 s (2⁻³⁷ s, the
+//!   spacing of f64 there) of the exact time, a millionth of a step, and impact
+//!   times inside a step inherit that;
+//! - [`Stepper::set_state`] takes whole turns out of absolute angles before
+//!   projecting them, and [`Stepper::set_state_with_turns`] restores a
+//!   ([`Stepper::theta`], [`Stepper::turns`]) snapshot exactly.
+//!
+//! [`Stepper::theta_abs`] adds the turns back for output (as an f64 it then
+//! carries the absolute angle's own ~1e-9 rad spacing at ten hours).
+//! `tests/long_run_precision.rs` checks all of this at t = 36 000 s.
 
 // Index loops over coordinates and meshes mirror the equations they implement;
 // iterator chains over three parallel arrays would hide them.
@@ -283,6 +299,8 @@ pub struct Stepper {
     /// `(sin, cos)` of the predicted engine angle, carried from step to step.
     engine_angle: SinCosTracker,
     road_nm: f64,
+    /// The engine coordinate.
+    engine: usize,
     /// Physical rigid-body shape (geared ratios, engine = 1).
     rigid_shape: Vec<f64>,
     /// Index of the rigid-body mode and the modal shift of one engine turn.
@@ -437,6 +455,7 @@ impl Stepper {
             harmonics: EngineHarmonics::new(&p.harmonics),
             engine_angle: SinCosTracker::new(),
             road_nm: p.road_load_nm,
+            engine,
             rigid_shape: model.rigid_shape.as_slice().to_vec(),
             rigid_mode,
             turn_q,
@@ -464,12 +483,61 @@ impl Stepper {
 
     /// Sets the state at step `step_index` (time `step_index · h`) with the mean torque acting then.
     ///
+    /// `theta` are absolute angles. Whole engine turns are taken out of them
+    /// along the rigid-body shape *before* the modal projection, so a state
+    /// given at ten hours' worth of angle (5·10⁶ rad at 1500 rpm) is projected
+    /// from angles of less than a turn: projecting the large angles directly
+    /// would cancel their common rigid part in the flexible coordinates and
+    /// leave ~1e-8 m of rounding in every mesh displacement. What remains is the
+    /// representation error of the given angles themselves (half an ulp, ~5e-10
+    /// rad at 5·10⁶ rad); for a state without it, give working angles and the
+    /// turn count to [`Stepper::set_state_with_turns`].
+    ///
     /// Contact states follow from the angles; a mesh starting in its lash is
     /// taken to have left the drive flank. BDF2 restarts at order 1.
     pub fn set_state(
         &mut self,
         theta: &[f64],
         omega: &[f64],
+        mean_torque_nm: f64,
+        step_index: u64,
+    ) -> Result<(), SolverError> {
+        let turns = theta
+            .get(self.engine)
+            .map(|&th| (th / TWO_PI).floor())
+            .filter(|t| t.is_finite() && t.abs() < 2f64.powi(53))
+            .unwrap_or(0.0);
+        self.set_state_shifted(theta, omega, turns, mean_torque_nm, step_index)
+    }
+
+    /// Sets the state from working angles `theta` (absolute angles less
+    /// `turns` whole engine turns along the rigid-body shape, as
+    /// [`Stepper::theta`] gives them) and the turn count (as
+    /// [`Stepper::turns`] gives it), at step `step_index`.
+    ///
+    /// Nothing is lost whatever the turn count: this is how a state snapshot of
+    /// a long run is restored exactly. Otherwise as [`Stepper::set_state`].
+    pub fn set_state_with_turns(
+        &mut self,
+        theta: &[f64],
+        omega: &[f64],
+        turns: i64,
+        mean_torque_nm: f64,
+        step_index: u64,
+    ) -> Result<(), SolverError> {
+        self.set_state_shifted(theta, omega, 0.0, mean_torque_nm, step_index)?;
+        // The working angles are kept as given; only the count of removed turns changes.
+        self.turns += turns;
+        self.harmonics.set_whole_turns(self.turns);
+        Ok(())
+    }
+
+    /// Sets the state from `theta − 2π·shift_turns·u` (u the rigid-body shape), counting the shift.
+    fn set_state_shifted(
+        &mut self,
+        theta: &[f64],
+        omega: &[f64],
+        shift_turns: f64,
         mean_torque_nm: f64,
         step_index: u64,
     ) -> Result<(), SolverError> {
@@ -482,13 +550,21 @@ impl Stepper {
                 });
             }
         }
+        let shift_rad = TWO_PI * shift_turns;
         for i in 0..n {
             let row = &self.psi_inv[i * n..(i + 1) * n];
-            self.q[i / LANES][i % LANES] = dot(row, theta);
+            // θⱼ − shift·uⱼ with one rounding (FMA): the working angle as exactly as
+            // the given absolute angle allows.
+            let mut qi = 0.0;
+            for j in 0..n {
+                qi += row[j] * (-shift_rad).mul_add(self.rigid_shape[j], theta[j]);
+            }
+            self.q[i / LANES][i % LANES] = qi;
             self.w[i / LANES][i % LANES] = dot(row, omega);
         }
         self.engine_angle.reset();
-        self.turns = 0;
+        self.turns = shift_turns as i64;
+        self.harmonics.set_whole_turns(self.turns);
         self.project();
         self.rebase();
         self.pq_prev = self.pq;
@@ -906,6 +982,11 @@ impl Stepper {
     /// Steps taken since time zero (including any start offset).
     pub fn step_index(&self) -> u64 {
         self.step_index
+    }
+
+    /// Whole engine turns removed from the working angles so far (see the module docs).
+    pub fn turns(&self) -> i64 {
+        self.turns
     }
 
     /// Working angle of coordinate `i`, rad: the absolute angle less whole engine turns along the rigid-body shape.
