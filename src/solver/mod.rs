@@ -342,9 +342,12 @@ impl Stepper {
         if m > MAX_MESHES {
             return Err(SolverError::TooManyMeshes(m));
         }
-        let psi_m = model.modes.shapes(&model.inertia);
+        let mut psi_m = model.modes.shapes(&model.inertia);
         let omega = model.modes.omega_rad_s();
         let rigid = model.modes.rigid_body_modes;
+        if rigid == 1 {
+            exact_rigid_mode(&mut psi_m, &model.inertia, &model.rigid_shape);
+        }
         let mut d = vec![0.0; n];
         for (k, &xi) in p.damping_ratios.iter().enumerate() {
             d[rigid + k] = 2.0 * xi * omega[rigid + k];
@@ -1068,6 +1071,37 @@ impl Stepper {
             }
         }
         lane_sum(&acc) == 0.0
+    }
+}
+
+/// Replaces the eigensolver's rigid-body column of the mass-normalised `ψ` by
+/// the exact geared shape `u / √(uᵀIu)` and makes the flexible columns
+/// I-orthogonal to it again.
+///
+/// The eigensolver's rigid vector is off by ~ε·λ_max/λ_shuffle (~1e-12 here),
+/// so the mean engine torque and the road load, balanced exactly along `u`,
+/// left a modal force on the rigid coordinate: a spurious acceleration of
+/// ~1.5e-11 rad/s² that never decays, 5e-7 rad/s of engine speed and 0.01 rad
+/// of engine phase after ten hours of cruise. Along the exact `u` the balance
+/// holds to the rounding of the ratios themselves.
+fn exact_rigid_mode(
+    psi: &mut nalgebra::DMatrix<f64>,
+    inertia: &nalgebra::DVector<f64>,
+    u: &nalgebra::DVector<f64>,
+) {
+    let n = psi.nrows();
+    let norm = (0..n).map(|i| inertia[i] * u[i] * u[i]).sum::<f64>().sqrt();
+    // Keep the eigensolver's orientation.
+    let along: f64 = (0..n).map(|i| psi[(i, 0)] * inertia[i] * u[i]).sum();
+    let sign = if along < 0.0 { -1.0 } else { 1.0 };
+    for i in 0..n {
+        psi[(i, 0)] = sign * u[i] / norm;
+    }
+    for c in 1..n {
+        let proj: f64 = (0..n).map(|i| psi[(i, 0)] * inertia[i] * psi[(i, c)]).sum();
+        for i in 0..n {
+            psi[(i, c)] -= proj * psi[(i, 0)];
+        }
     }
 }
 
