@@ -141,26 +141,115 @@ impl Check<'_> {
     }
 }
 
-pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, ConfigError> {
-    let spec: FileSpec = serde_path_to_error::deserialize(doc).map_err(|e| {
-        let path = e.path().to_string();
-        ConfigError::Field {
-            file: file.to_owned(),
-            field: if path == "." {
-                "(top level)".into()
-            } else {
-                path
-            },
-            // The TOML layer appends its own "in `path`" line; the field is named already.
-            reason: e
-                .into_inner()
-                .to_string()
-                .lines()
-                .filter(|l| !l.starts_with("in `"))
-                .collect::<Vec<_>>()
-                .join(" "),
+/// Each element's fields by kind, for locating a wrong field.
+///
+/// `ElementSpec` is tagged by `kind` inside its table, so serde buffers the
+/// table before it knows the variant and a mistyped field is reported at the
+/// element (`elements.input_shaft`), not at the field. Deserialising each
+/// element table again as its kind's plain struct names the field. A field
+/// added to `ElementSpec` and not here makes every config with that element
+/// fail (`deny_unknown_fields`), which `tests/config_files.rs` catches.
+mod element_fields {
+    use serde::Deserialize;
+
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)] // Only deserialised, for the error's path.
+    pub struct Shaft {
+        kind: String,
+        between: [String; 2],
+        stiffness_nm_per_rad: f64,
+    }
+
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    pub struct GearPair {
+        kind: String,
+        driving: String,
+        driven: String,
+        r_driving_m: f64,
+        r_driven_m: f64,
+        mesh_stiffness_n_per_m: f64,
+        lash_m: f64,
+    }
+
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    pub struct Branch {
+        kind: String,
+        from: String,
+        to: Vec<String>,
+        stiffness_nm_per_rad: Vec<f64>,
+    }
+}
+
+/// The field error of a schema mismatch, with the field's dotted path.
+fn schema_error<E: std::fmt::Display>(
+    file: &Path,
+    prefix: &str,
+    e: serde_path_to_error::Error<E>,
+) -> ConfigError {
+    let path = e.path().to_string();
+    let field = match (prefix.is_empty(), path == ".") {
+        (true, true) => "(top level)".into(),
+        (true, false) => path,
+        (false, true) => prefix.to_owned(),
+        (false, false) => format!("{prefix}.{path}"),
+    };
+    ConfigError::Field {
+        file: file.to_owned(),
+        field,
+        // The TOML layer appends its own "in `path`" line; the field is named already.
+        reason: e
+            .into_inner()
+            .to_string()
+            .lines()
+            .filter(|l| !l.starts_with("in `"))
+            .collect::<Vec<_>>()
+            .join(" "),
+    }
+}
+
+/// Re-reads each element whose kind is known as its kind's struct (see [`element_fields`]).
+fn check_element_fields(doc: &toml::Value, file: &Path) -> Result<(), ConfigError> {
+    let Some(elements) = doc.get("elements").and_then(toml::Value::as_table) else {
+        return Ok(());
+    };
+    for (name, el) in elements {
+        let prefix = format!("elements.{name}");
+        let err = |e| schema_error(file, &prefix, e);
+        match el.get("kind").and_then(toml::Value::as_str) {
+            Some("shaft") => {
+                serde_path_to_error::deserialize::<_, element_fields::Shaft>(el.clone())
+                    .map_err(err)?;
+            }
+            Some("gear_pair") => {
+                serde_path_to_error::deserialize::<_, element_fields::GearPair>(el.clone())
+                    .map_err(err)?;
+            }
+            Some("branch") => {
+                serde_path_to_error::deserialize::<_, element_fields::Branch>(el.clone())
+                    .map_err(err)?;
+            }
+            // An unknown or missing kind is the schema's own error to report.
+            _ => {}
         }
-    })?;
+    }
+    Ok(())
+}
+
+pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, ConfigError> {
+    let spec: Result<FileSpec, _> = serde_path_to_error::deserialize(doc.clone());
+    let spec = match spec {
+        Ok(spec) => spec,
+        Err(e) => {
+            // Locate a field inside an element first (the whole-file pass stops at the element).
+            check_element_fields(&doc, file)?;
+            return Err(schema_error(file, "", e));
+        }
+    };
     let ck = Check { file };
 
     if spec.coordinates.is_empty() {
