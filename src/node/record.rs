@@ -11,7 +11,7 @@
 //!   *simulated* time as the timestamp (`(0.010000) vcan0 210#…`), so a replay's
 //!   output compares with it line for line, and candump tools can read it.
 
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::can::{CanFrame, CandumpLine};
@@ -107,8 +107,36 @@ fn malformed(path: &Path, line: usize, reason: impl Into<String>) -> RecordError
     }
 }
 
+/// The file's text, or where it stops being UTF-8 (line and byte).
+fn utf8_text(bytes: Vec<u8>, path: &Path) -> Result<String, RecordError> {
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        malformed(path, line, format!("not UTF-8 text at byte {at}: corrupt"))
+    })
+}
+
+/// Both logs are written a whole line at a time, so a last line without its
+/// end of line is the mark of a truncated file (a crash, a full disk, a
+/// partial copy): its content cannot be trusted, and a trailer cut short
+/// (`# end frames 1` of `10`) would even parse.
+fn check_complete(text: &str, path: &Path) -> Result<(), RecordError> {
+    if text.is_empty() || text.ends_with('\n') {
+        return Ok(());
+    }
+    Err(malformed(
+        path,
+        text.lines().count(),
+        format!(
+            "truncated at byte {}: the last line has no end of line",
+            text.len()
+        ),
+    ))
+}
+
 /// Parses a `commands.log` from text (`path` names it in errors).
 pub fn parse_command_log(text: &str, path: &Path) -> Result<CommandLog, RecordError> {
+    check_complete(text, path)?;
     let mut lines = text.lines().enumerate();
     let header = match lines.next() {
         Some((_, l)) => RecordHeader::parse(l)
@@ -186,29 +214,27 @@ pub fn read_command_log(path: &Path) -> Result<CommandLog, RecordError> {
     } else {
         path.to_owned()
     };
-    let text = std::fs::read_to_string(&file).map_err(|source| RecordError::Io {
+    let bytes = std::fs::read(&file).map_err(|source| RecordError::Io {
         path: file.clone(),
         source,
     })?;
-    parse_command_log(&text, &file)
+    parse_command_log(&utf8_text(bytes, &file)?, &file)
 }
 
 /// Reads a candump log (`(time) iface id#data` per line) into `(time, iface, frame)`.
 pub fn read_candump_log(path: &Path) -> Result<Vec<(f64, String, CanFrame)>, RecordError> {
-    let f = std::fs::File::open(path).map_err(|source| RecordError::Io {
+    let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
         path: path.to_owned(),
         source,
     })?;
+    let text = utf8_text(bytes, path)?;
+    check_complete(&text, path)?;
     let mut out = Vec::new();
-    for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
-        let line = line.map_err(|source| RecordError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
+    for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() || line.starts_with('#') {
             continue;
         }
-        let c = CandumpLine::parse(&line).map_err(|e| malformed(path, i + 1, e.to_string()))?;
+        let c = CandumpLine::parse(line).map_err(|e| malformed(path, i + 1, e.to_string()))?;
         out.push((
             c.timestamp_us as f64 * 1e-6,
             c.interface.to_owned(),
