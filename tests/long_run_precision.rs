@@ -207,7 +207,14 @@ fn tip_in_at_ten_hours_gives_the_events_of_ten_seconds() {
             let early = run_scenario(cfg, &mut st, duration_s);
             let mut st = cruise_stepper(cfg, TEN_HOURS_S, late_turns, start);
             assert_eq!(st.step_index(), 3_600_000_000);
-            assert!(st.turns() >= late_turns, "{start:?}: {} turns", st.turns());
+            // The operating point has the engine at angle 0, which the projection may
+            // put a rounding below zero: then one turn fewer is counted, with a working
+            // angle just under 2π.
+            assert!(
+                (st.turns() - late_turns).abs() <= 1,
+                "{start:?}: {} turns",
+                st.turns()
+            );
             let late = run_scenario(cfg, &mut st, duration_s);
             assert!(
                 !early.events.is_empty(),
@@ -285,7 +292,10 @@ fn ten_hour_absolute_angles_keep_their_mesh_displacements() {
     let near = cruise_stepper(&cfg, 0.0, 0, Start::AbsoluteAngles);
     let far = cruise_stepper(&cfg, TEN_HOURS_S, turns, Start::AbsoluteAngles);
     let exact = cruise_stepper(&cfg, TEN_HOURS_S, turns, Start::WorkingAnglesAndTurns);
-    assert_eq!(far.turns(), exact.turns());
+    // Both count the ten hours' turns, give or take the one an angle of a
+    // rounding below zero moves (the x_rel below do not see it).
+    assert!((far.turns() - exact.turns()).abs() <= 1);
+    assert!((far.turns() - turns).abs() <= 1);
     for im in 0..model.powertrain.meshes.len() {
         let (a, b, c) = (near.x_rel_m(im), far.x_rel_m(im), exact.x_rel_m(im));
         // Half an ulp of 5.6·10⁶ rad (4.7e-10 rad) on each gear times its radius,
