@@ -604,6 +604,10 @@ fn cases() -> Vec<Case> {
             "> 0",
         ),
         any_of_type("node.record_dir", "node.record_dir", "\"rec\""),
+        any_of_type("node.telemetry", "node.telemetry", "false"),
+        // Its range depends on solver.step_s: see
+        // `step_level_telemetry_refuses_more_steps_than_a_block_holds`.
+        any_of_type("node.telemetry_steps", "node.telemetry_steps", "true"),
         case(
             "node.tyre_radius_m",
             "node.tyre_radius_m",
@@ -805,4 +809,20 @@ fn every_wrong_value_names_the_file_the_field_and_the_reason() {
             );
         }
     }
+}
+
+#[test]
+fn step_level_telemetry_refuses_more_steps_than_a_block_holds() {
+    let set = |s: &str| s.parse::<driveline_hil::config::Override>().unwrap();
+    // 1 ms frames of 1 µs steps: 1000 steps, more than a StepBlock's 128.
+    let err = driveline_hil::config::load_embedded(&[
+        set("node.telemetry_steps=true"),
+        set("solver.step_s=1e-6"),
+    ])
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("node.telemetry_steps"), "{err}");
+    assert!(err.contains("at most 128 steps per frame"), "{err}");
+    // The same step without step-level telemetry is fine.
+    driveline_hil::config::load_embedded(&[set("solver.step_s=1e-6")]).unwrap();
 }
