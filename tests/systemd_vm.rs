@@ -69,8 +69,75 @@ struct Companion {
     after_stop: fn() -> Outcome,
 }
 
-/// Units started beside the node; none yet (the logger is to come).
-const COMPANIONS: &[Companion] = &[];
+/// Units started beside the node: the telemetry logger, which must see the
+/// node through the shared iceoryx2 root although both have a private /tmp.
+const COMPANIONS: &[Companion] = &[Companion {
+    unit: "driveline-logger@vcan.service",
+    while_running: logger_follows_the_node,
+    after_stop: logger_wrote_every_frame,
+}];
+
+/// Where the logger unit writes (its StateDirectory).
+const LOG_DIR: &str = "/var/lib/driveline-hil/logs/vcan";
+
+fn logger_follows_the_node() -> Outcome {
+    // `driveline status` from outside both units, as a rig engineer runs it.
+    let out = Command::new("env")
+        .args([
+            "DRIVELINE_IPC_ROOT=/run/driveline-hil/ipc",
+            "/usr/local/bin/driveline",
+            "status",
+            "--json",
+            "--instance",
+            INSTANCE,
+        ])
+        .output()
+        .map_err(|e| format!("driveline status: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "driveline status does not see the node: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let s: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("status JSON: {e}"))?;
+    say(format!(
+        "status: {} at frame {}, {} commands accepted",
+        s["state"], s["frame_index"], s["commands_accepted"]
+    ));
+    let files: Vec<_> = std::fs::read_dir(LOG_DIR)
+        .map_err(|e| format!("{LOG_DIR}: {e}"))?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "mf4"))
+        .collect();
+    if files.len() != 1 {
+        return Err(format!("expected one .mf4 in {LOG_DIR}, found {}", files.len()));
+    }
+    Ok(())
+}
+
+fn logger_wrote_every_frame() -> Outcome {
+    let log = sh(
+        "journalctl",
+        &["-b", "-u", "driveline-logger@vcan.service", "--no-pager", "-o", "cat"],
+    )?;
+    let wrote = log
+        .lines()
+        .find(|l| l.starts_with("wrote "))
+        .ok_or_else(|| format!("the logger printed no summary:\n{log}"))?;
+    let received = log
+        .lines()
+        .find(|l| l.starts_with("received "))
+        .ok_or_else(|| format!("the logger printed no counts:\n{log}"))?;
+    say(format!("logger: {wrote}; {received}"));
+    if wrote.starts_with("wrote 0 frames") {
+        return Err("the logger wrote no frames".into());
+    }
+    if !received.contains("lost 0 ") {
+        return Err(format!("the logger lost frames: {received}"));
+    }
+    Ok(())
+}
 
 // ---------------------------------------------------------------------------
 // Entry points
