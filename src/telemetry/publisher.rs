@@ -9,6 +9,7 @@
 //! failed loan or send (no free chunk) is counted and the sample dropped.
 
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::ipc::Service as Ipc;
 
@@ -407,6 +408,12 @@ impl FrameObserver for TelemetryPublisher {
         if info.frame_index.is_multiple_of(self.status_every_frames) {
             let status = self.status_sample(core, info);
             Self::send(&self.status, status, &mut self.dropped);
+            // iceoryx2 hands a new subscriber the history only when the
+            // publisher updates its connections, which otherwise only a send
+            // does: without this, a viewer started after the last clunk
+            // would not get the recent events until the next one. A failure
+            // only delays that history, so it is not counted as a drop.
+            let _ = self.clunk.update_connections();
             self.window_wake_max_ns = 0;
             self.window_compute_max_ns = 0;
         }
