@@ -112,6 +112,20 @@ enum Command {
         #[arg(long, default_value_t = 2.0)]
         wait: f64,
     },
+    /// A live terminal view of a running node: speeds, mesh states, clunk events and health.
+    ///
+    /// With --once, or when stdout is not a terminal, prints one text snapshot instead.
+    Watch {
+        /// Instance name of the node.
+        #[arg(long, default_value = "default")]
+        instance: String,
+        /// Print one text snapshot (status, speeds, meshes, recent clunks) and exit.
+        #[arg(long)]
+        once: bool,
+        /// With --once: wait this long for the node, s.
+        #[arg(long, default_value_t = 2.0)]
+        wait: f64,
+    },
     /// Re-run a recorded bench run offline and compare it with what the node sent.
     Replay {
         /// Record directory (or its commands.log).
@@ -373,6 +387,37 @@ fn run(cli: Cli) -> Result<()> {
                 );
             } else {
                 print!("{}", status::describe(&instance, &s));
+            }
+        }
+        Command::Watch {
+            instance,
+            once,
+            wait,
+        } => {
+            use driveline_hil::telemetry::watch;
+            use std::io::IsTerminal as _;
+            anyhow::ensure!(
+                wait.is_finite() && wait >= 0.0,
+                "--wait must be a non-negative number of seconds, not {wait}"
+            );
+            // A pipe or a file gets text: escape codes would only be noise there.
+            if once || !std::io::stdout().is_terminal() {
+                let s = watch::gather(
+                    &instance,
+                    std::time::Duration::from_secs_f64(wait),
+                    watch::SETTLE,
+                )?;
+                print!("{}", watch::snapshot(&s));
+            } else {
+                let stop = Arc::new(AtomicBool::new(false));
+                {
+                    let stop = stop.clone();
+                    // In raw mode Ctrl-C arrives as a key; this is for SIGTERM
+                    // and SIGHUP, so they too end the view and restore the terminal.
+                    ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
+                        .context("installing the signal handler")?;
+                }
+                watch::run_live(&instance, &stop)?;
             }
         }
         Command::Replay { log, config, out } => {

@@ -6,13 +6,15 @@
 //! - [`ipc`]: service names, quality of service, node creation and clean-up;
 //! - [`publisher`]: the node's side, a [`crate::rt::executive::FrameObserver`];
 //! - [`subscriber`]: the readers' side (`driveline log`, `watch`, `status`);
-//! - [`status`]: `driveline status`.
+//! - [`status`]: `driveline status`;
+//! - [`watch`]: `driveline watch`, the live terminal view.
 
 pub mod ipc;
 pub mod payload;
 pub mod publisher;
 pub mod status;
 pub mod subscriber;
+pub mod watch;
 
 pub use ipc::{IpcError, Topic, IPC_ROOT_ENV};
 pub use payload::{ClunkSample, FrameSample, StatusSample, StepBlock, StepRow};
