@@ -691,9 +691,12 @@ fn draw_header(frame: &mut Frame<'_>, area: Rect, s: &WatchState) {
         )));
         spans.push(Span::styled(" │ ", DIM));
     }
-    spans.push(Span::styled(format!(" {} ", headline(s)), health_style(&h)));
+    let head = headline(s);
+    spans.push(Span::styled(format!(" {head} "), health_style(&h)));
     match &h {
         Health::Good => spans.push(Span::styled(" healthy", Style::new().fg(Color::Green))),
+        // `NODE STOPPED node stopped` would say it twice.
+        Health::Warn(r) | Health::Bad(r) if head.to_lowercase().contains(r.as_str()) => {}
         Health::Warn(w) => spans.push(Span::styled(
             format!(" {w}"),
             Style::new().fg(Color::Yellow),
@@ -1188,10 +1191,21 @@ fn draw_clunks(frame: &mut Frame<'_>, area: Rect, s: &WatchState) {
             break;
         }
         if prev_run.is_some_and(|r| r != c.run) {
+            // A table has no spanning cells: the words go in the mesh
+            // column, rules in the others.
+            let rule = |n: usize| Cell::from("─".repeat(n));
             rows.push(
-                Row::new(vec![Cell::from(
-                    "── node restarted ── older events from the previous run below",
-                )])
+                Row::new(vec![
+                    rule(6),
+                    rule(10),
+                    Cell::from("node restarted"),
+                    rule(6),
+                    rule(7),
+                    rule(11),
+                    rule(10),
+                    rule(12),
+                    rule(8),
+                ])
                 .style(Style::new().fg(Color::Yellow)),
             );
         }
@@ -1925,8 +1939,15 @@ mod tests {
         s.fold_frame(&frame(0), t0);
         s.tick(t0, true);
         let text = render(&s, 160, 45);
-        assert!(text.contains("node restarted"), "{text}");
         assert!(text.contains("NODE RESTARTED"), "{text}");
+        // The separator row, between the new run's event and the old one's.
+        let lines: Vec<&str> = text.lines().collect();
+        let sep = lines
+            .iter()
+            .position(|l| l.contains("──────────  node restarted  ──────"))
+            .unwrap_or_else(|| panic!("no separator in\n{text}"));
+        assert!(lines[sep - 1].contains("0.200 s"), "{}", lines[sep - 1]);
+        assert!(lines[sep + 1].contains("0.500 s"), "{}", lines[sep + 1]);
     }
 
     #[test]
