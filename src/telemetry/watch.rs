@@ -1427,10 +1427,53 @@ impl Drop for RestoreOnDrop {
     }
 }
 
-/// The live view until the user quits or `stop` is set (SIGTERM, SIGHUP).
+/// What waiting on the terminal's input found.
+enum Input {
+    /// Bytes to read.
+    Ready,
+    /// Nothing within the time, or a signal came.
+    None,
+    /// The terminal is gone (its window closed, tmux session killed).
+    HungUp,
+}
+
+/// Waits up to `d` for input on `fd`. crossterm's reader retries a read
+/// that returns end-of-file forever, at full CPU, so the watch waits with
+/// poll(2) itself and only hands crossterm input that is there: after a
+/// hang-up it leaves instead of spinning on a core the node needs.
+fn wait_for_input(fd: std::os::fd::RawFd, d: Duration) -> Input {
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = i32::try_from(d.as_millis()).unwrap_or(i32::MAX);
+    // SAFETY: one valid, initialised pollfd, and a count of 1.
+    let r = unsafe { libc::poll(&mut pfd, 1, ms) };
+    if r <= 0 {
+        // Timeout, or EINTR from a signal: the caller checks its stop flag.
+        Input::None
+    } else if pfd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+        Input::HungUp
+    } else {
+        Input::Ready
+    }
+}
+
+/// The live view until the user quits, `stop` is set (SIGTERM, SIGHUP) or
+/// the terminal goes away.
 pub fn run_live(instance: &str, stop: &AtomicBool) -> Result<(), WatchError> {
+    use std::io::IsTerminal as _;
+    use std::os::fd::AsRawFd as _;
     let mut sub = TelemetrySubscriber::create(instance, "watch", Streams::DEFAULT)?;
     let mut state = WatchState::new(instance);
+    // crossterm reads keys from stdin if it is a terminal, else from /dev/tty.
+    let tty = if std::io::stdin().is_terminal() {
+        None
+    } else {
+        Some(std::fs::File::open("/dev/tty")?)
+    };
+    let input_fd = tty.as_ref().map_or(libc::STDIN_FILENO, |f| f.as_raw_fd());
     let _restore = RestoreOnDrop;
     let mut terminal = ratatui::try_init()?;
     while !stop.load(Ordering::Relaxed) {
@@ -1440,8 +1483,14 @@ pub fn run_live(instance: &str, stop: &AtomicBool) -> Result<(), WatchError> {
         terminal.draw(|f| draw(f, &state))?;
         let next = now + REFRESH;
         while let Some(left) = next.checked_duration_since(Instant::now()) {
-            if !event::poll(left)? {
-                break;
+            match wait_for_input(input_fd, left) {
+                Input::HungUp => return Ok(()),
+                Input::None if stop.load(Ordering::Relaxed) => return Ok(()),
+                Input::None => continue,
+                Input::Ready => {}
+            }
+            if !event::poll(Duration::ZERO)? {
+                continue;
             }
             match event::read()? {
                 Event::Key(k) => match key_action(&k) {
