@@ -32,7 +32,9 @@ use driveline_hil::rt::executive::{ExecSettings, Executive, FrameObserver, NoObs
 use driveline_hil::rt::sched::{RtReport, RtRequest};
 use driveline_hil::rt::{MockClock, Nanos};
 use driveline_hil::session::{self, codec_for, RunOptions};
-use driveline_hil::telemetry::{TelemetryOptions, TelemetryPublisher, TelemetryQueues, TelemetryTap};
+use driveline_hil::telemetry::{
+    TelemetryOptions, TelemetryPublisher, TelemetryQueues, TelemetryTap,
+};
 
 /// A bus with nothing on it (the node runs on its cruise throttle).
 struct Quiet(driveline_hil::can::BusCounters);
@@ -137,7 +139,10 @@ fn spawn_logger(instance: &str, out: &Path, steps: bool) -> Child {
     if steps {
         c.arg("--steps");
     }
-    c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap()
+    c.stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
 }
 
 fn stop_logger(c: Child, out: &Path) -> serde_json::Value {
@@ -229,7 +234,9 @@ fn main() {
         .iter()
         .map(|&(label, n, steps, on)| realtime_run(label, seconds, n, steps, on, dir.path()))
         .collect();
-    println!("## Frame compute with 0, 1 and 3 subscribers ({seconds} s each, real time, one run)\n");
+    println!(
+        "## Frame compute with 0, 1 and 3 subscribers ({seconds} s each, real time, one run)\n"
+    );
     println!("| run | compute p50 µs | p99 µs | max µs | wake p99 µs | telemetry dropped | frames lost per logger | rows written per logger |");
     println!("|---|---|---|---|---|---|---|---|");
     for r in &rows {

@@ -221,13 +221,8 @@ pub fn run(
             .map_err(|e| SessionError::Thread("logger", e))?
     };
 
-    let (rt, _rt_guard) = sched::apply(&opts.rt);
-    // Say at start what real time the loop got (journal levels when under systemd).
-    match rt.warning() {
-        Some(w) => log(4, &format!("warning: {w}")),
-        None => log(6, &describe_rt(&rt)),
-    }
-    let mut exec = Executive::new(settings);
+    // Telemetry's publisher thread starts before the real-time settings are
+    // applied to this thread, so that it does not inherit SCHED_FIFO.
     let (mut telemetry, telemetry_thread) = if opts.telemetry {
         let t = crate::telemetry::spawn_publisher(
             cfg,
@@ -236,7 +231,7 @@ pub fn run(
                 steps: cfg.node.telemetry_steps,
                 interface: iface.clone(),
             },
-            &rt,
+            &RtReport::default(),
         )?;
         log(
             6,
@@ -254,6 +249,16 @@ pub fn run(
     } else {
         (None, None)
     };
+    let (rt, _rt_guard) = sched::apply(&opts.rt);
+    // Say at start what real time the loop got (journal levels when under systemd).
+    match rt.warning() {
+        Some(w) => log(4, &format!("warning: {w}")),
+        None => log(6, &describe_rt(&rt)),
+    }
+    if let Some(t) = telemetry.as_mut() {
+        t.set_rt(&rt);
+    }
+    let mut exec = Executive::new(settings);
     let result = match &opts.can {
         Some(iface) => {
             let mut bus = SocketCanBus::open(iface).map_err(|source| SessionError::Can {

@@ -81,9 +81,15 @@ const COMPANIONS: &[Companion] = &[Companion {
 const LOG_DIR: &str = "/var/lib/driveline-hil/logs/vcan";
 
 fn logger_follows_the_node() -> Outcome {
-    // `driveline status` from outside both units, as a rig engineer runs it.
-    let out = Command::new("env")
+    // `driveline status` from outside both units, as a rig engineer runs it:
+    // as the service user, since iceoryx2 makes its shared memory readable by
+    // its owner only (a reader of another user cannot connect).
+    let out = Command::new("runuser")
         .args([
+            "-u",
+            "driveline",
+            "--",
+            "env",
             "DRIVELINE_IPC_ROOT=/run/driveline-hil/ipc",
             "/usr/local/bin/driveline",
             "status",
@@ -111,7 +117,10 @@ fn logger_follows_the_node() -> Outcome {
         .filter(|e| e.path().extension().is_some_and(|x| x == "mf4"))
         .collect();
     if files.len() != 1 {
-        return Err(format!("expected one .mf4 in {LOG_DIR}, found {}", files.len()));
+        return Err(format!(
+            "expected one .mf4 in {LOG_DIR}, found {}",
+            files.len()
+        ));
     }
     Ok(())
 }
@@ -119,7 +128,14 @@ fn logger_follows_the_node() -> Outcome {
 fn logger_wrote_every_frame() -> Outcome {
     let log = sh(
         "journalctl",
-        &["-b", "-u", "driveline-logger@vcan.service", "--no-pager", "-o", "cat"],
+        &[
+            "-b",
+            "-u",
+            "driveline-logger@vcan.service",
+            "--no-pager",
+            "-o",
+            "cat",
+        ],
     )?;
     let wrote = log
         .lines()
@@ -505,6 +521,7 @@ fn companions() -> Outcome {
         return Ok(());
     }
     for c in COMPANIONS {
+        exit_probe(c.unit)?;
         sh("systemctl", &["start", c.unit])?;
         let p = props(c.unit)?;
         expect(&p, "ActiveState", "active")?;

@@ -170,8 +170,11 @@ pub fn ipc_config() -> Result<Config, IpcError> {
 /// with iceoryx2's own signal handling off (the process has its own), and
 /// removes the stale resources of dead nodes.
 pub fn open_node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
-    // iceoryx2 logs at "info" by default; its warnings are still wanted.
-    set_log_level_from_env_or(LogLevel::Warn);
+    // iceoryx2 logs at "info" by default, and its warnings dump whole port
+    // states (kilobytes per line) into the journal, e.g. for every reader it
+    // has no permission to connect to; errors only, unless IOX2_LOG_LEVEL
+    // says otherwise.
+    set_log_level_from_env_or(LogLevel::Error);
     let config = ipc_config()?;
     let node_name = NodeName::new(name).map_err(|e| IpcError::Node(format!("{e:?}")))?;
     let node = NodeBuilder::new()

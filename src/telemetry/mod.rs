@@ -12,6 +12,7 @@
 //!   [`columns`] says what a log holds (groups of named, typed channels with
 //!   units); [`mf4`] and [`csv_log`] stream rows of those groups to ASAM MDF 4
 //!   and CSV files.
+//! - [`watch`]: `driveline watch`, the live terminal view.
 
 pub mod columns;
 pub mod csv_log;
@@ -22,6 +23,7 @@ pub mod payload;
 pub mod publisher;
 pub mod status;
 pub mod subscriber;
+pub mod watch;
 
 pub use ipc::{IpcError, Topic, IPC_ROOT_ENV};
 pub use payload::{ClunkSample, FrameSample, StatusSample, StepBlock, StepRow};

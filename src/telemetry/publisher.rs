@@ -23,6 +23,7 @@ use std::sync::Arc;
 
 use crossbeam::queue::ArrayQueue;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::ipc::Service as Ipc;
 
@@ -139,6 +140,16 @@ impl std::fmt::Debug for TelemetryTap {
 }
 
 impl TelemetryTap {
+    /// Records the real-time settings the loop got, for the status samples
+    /// (the tap is made before they are applied, see [`spawn`]).
+    pub fn set_rt(&mut self, rt: &RtReport) {
+        let t = &mut self.status_template;
+        t.fifo_priority = rt.fifo_priority.unwrap_or(-1);
+        t.cpu = rt.cpu.map_or(-1, |c| c as i32);
+        t.cpu_dma_latency_us = rt.cpu_dma_latency_us.unwrap_or(-1);
+        t.memory_locked = u8::from(rt.memory_locked);
+    }
+
     /// Sizes everything for `cfg` (before the loop); `q` are the queues the publisher drains.
     pub fn new(
         cfg: &RunConfig,
@@ -410,6 +421,12 @@ impl TelemetryPublisher {
         let mut n = 0;
         while let Some(s) = self.q.status.pop() {
             self.send(&self.status, s);
+            // iceoryx2 hands a new subscriber the history only when the
+            // publisher updates its connections, which otherwise only a send
+            // does: without this, a viewer started after the last clunk
+            // would not get the recent events until the next one. A failure
+            // only delays that history, so it is not counted as a drop.
+            let _ = self.clunk.update_connections();
             n += 1;
         }
         while let Some(c) = self.q.clunk.pop() {
@@ -460,6 +477,12 @@ impl Drop for PublisherThread {
 
 /// Creates the tap for the loop and starts the publisher thread (which opens
 /// the iceoryx2 services; its errors come back here, before the loop starts).
+///
+/// Call it before the real-time settings are applied to the calling thread:
+/// threads inherit the scheduling policy, and the publisher must run as an
+/// ordinary thread, never at the loop's SCHED_FIFO priority (seen in the VM
+/// test before this was so). Then give the tap the settings with
+/// [`TelemetryTap::set_rt`].
 pub fn spawn(
     cfg: &RunConfig,
     opts: &TelemetryOptions,
