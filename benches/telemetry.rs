@@ -64,7 +64,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// ns per frame of `frames` frames through the executive with `observer`,
-/// pumping `publisher` (outside the timing) every 500 frames.
+/// pumping `publisher` (outside the timing) every 100 frames (the step queue holds 128).
 fn time_frames<O: FrameObserver>(
     cfg: &RunConfig,
     frames: u64,
@@ -79,7 +79,7 @@ fn time_frames<O: FrameObserver>(
     let mut total = Duration::ZERO;
     let mut done = 0;
     while done < frames {
-        let n = 500.min(frames - done);
+        let n = 100.min(frames - done);
         let mut ex = Executive::new(ExecSettings {
             duration_frames: Some(n),
             ..ExecSettings::default()
@@ -171,7 +171,11 @@ fn realtime_run(
     dir: &Path,
 ) -> Row {
     let mut cfg = load_embedded(&[]).unwrap();
-    cfg.node.instance = format!("bench-{}-{}", std::process::id(), label.replace(' ', "-"));
+    let slug: String = label
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    cfg.node.instance = format!("bench-{}-{slug}", std::process::id());
     cfg.node.telemetry_steps = steps;
     let outs: Vec<PathBuf> = (0..loggers)
         .map(|k| dir.join(format!("{}-{k}.mf4", cfg.node.instance)))
