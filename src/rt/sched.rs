@@ -33,6 +33,23 @@ impl Default for RtRequest {
     }
 }
 
+/// The one CPU this thread may run on, if its affinity mask holds exactly one.
+fn single_cpu_affinity() -> Option<usize> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set for sched_getaffinity to fill.
+    let set = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
+        }
+        set
+    };
+    let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+        // SAFETY: `set` is initialised and i < CPU_SETSIZE.
+        .filter(|&i| unsafe { libc::CPU_ISSET(i, &set) })
+        .collect();
+    (cpus.len() == 1).then(|| cpus[0])
+}
+
 /// What was obtained, for the log, the stats and the status service.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
 pub struct RtReport {
@@ -116,6 +133,10 @@ pub fn apply(req: &RtRequest) -> (RtReport, RtGuard) {
             rep.refused
                 .push(format!("affinity to CPU {cpu}: {}", last_os_error()));
         }
+    } else {
+        // Pinned by whoever started us (systemd's CPUAffinity=, taskset):
+        // report that CPU too, so the log and status say what is in force.
+        rep.cpu = single_cpu_affinity();
     }
     if let Some(prio) = req.priority {
         let param = libc::sched_param {

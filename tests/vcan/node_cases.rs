@@ -40,6 +40,12 @@ fn start_node_with(dir: &Path, iface: &str, extra: &[&str]) -> Result<Child, Str
         .arg(repo().join("hil-configs/bench/vcan.toml"))
         .args(["--priority", "0", "--stats-json"])
         .arg(dir.join("stats.json"))
+        // These cases are about CAN. Telemetry's publisher thread, waking every
+        // millisecond, costs the TCG guest's two emulated CPUs enough to make
+        // the node fall further behind (fewer frames per second, fewer clunks
+        // within a peer's run); telemetry in the guest is covered by the
+        // systemd VM test, whose logger unit follows the node.
+        .arg("--no-telemetry")
         .args(extra)
         .stdout(std::fs::File::create(dir.join("node.out")).map_err(|e| e.to_string())?)
         .stderr(Stdio::inherit())
@@ -250,9 +256,10 @@ pub fn python_can_and_cantools_drive_the_node(r: &mut Report) -> Outcome {
     let out = Command::new(&python)
         .arg(repo().join("tests/vcan/tcu_peer.py"))
         .arg(repo().join("dbc/driveline-hil.dbc"))
-        // 6 s: the tip-in and -out are over by 0.73 s; the rest is margin for a
-        // loaded guest whose node falls behind the wall clock (skipped frames).
-        .args(["vcan0", "6"])
+        // 10 s: the tip-in and -out are over by 0.73 s; the rest is margin for a
+        // loaded guest whose node falls behind the wall clock (skipped frames):
+        // seen failing at 6 s with no clunk yet, the node 1000 frames behind.
+        .args(["vcan0", "10"])
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
     let stats = finish_node(node, &dir)?;
@@ -397,7 +404,13 @@ pub fn tcu_sweep_rate_agrees_with_the_offline_sweep(r: &mut Report) -> Outcome {
     let config = repo().join("hil-configs/bench/vcan.toml");
     let config = config.to_string_lossy();
     let rates = "800:3000:2";
-    let node = start_node_with(&dir, "vcan0", &set_args)?;
+    // The node waits for the controller without timing out: its command
+    // timeout (100 ms) would otherwise ramp the throttle down before the
+    // controller's first frame, a tip-out with clunks of its own on a bus the
+    // sweep expects clean (seen when the guest started the node quickly).
+    let mut node_args = set_args.clone();
+    node_args.extend(["--set", "node.command_timeout_s=5"]);
+    let node = start_node_with(&dir, "vcan0", &node_args)?;
     std::thread::sleep(Duration::from_millis(300));
     let live_dir = dir.join("live");
     let out = Command::new(DRIVELINE)
