@@ -112,6 +112,12 @@ const CASES: &[Case] = &[
         run: node_cases::node_counts_a_full_transmit_queue,
     },
     Case {
+        name: "node_survives_a_killed_logger",
+        what: "a telemetry logger killed with SIGKILL beside the node during a tip-in: the node \
+               goes on, a second logger follows it to the end, the record replays identically",
+        run: node_cases::node_survives_a_killed_logger,
+    },
+    Case {
         name: "tcu_sweep_rate_agrees_with_the_offline_sweep",
         what: "driveline tcu --sweep-rate drives the node through two tip-in rates; its sweep.csv \
                has the offline sweep's columns and manifest, no clunk frame lost, and the same \

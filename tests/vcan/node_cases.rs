@@ -16,11 +16,18 @@ fn repo() -> &'static Path {
 
 fn scratch(name: &str) -> PathBuf {
     // Plain /tmp, not $TMPDIR: in the guest only /tmp, /run and /dev/shm are
-    // writable, and a CI environment's TMPDIR may point into the read-only share.
-    let d = Path::new("/tmp").join(format!("driveline-vcan-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("scratch dir in the guest's /tmp");
-    d
+    // writable, and a CI environment's TMPDIR may point into the read-only
+    // share. When the checkout itself is under /tmp, the guest leaves /tmp
+    // read-only (a tmpfs would hide the checkout): /run then.
+    let leaf = format!("driveline-vcan-{name}-{}", std::process::id());
+    for base in ["/tmp", "/run"] {
+        let d = Path::new(base).join(&leaf);
+        let _ = std::fs::remove_dir_all(&d);
+        if std::fs::create_dir_all(&d).is_ok() {
+            return d;
+        }
+    }
+    panic!("no writable scratch directory in the guest (/tmp, /run)");
 }
 
 /// Starts the node on vcan0 until SIGTERM, recording into `dir`.
@@ -35,7 +42,19 @@ fn start_node_on(dir: &Path, iface: &str) -> Result<Child, String> {
 
 /// The node on `iface` with the bench config and `extra` arguments.
 fn start_node_with(dir: &Path, iface: &str, extra: &[&str]) -> Result<Child, String> {
+    start_node_telemetry(dir, iface, extra, false)
+}
+
+/// [`start_node_with`], with telemetry on or off.
+fn start_node_telemetry(
+    dir: &Path,
+    iface: &str,
+    extra: &[&str],
+    telemetry: bool,
+) -> Result<Child, String> {
     Command::new(DRIVELINE)
+        // iceoryx2's files in the scratch directory: /tmp may be read-only here.
+        .env("DRIVELINE_IPC_ROOT", dir.join("ipc"))
         .args(["run", "--can", iface, "--config"])
         .arg(repo().join("hil-configs/bench/vcan.toml"))
         .args(["--priority", "0", "--stats-json"])
@@ -45,7 +64,7 @@ fn start_node_with(dir: &Path, iface: &str, extra: &[&str]) -> Result<Child, Str
         // the node fall further behind (fewer frames per second, fewer clunks
         // within a peer's run); telemetry in the guest is covered by the
         // systemd VM test, whose logger unit follows the node.
-        .arg("--no-telemetry")
+        .args((!telemetry).then_some("--no-telemetry"))
         .args(extra)
         .stdout(std::fs::File::create(dir.join("node.out")).map_err(|e| e.to_string())?)
         .stderr(Stdio::inherit())
@@ -537,4 +556,76 @@ pub fn tcu_sweep_rate_agrees_with_the_offline_sweep(r: &mut Report) -> Outcome {
         ));
     }
     Ok(())
+}
+
+fn start_logger(dir: &Path, name: &str) -> Result<Child, String> {
+    let out = dir.join(format!("{name}.mf4"));
+    Command::new(DRIVELINE)
+        .env("DRIVELINE_IPC_ROOT", dir.join("ipc"))
+        .args(["log", "--instance", "vcan", "--out"])
+        .arg(&out)
+        .arg("--summary-json")
+        .arg(dir.join(format!("{name}.json")))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cannot start driveline log: {e}"))
+}
+
+/// A telemetry logger killed with SIGKILL while the node runs a controller's
+/// tip-in: the node goes on, its record replays identically, and a second
+/// logger started after the kill follows the node to its end.
+pub fn node_survives_a_killed_logger(r: &mut Report) -> Outcome {
+    let dir = scratch("logkill");
+    let first = start_logger(&dir, "first")?;
+    let node = start_node_telemetry(
+        &dir,
+        "vcan0",
+        &["--record", &dir.join("rec").to_string_lossy()],
+        true,
+    )?;
+    std::thread::sleep(Duration::from_millis(300));
+    let config = repo().join("hil-configs/bench/vcan.toml");
+    let controller = std::thread::spawn(move || tcu(&["--config", &config.to_string_lossy()], 6.0));
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: a plain signal to our own child.
+    unsafe { libc::kill(first.id() as i32, libc::SIGKILL) };
+    let _ = first.wait_with_output();
+    let second = start_logger(&dir, "second")?;
+    let t = controller
+        .join()
+        .map_err(|_| "the controller thread panicked".to_string())??;
+    let stats = finish_node(node, &dir)?;
+    // SAFETY: as above.
+    unsafe { libc::kill(second.id() as i32, libc::SIGINT) };
+    let out = second.wait_with_output().map_err(|e| e.to_string())?;
+    if !out.status.success() {
+        return Err(format!("the second logger failed: {}", out.status));
+    }
+    let text = std::fs::read_to_string(dir.join("second.json"))
+        .map_err(|e| format!("second logger summary: {e}"))?;
+    let log: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    r.say(format!(
+        "node: {} frames, {} commands accepted, {} clunk events, telemetry dropped {}; controller sent {}; \
+         second logger: {} frames received, {} lost, {} rows",
+        stats["frames"],
+        stats["node"]["commands_accepted"],
+        stats["node"]["clunk_events"],
+        stats["telemetry_dropped"],
+        t["commands_sent"],
+        log["counts"]["frames"]["received"],
+        log["counts"]["frames"]["lost"],
+        log["rows"][0]
+    ));
+    if n(&log, &["counts", "frames", "received"]) < 1.0 {
+        return Err("the logger started after the kill received nothing".into());
+    }
+    if !dir.join("second.mf4").exists() || !dir.join("first.mf4").exists() {
+        return Err("a logger's .mf4 is missing".into());
+    }
+    if n(&stats, &["node", "commands_accepted"]) < 0.9 * n(&t, &["commands_sent"]) {
+        return Err("the node accepted too few commands".into());
+    }
+    // What the node records is whole: the replay is bit for bit the live run.
+    replay_matches(&dir, r)
 }
