@@ -8,15 +8,15 @@
 //!
 //! Groups (MF4 channel groups; CSV files `<stem>.csv`, `<stem>.steps.csv`,
 //! `<stem>.clunk.csv`, `<stem>.status.csv`):
-//! - `frames`: master `sim_time` [s]; `frame_index`, `theta_<coordinate>` [rad],
-//!   `omega_<coordinate>` [rad/s], `twist_<shaft>` [rad], `x_rel_<mesh>` [m],
-//!   `v_rel_<mesh>` [m/s], `contact_<mesh>` (0 gap, 1 drive, 2 coast), torques
-//!   [N·m], `throttle` [%], `wake_latency` and `compute` [µs], `catch_up_remaining`,
+//! - `frames`: master `sim_time` (s); `frame_index`, `theta_<coordinate>` (rad),
+//!   `omega_<coordinate>` (rad/s), `twist_<shaft>` (rad), `x_rel_<mesh>` (m),
+//!   `v_rel_<mesh>` (m/s), `contact_<mesh>` (0 gap, 1 drive, 2 coast), torques
+//!   (N·m), `throttle` (%), `wake_latency` and `compute` (µs), `catch_up_remaining`,
 //!   `node_state`, `fault`;
-//! - `steps` (with `--steps`): master `t` [s]; `frame_index`, `step_index`,
+//! - `steps` (with `--steps`): master `t` (s); `frame_index`, `step_index`,
 //!   `omega_<coordinate>`, `x_rel_<mesh>`, `contact_<mesh>`, `engine_torque`;
-//! - `clunk`: master `t` [s] (first impact); the fields of `events.csv`;
-//! - `status`: master `sim_time` [s]; the node's counters and timing.
+//! - `clunk`: master `t` (s) (first impact); the fields of `events.csv`;
+//! - `status`: master `sim_time` (s); the node's counters and timing.
 //!
 //! Lost samples (gaps in the frame index, or in the clunk event index) are
 //! reported as they are seen and counted in the summary; a node restart (the
