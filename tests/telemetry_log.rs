@@ -278,3 +278,44 @@ fn a_node_killed_with_sigkill_restarts_under_its_instance_and_the_logger_follows
     assert!(u(&s, &["counts", "frames", "received"]) >= 2000, "{s}");
     replay_is_identical(&dir.path().join("second"));
 }
+
+#[test]
+fn a_logger_with_an_unusable_output_fails_at_once_with_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    // A directory that cannot be made, and an extension that is not written.
+    for (out, says) in [
+        (
+            "/proc/driveline-no/run.mf4".to_owned(),
+            "/proc/driveline-no",
+        ),
+        (
+            dir.path().join("run.txt").to_string_lossy().into_owned(),
+            "must end in .mf4 or .csv",
+        ),
+    ] {
+        let o = Command::new(bin())
+            .args(["log", "--instance", &instance("badout"), "--out", &out])
+            .args(["--duration", "30"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{out}: {err}");
+        assert!(err.contains(says), "{out}: {err}");
+    }
+    // A directory that does not exist yet is made.
+    let nested = dir.path().join("a/b/run.mf4");
+    let o = Command::new(bin())
+        .args([
+            "log",
+            "--instance",
+            &instance("mkdir"),
+            "--duration",
+            "0.2",
+            "--out",
+        ])
+        .arg(&nested)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(nested.parent().unwrap().is_dir());
+}

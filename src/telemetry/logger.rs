@@ -479,6 +479,16 @@ fn check_outputs(out: &[PathBuf]) -> Result<(), LogError> {
 /// Logs until `stop` is set (or the duration passes), then writes the rest and closes the files.
 pub fn run(opts: &LogOptions, stop: &AtomicBool) -> Result<LogSummary, LogError> {
     check_outputs(&opts.out)?;
+    // The files are made when the node's first status arrives, maybe much
+    // later: make their directories now, so a bad path fails at once.
+    for path in &opts.out {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| LogError::Write {
+                path: dir.to_path_buf(),
+                reason: format!("cannot create the output directory: {e}"),
+            })?;
+        }
+    }
     let mut sub = TelemetrySubscriber::create(
         &opts.instance,
         "log",
