@@ -4,7 +4,7 @@
 //! type and value must come back exactly, for a finished file and for one
 //! whose writer died without finishing.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 use driveline_hil::telemetry::columns::{ChannelKind, GroupId, GroupSpec, Value};
@@ -12,41 +12,12 @@ use driveline_hil::telemetry::csv_log::{csv_paths, CsvLog};
 use driveline_hil::telemetry::mf4::Mf4Writer;
 use serde_json::Value as Json;
 
+#[path = "support/asammdf.rs"]
+mod asammdf;
 #[path = "support/log_rows.rs"]
 mod log_rows;
+use asammdf::asammdf_python;
 use log_rows::*;
-
-/// A Python with asammdf, made by `tests/asammdf/setup.sh` in a venv under
-/// the target directory. Under CI (`CI` set), failing to set it up fails the
-/// test; elsewhere the comparison is skipped with the reason printed.
-fn asammdf_python() -> Option<PathBuf> {
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("asammdf-venv");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/asammdf/setup.sh");
-    let why = match Command::new("bash")
-        .arg(&script)
-        .arg(&venv)
-        .stdin(Stdio::null())
-        .output()
-    {
-        Ok(out) if out.status.success() => {
-            let python = String::from_utf8_lossy(&out.stdout).trim().to_owned();
-            return Some(PathBuf::from(python));
-        }
-        Ok(out) => format!(
-            "{} exited with {}:\n{}",
-            script.display(),
-            out.status,
-            String::from_utf8_lossy(&out.stderr)
-        ),
-        Err(e) => format!("cannot run bash {}: {e}", script.display()),
-    };
-    let in_ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false" && v != "0");
-    if in_ci {
-        panic!("asammdf comparison cannot run, and CI is set so it may not be skipped: {why}");
-    }
-    eprintln!("SKIPPED asammdf comparison (CI is not set): {why}");
-    None
-}
 
 /// What asammdf read, as printed by `tests/asammdf/dump.py`.
 fn asammdf_dump(python: &Path, mf4: &Path) -> Json {

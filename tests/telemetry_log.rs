@@ -9,11 +9,15 @@
 //! Each test uses its own instance name (tests run in parallel). Timing is
 //! only used to sequence processes, never asserted.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value as Json;
+
+#[path = "support/asammdf.rs"]
+mod asammdf;
+use asammdf::asammdf_python;
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_driveline")
@@ -114,30 +118,6 @@ fn u(j: &Json, path: &[&str]) -> u64 {
     }
     v.as_u64()
         .unwrap_or_else(|| panic!("{path:?} is not a number in {j}"))
-}
-
-/// A Python with asammdf (`tests/asammdf/setup.sh`); skipped with a reason
-/// outside CI when it cannot be made, a failure under CI.
-fn asammdf_python() -> Option<PathBuf> {
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("asammdf-venv");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/asammdf/setup.sh");
-    let out = Command::new("bash")
-        .arg(&script)
-        .arg(&venv)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run setup.sh");
-    if out.status.success() {
-        return Some(PathBuf::from(
-            String::from_utf8_lossy(&out.stdout).trim().to_owned(),
-        ));
-    }
-    let why = String::from_utf8_lossy(&out.stderr).into_owned();
-    if std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false" && v != "0") {
-        panic!("asammdf cannot be set up, and CI is set so it may not be skipped: {why}");
-    }
-    eprintln!("SKIPPED asammdf comparison (CI is not set): {why}");
-    None
 }
 
 #[test]

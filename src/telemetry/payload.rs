@@ -367,6 +367,54 @@ pub struct StatusSample {
 }
 
 impl StatusSample {
+    /// An all-zero sample.
+    pub const ZERO: Self = Self {
+        frame_index: 0,
+        sim_time_s: 0.0,
+        uptime_s: 0.0,
+        unix_time_s: 0.0,
+        frame_period_us: 0.0,
+        wake_latency_max_us: 0.0,
+        compute_max_us: 0.0,
+        frames: 0,
+        overruns: 0,
+        skipped_frames: 0,
+        outbox_dropped: 0,
+        telemetry_dropped: 0,
+        commands_accepted: 0,
+        commands_rejected: 0,
+        ignored_unknown_id: 0,
+        command_timeouts: 0,
+        clunk_events: 0,
+        frames_sent: 0,
+        bus_rx_frames: 0,
+        bus_tx_frames: 0,
+        bus_tx_queue_full: 0,
+        bus_tx_errors: 0,
+        bus_error_frames: 0,
+        bus_interface_down: 0,
+        bus_reconnects: 0,
+        pid: 0,
+        fifo_priority: 0,
+        cpu: 0,
+        cpu_dma_latency_us: 0,
+        node_state: 0,
+        fault: 0,
+        memory_locked: 0,
+        steps_published: 0,
+        n_meshes: 0,
+        pad: [0; 3],
+        config_name: [0; NAME_BYTES],
+        interface: [0; NAME_BYTES],
+        mesh_names: [[0; 32]; MAX_MESHES],
+        coord_names: [[0; 32]; MAX_COORDS],
+        shaft_names: [[0; 32]; MAX_SHAFTS],
+        n_coords: 0,
+        n_shafts: 0,
+        steps_per_frame: 0,
+        step_s: 0.0,
+    };
+
     /// The names of the coordinates in use.
     pub fn coordinates(&self) -> Vec<String> {
         self.coord_names[..usize::from(self.n_coords).min(MAX_COORDS)]
@@ -398,6 +446,15 @@ pub fn fixed_text<const N: usize>(s: &str) -> [u8; N] {
         end -= 1;
     }
     out[..end].copy_from_slice(&s.as_bytes()[..end]);
+    out
+}
+
+/// A table of NUL-padded names (the rest of the table zero), as the status carries them.
+pub fn fixed_names<'a, const N: usize>(names: impl IntoIterator<Item = &'a str>) -> [[u8; 32]; N] {
+    let mut out = [[0u8; 32]; N];
+    for (slot, name) in out.iter_mut().zip(names) {
+        *slot = fixed_text(name);
+    }
     out
 }
 

@@ -29,8 +29,9 @@ use iceoryx2::service::ipc::Service as Ipc;
 
 use super::ipc::{self, IpcError, Services};
 use super::payload::{
-    contact_code, fixed_text, state_code, ClunkSample, FrameSample, StatusSample, StepBlock,
-    StepRow, FAULT_NONE, FAULT_NON_FINITE, MAX_COORDS, MAX_MESHES, MAX_SHAFTS, MAX_STEPS_PER_FRAME,
+    contact_code, fixed_names, fixed_text, state_code, ClunkSample, FrameSample, StatusSample,
+    StepBlock, StepRow, FAULT_NONE, FAULT_NON_FINITE, MAX_COORDS, MAX_MESHES, MAX_SHAFTS,
+    MAX_STEPS_PER_FRAME,
 };
 use crate::config::RunConfig;
 use crate::node::{FaultReason, NodeCore};
@@ -180,65 +181,24 @@ impl TelemetryTap {
         for (slot, s) in shafts.iter_mut().zip(&pt.shafts) {
             *slot = (s.a as u16, s.b as u16);
         }
-        let mut mesh_names = [[0u8; 32]; MAX_MESHES];
-        for (slot, m) in mesh_names.iter_mut().zip(&pt.meshes) {
-            *slot = fixed_text(&m.name);
-        }
-        let mut coord_names = [[0u8; 32]; MAX_COORDS];
-        for (slot, c) in coord_names.iter_mut().zip(&pt.coordinates) {
-            *slot = fixed_text(&c.name);
-        }
-        let mut shaft_names = [[0u8; 32]; MAX_SHAFTS];
-        for (slot, s) in shaft_names.iter_mut().zip(&pt.shafts) {
-            *slot = fixed_text(&s.name);
-        }
         let status_template = StatusSample {
-            frame_index: 0,
-            sim_time_s: 0.0,
-            uptime_s: 0.0,
-            unix_time_s: 0.0,
             frame_period_us: cfg.node.frame_period_s * 1e6,
-            wake_latency_max_us: 0.0,
-            compute_max_us: 0.0,
-            frames: 0,
-            overruns: 0,
-            skipped_frames: 0,
-            outbox_dropped: 0,
-            telemetry_dropped: 0,
-            commands_accepted: 0,
-            commands_rejected: 0,
-            ignored_unknown_id: 0,
-            command_timeouts: 0,
-            clunk_events: 0,
-            frames_sent: 0,
-            bus_rx_frames: 0,
-            bus_tx_frames: 0,
-            bus_tx_queue_full: 0,
-            bus_tx_errors: 0,
-            bus_error_frames: 0,
-            bus_interface_down: 0,
-            bus_reconnects: 0,
             pid: std::process::id(),
-            fifo_priority: rt.fifo_priority.unwrap_or(-1),
-            cpu: rt.cpu.map_or(-1, |c| c as i32),
-            cpu_dma_latency_us: rt.cpu_dma_latency_us.unwrap_or(-1),
-            node_state: 0,
             fault: FAULT_NONE,
-            memory_locked: u8::from(rt.memory_locked),
             steps_published: u8::from(opts.steps),
             n_meshes: pt.meshes.len() as u8,
-            pad: [0; 3],
             config_name: fixed_text(&cfg.name),
             interface: fixed_text(&opts.interface),
-            mesh_names,
-            coord_names,
-            shaft_names,
+            mesh_names: fixed_names(pt.meshes.iter().map(|m| m.name.as_str())),
+            coord_names: fixed_names(pt.coordinates.iter().map(|c| c.name.as_str())),
+            shaft_names: fixed_names(pt.shafts.iter().map(|s| s.name.as_str())),
             n_coords: pt.coordinates.len() as u16,
             n_shafts: pt.shafts.len() as u16,
             steps_per_frame: cfg.node.steps_per_frame,
             step_s: cfg.solver.step_s,
+            ..StatusSample::ZERO
         };
-        Ok(Self {
+        let mut tap = Self {
             q,
             shafts,
             n_coords: pt.coordinates.len(),
@@ -258,7 +218,9 @@ impl TelemetryTap {
             block_first_step: 0,
             window_wake_max_ns: 0,
             window_compute_max_ns: 0,
-        })
+        };
+        tap.set_rt(rt);
+        Ok(tap)
     }
 
     fn frame_sample(&self, core: &NodeCore, info: &FrameInfo) -> FrameSample {

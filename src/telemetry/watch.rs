@@ -1552,7 +1552,7 @@ pub fn gather(instance: &str, wait: Duration, settle: Duration) -> Result<WatchS
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::telemetry::payload::{fixed_text, StatusSample, MAX_SHAFTS};
+    use crate::telemetry::payload::{fixed_names, fixed_text, StatusSample};
     use ratatui::backend::TestBackend;
     use ratatui::Terminal;
 
@@ -1560,59 +1560,30 @@ mod tests {
     const MESHES: [&str; 2] = ["transmission", "final_drive"];
 
     fn status(pid: u32, frame_index: u64) -> StatusSample {
-        let mut coord_names = [[0u8; 32]; MAX_COORDS];
-        for (slot, n) in coord_names.iter_mut().zip(NAMES) {
-            *slot = fixed_text(n);
-        }
-        let mut mesh_names = [[0u8; 32]; MAX_MESHES];
-        for (slot, n) in mesh_names.iter_mut().zip(MESHES) {
-            *slot = fixed_text(n);
-        }
         StatusSample {
             frame_index,
             sim_time_s: frame_index as f64 * 1e-3,
             uptime_s: frame_index as f64 * 1e-3,
-            unix_time_s: 0.0,
             frame_period_us: 1000.0,
             wake_latency_max_us: 40.0,
             compute_max_us: 120.0,
             frames: frame_index,
-            overruns: 0,
-            skipped_frames: 0,
-            outbox_dropped: 0,
-            telemetry_dropped: 0,
             commands_accepted: 7,
-            commands_rejected: 0,
-            ignored_unknown_id: 0,
-            command_timeouts: 0,
-            clunk_events: 0,
-            frames_sent: 0,
-            bus_rx_frames: 0,
-            bus_tx_frames: 0,
-            bus_tx_queue_full: 0,
-            bus_tx_errors: 0,
-            bus_error_frames: 0,
-            bus_interface_down: 0,
-            bus_reconnects: 0,
             pid,
             fifo_priority: -1,
             cpu: -1,
             cpu_dma_latency_us: -1,
             node_state: 1,
             fault: FAULT_NONE,
-            memory_locked: 0,
-            steps_published: 0,
             n_meshes: 2,
-            pad: [0; 3],
             config_name: fixed_text("paper-baseline"),
             interface: fixed_text("in-process"),
-            mesh_names,
-            coord_names,
-            shaft_names: [[0u8; 32]; MAX_SHAFTS],
+            mesh_names: fixed_names(MESHES),
+            coord_names: fixed_names(NAMES),
             n_coords: NAMES.len() as u16,
-            n_shafts: 0,
             steps_per_frame: 100,
             step_s: 1e-5,
+            ..StatusSample::ZERO
         }
     }
 
