@@ -103,8 +103,9 @@ enum Command {
     /// Log a node's telemetry (iceoryx2) to ASAM MDF 4 and/or CSV until SIGINT/SIGTERM.
     Log {
         /// Instance name of the node (may start before the node).
-        #[arg(long, default_value = "default")]
-        instance: String,
+        /// (default: the embedded config's `node.instance`, what `driveline run` uses without a config)
+        #[arg(long)]
+        instance: Option<String>,
         /// Output file, `.mf4` or `.csv` (CSV writes `<stem>.csv`, `<stem>.clunk.csv`, …); give it twice for both.
         #[arg(long, required = true)]
         out: Vec<PathBuf>,
@@ -124,8 +125,9 @@ enum Command {
     /// Print the status of a running node (from its iceoryx2 status service).
     Status {
         /// Instance name of the node.
-        #[arg(long, default_value = "default")]
-        instance: String,
+        /// (default: the embedded config's `node.instance`, what `driveline run` uses without a config)
+        #[arg(long)]
+        instance: Option<String>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -138,8 +140,9 @@ enum Command {
     /// With --once, or when stdout is not a terminal, prints one text snapshot instead.
     Watch {
         /// Instance name of the node.
-        #[arg(long, default_value = "default")]
-        instance: String,
+        /// (default: the embedded config's `node.instance`, what `driveline run` uses without a config)
+        #[arg(long)]
+        instance: Option<String>,
         /// Print one text snapshot (status, speeds, meshes, recent clunks) and exit.
         #[arg(long)]
         once: bool,
@@ -421,6 +424,7 @@ fn run(cli: Cli) -> Result<()> {
             summary_json,
             timestamp,
         } => {
+            let instance = instance_or_embedded(instance)?;
             use driveline_hil::telemetry::logger;
             let out = if timestamp {
                 let now = std::time::SystemTime::now()
@@ -468,6 +472,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
             wait,
         } => {
+            let instance = instance_or_embedded(instance)?;
             use driveline_hil::telemetry::status;
             anyhow::ensure!(
                 wait.is_finite() && wait >= 0.0,
@@ -488,6 +493,7 @@ fn run(cli: Cli) -> Result<()> {
             once,
             wait,
         } => {
+            let instance = instance_or_embedded(instance)?;
             use driveline_hil::telemetry::watch;
             use std::io::IsTerminal as _;
             anyhow::ensure!(
@@ -728,4 +734,13 @@ fn run(cli: Cli) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The instance to follow: the one given, else the embedded config's, so that
+/// `driveline log`, `status` and `watch` find a `driveline run` started without options.
+fn instance_or_embedded(instance: Option<String>) -> Result<String> {
+    match instance {
+        Some(i) => Ok(i),
+        None => Ok(config::load_embedded(&[])?.node.instance),
+    }
 }

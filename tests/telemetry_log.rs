@@ -132,17 +132,21 @@ fn the_mf4_of_a_real_run_holds_every_frame_of_the_replayed_node() {
     signal(&log, libc::SIGINT);
     let out = finish(log, "driveline log");
     let s = summary(&mf4);
-    assert_eq!(u(&s, &["counts", "frames", "received"]), 3000, "{s}");
-    assert_eq!(u(&s, &["counts", "frames", "lost"]), 0, "{s}");
-    assert_eq!(s["rows"][0], 3000, "{s}");
-    assert!(
-        String::from_utf8_lossy(&out.stdout).contains("wrote 3000 frames"),
-        "{}",
-        String::from_utf8_lossy(&out.stdout)
-    );
     let stats: Json =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("stats.json")).unwrap())
             .unwrap();
+    // Every frame the node computed: 3000 deadlines, plus the frames of a
+    // catch-up burst at the last one on a loaded machine.
+    let frames = u(&stats, &["frames"]);
+    assert!(frames >= 3000, "{stats}");
+    assert_eq!(u(&s, &["counts", "frames", "received"]), frames, "{s}");
+    assert_eq!(u(&s, &["counts", "frames", "lost"]), 0, "{s}");
+    assert_eq!(s["rows"][0], frames, "{s}");
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&format!("wrote {frames} frames")),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
     assert_eq!(stats["telemetry_dropped"], 0, "{stats}");
     let clunks = u(&stats, &["node", "clunk_events"]);
     assert!(clunks > 0, "the run must pass the tip-out clunks");
@@ -178,12 +182,12 @@ fn the_mf4_of_a_real_run_holds_every_frame_of_the_replayed_node() {
         String::from_utf8_lossy(&cmp.stderr)
     );
     let r: Json = serde_json::from_slice(&cmp.stdout).unwrap();
-    assert_eq!(r["frames_in_log"], 3000, "{r}");
+    assert_eq!(r["frames_in_log"], frames, "{r}");
     assert_eq!(r["first_frame"], 0, "{r}");
-    assert_eq!(r["frames_compared"], 3000, "{r}");
+    assert_eq!(r["frames_compared"], frames, "{r}");
     assert_eq!(r["mismatches"], 0, "{r}");
     assert_eq!(r["units"]["omega_turbine"], "rad/s", "{r}");
-    assert!(u(&r, &["values_compared"]) >= 3000 * 13, "{r}");
+    assert!(u(&r, &["values_compared"]) >= frames * 13, "{r}");
 }
 
 #[test]
@@ -224,7 +228,9 @@ fn loggers_that_come_go_and_die_do_not_change_the_node() {
 
     // A has every frame; C and D lost nothing from when they joined.
     let sa = summary(&path("a"));
-    assert_eq!(u(&sa, &["counts", "frames", "received"]), 8000, "{sa}");
+    let frames = u(&stats, &["frames"]);
+    assert!(frames >= 8000, "{stats}");
+    assert_eq!(u(&sa, &["counts", "frames", "received"]), frames, "{sa}");
     assert_eq!(u(&sa, &["counts", "frames", "lost"]), 0, "{sa}");
     for (name, s) in [("c", summary(&path("c"))), ("d", summary(&path("d")))] {
         assert!(u(&s, &["counts", "frames", "received"]) > 0, "{name}: {s}");
