@@ -174,7 +174,8 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// `scenario` (the config's tip-in/out), `tip:FROM:TO:AT:RATE:HOLD` (%, %, s, %/s, s),
-        /// `step:FROM:TO:AT`, or `csv:FILE` (t_s,throttle_pct rows).
+        /// `step:FROM:TO:AT`, `random:SEED:LENGTH` (a seeded random stream of holds and ramps over
+        /// LENGTH s, for soaks), or `csv:FILE` (t_s,throttle_pct rows).
         #[arg(long, default_value = "scenario")]
         profile: String,
         /// Run this long, s.
@@ -195,6 +196,9 @@ enum Command {
         /// Send nothing during FROM:TO.
         #[arg(long, value_name = "FROM:TO")]
         silence: Vec<driveline_hil::tcu::Window>,
+        /// Send throttle requests beyond the DBC range (valid counter and CRC) during FROM:TO.
+        #[arg(long, value_name = "FROM:TO")]
+        out_of_range: Vec<driveline_hil::tcu::Window>,
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
@@ -204,7 +208,7 @@ enum Command {
             long,
             value_name = "START:STOP:STEPS",
             requires = "out",
-            conflicts_with_all = ["profile", "duration", "bad_crc", "frozen_counter", "skip_counter", "wrong_length", "silence"]
+            conflicts_with_all = ["profile", "duration", "bad_crc", "frozen_counter", "skip_counter", "wrong_length", "silence", "out_of_range"]
         )]
         sweep_rate: Option<String>,
         /// Output directory of `--sweep-rate`: sweep.csv, sweep.json, tcu-sweep.json.
@@ -622,6 +626,7 @@ fn run(cli: Cli) -> Result<()> {
             skip_counter,
             wrong_length,
             silence,
+            out_of_range,
             json,
             sweep_rate,
             out,
@@ -652,6 +657,7 @@ fn run(cli: Cli) -> Result<()> {
                 skipped_counter: skip_counter,
                 wrong_length,
                 silence,
+                out_of_range,
             };
             let period_s = f64::from(
                 codec

@@ -146,6 +146,7 @@ pub fn run(
         duration_frames: opts
             .duration_s
             .map(|d| (d / cfg.node.frame_period_s).round() as u64),
+        rx_per_period: ExecSettings::rx_budget_for(period),
         ..ExecSettings::default()
     };
     let iface = opts.can.clone().unwrap_or_else(|| "in-process".into());

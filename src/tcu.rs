@@ -59,6 +59,8 @@ pub struct FaultPlan {
     pub wrong_length: Vec<Window>,
     /// Send nothing.
     pub silence: Vec<Window>,
+    /// Send a throttle request beyond the DBC range (valid counter and CRC).
+    pub out_of_range: Vec<Window>,
 }
 
 fn any(ws: &[Window], t: f64) -> bool {
@@ -103,7 +105,15 @@ impl TcuStandIn {
         let cmd = ThrottleCmd {
             throttle_req_pct: self.throttle_at(t_s),
         };
-        let mut frame = self.codec.encode_throttle(&cmd, self.counter);
+        let mut frame = if any(&self.faults.out_of_range, t_s) {
+            // A DBC whose range fills the signal's bits has no out-of-range
+            // value: the request is then sent valid.
+            self.codec
+                .encode_throttle_out_of_range(self.counter)
+                .unwrap_or_else(|| self.codec.encode_throttle(&cmd, self.counter))
+        } else {
+            self.codec.encode_throttle(&cmd, self.counter)
+        };
         if !any(&self.faults.frozen_counter, t_s) {
             self.counter = self.counter.next();
         }
@@ -314,7 +324,7 @@ pub fn run_on_bus(
 pub enum ProfileError {
     /// Not one of the forms.
     #[error(
-        "profile `{0}`: expected scenario, tip:FROM:TO:AT:RATE:HOLD, step:FROM:TO:AT or csv:FILE"
+        "profile `{0}`: expected scenario, tip:FROM:TO:AT:RATE:HOLD, step:FROM:TO:AT, random:SEED:LENGTH or csv:FILE"
     )]
     Form(String),
     /// A number did not parse or is out of range.
@@ -388,6 +398,26 @@ pub fn parse_profile(text: &str, cfg: &RunConfig) -> Result<PiecewiseLinear, Pro
             (at + 1e-9, to),
         ]));
     }
+    if let Some(rest) = text.strip_prefix("random:") {
+        let (seed, length) = rest
+            .split_once(':')
+            .ok_or_else(|| ProfileError::Form(text.into()))?;
+        let seed: u64 = seed.trim().parse().map_err(|e| ProfileError::Value {
+            text: text.into(),
+            reason: format!("SEED: {e}"),
+        })?;
+        let length: f64 = length.trim().parse().map_err(|e| ProfileError::Value {
+            text: text.into(),
+            reason: format!("LENGTH: {e}"),
+        })?;
+        if !(length.is_finite() && length > 0.0) {
+            return Err(ProfileError::Value {
+                text: text.into(),
+                reason: "LENGTH must be a finite number of seconds > 0".into(),
+            });
+        }
+        return Ok(random_profile(seed, length));
+    }
     if let Some(path) = text.strip_prefix("csv:") {
         let err = |reason: String| ProfileError::Csv {
             path: path.into(),
@@ -428,6 +458,50 @@ pub fn parse_profile(text: &str, cfg: &RunConfig) -> Result<PiecewiseLinear, Pro
         return Ok(PiecewiseLinear::new(pts));
     }
     Err(ProfileError::Form(text.into()))
+}
+
+/// A random but seeded throttle stream over `length_s` seconds: holds of
+/// 0.3–2.5 s, alternately at a drive level (25–100 %) and a coast level
+/// (0–12 %, below the 20 % that holds cruise), joined by ramps of
+/// 20–600 %/s; so every cycle reverses the drive torque and crosses the lash
+/// both ways, gently or hard, many times a minute. The last 2 s are a hold at
+/// the level reached: a run that stops at `length_s` ends with no clunk burst
+/// still open.
+///
+/// ChaCha8 is value-stable across `rand_chacha` releases, so a seed names
+/// the same stream on every machine and in every later build: a soak that
+/// found something can be run again exactly.
+pub fn random_profile(seed: u64, length_s: f64) -> PiecewiseLinear {
+    use rand::{Rng as _, SeedableRng as _};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let end = (length_s - 2.0).max(0.0);
+    let mut drive = rng.gen_bool(0.5);
+    let mut level: f64 = 0.0;
+    let mut t = 0.0;
+    let mut pts = vec![(0.0, level)];
+    while t < end {
+        t = (t + rng.gen_range(0.3..2.5)).min(end);
+        pts.push((t, level));
+        if t >= end {
+            break;
+        }
+        let to: f64 = if drive {
+            rng.gen_range(25.0..=100.0)
+        } else {
+            rng.gen_range(0.0..=12.0)
+        };
+        drive = !drive;
+        let rate: f64 = rng.gen_range(20.0..600.0);
+        let ramp = ((to - level).abs() / rate).max(1e-3);
+        let from_t = t;
+        t = (t + ramp).min(end);
+        // A ramp cut by the end stops part-way, on the line it was on.
+        level += (to - level) * ((t - from_t) / ramp).min(1.0);
+        pts.push((t, level));
+    }
+    pts.push((length_s.max(t + 1e-3), level));
+    pts.dedup_by(|b, a| b.0 <= a.0);
+    PiecewiseLinear::new(pts)
 }
 
 /// A human summary.

@@ -109,6 +109,7 @@ fn exec(frames: u64) -> Executive {
         duration_frames: Some(frames),
         catch_up_max: 100,
         histogram_us: 20_000,
+        rx_per_period: ExecSettings::rx_budget_for(Nanos::from_micros(1000)),
     })
 }
 
@@ -356,6 +357,7 @@ fn every_bad_frame_is_rejected_by_kind_and_unknown_ids_are_ignored() {
         skipped_counter: w(3.0, 3.0),
         wrong_length: w(4.0, 4.0),
         silence: vec![],
+        out_of_range: vec![],
     };
     let mut tcu = TcuStandIn::new(codec.clone(), thr, faults);
     let mut outcomes = Vec::new();

@@ -267,10 +267,14 @@ fn every_frame_step_event_and_status_reaches_a_subscriber() {
         assert_eq!(s.rebounds, ev.rebounds);
         assert_eq!(usize::from(s.mesh), ev.mesh);
     }
-    // Status at 10 Hz, counters as the core has them.
-    assert_eq!(got.status.len(), 13);
+    // Status at 10 Hz (frames 0, 100, …, 1200), and one more as each of the
+    // 13 runs stops, at its last frame, with the counters it ends on.
+    assert_eq!(got.status.len(), 26);
     let s = got.status.last().unwrap();
-    assert_eq!(s.frame_index, 1200);
+    assert_eq!(s.frame_index, 1299);
+    assert_eq!(s.frames, bench.core.counters().frames);
+    assert_eq!(s.commands_accepted, bench.core.counters().commands_accepted);
+    assert_eq!(s.clunk_events, bench.core.counters().clunk_events);
     assert_eq!(s.meshes(), vec!["transmission", "final_drive"]);
     assert_eq!(s.coordinates().len(), n);
     assert_eq!(s.telemetry_dropped, 0);

@@ -512,6 +512,27 @@ impl Codec {
         l.msg.seal(data, counter)
     }
 
+    /// A `TCU_ThrottleCmd` whose throttle field holds the largest raw value
+    /// its bits can carry, beyond the DBC's `[min|max]` when the range does
+    /// not fill the bits (`None` when it does: no such frame exists), with a
+    /// valid counter and CRC. Fault injection: a controller that sends a
+    /// well-protected but impossible request, which [`Codec::decode_throttle`]
+    /// must reject as [`RejectKind::OutOfRange`].
+    pub fn encode_throttle_out_of_range(&self, counter: AliveCounter) -> Option<CanFrame> {
+        let l = &self.throttle_cmd;
+        let s = &l.throttle_req;
+        let top = mask(s.bit_len);
+        // Signed fields: the all-ones pattern is -1, so take the largest
+        // positive pattern; unsigned fields: all ones.
+        let raw = if s.signed { top >> 1 } else { top };
+        if raw as i64 <= s.raw_max {
+            return None;
+        }
+        let mut data = [0u8; 8];
+        write_bits(&mut data, s.start_bit, s.bit_len, raw);
+        Some(l.msg.seal(data, counter))
+    }
+
     /// Checks and decodes a `TCU_ThrottleCmd` frame; counts the outcome in `rx`.
     pub fn decode_throttle(
         &self,

@@ -4,8 +4,8 @@
 //! # The loop (per deadline)
 //! 1. sleep until the absolute deadline (`Clock::sleep_until`); wake-up
 //!    latency = wake − deadline goes into a histogram;
-//! 2. drain every received frame without blocking (commands take effect in the
-//!    frame computed next);
+//! 2. drain the received frames without blocking (commands take effect in the
+//!    frame computed next), up to a budget per period (below);
 //! 3. compute the frame(s) (see below), sending clunk frames at once and the
 //!    periodic frames on their cycle, through a non-blocking bus;
 //! 4. compute time = end − wake goes into a second histogram; the next deadline
@@ -26,6 +26,18 @@
 //! simulation falls behind the wall clock by that much instead of spending
 //! seconds catching up. Skipped frames do not change the simulation itself (it
 //! still advances one frame per computed frame), so a record replays exactly.
+//!
+//! # Receive budget
+//! A wake-up reads at most `rx_per_period` frames for each period it
+//! covers. The default is twice what a classic CAN bus at its top rate of
+//! 1 Mbit/s can carry in a period (shortest frame plus interframe space: 47
+//! bits), so on any real bus every frame is read at the wake-up after it
+//! arrives, and a flood of unknown ids at full bus load is read and counted
+//! whole. Only a sender faster than any bus (a process flooding vcan) hits
+//! the budget: the loop then keeps its deadlines instead of reading for ever
+//! (a reader as fast as the writer never finds the socket empty); the rest
+//! waits in the socket's buffer, which the kernel drops from when it is full.
+//! Each wake-up that reads its whole budget is counted (`rx_budget_hits`).
 //!
 //! Nothing in the loop allocates, locks or blocks: the bus is non-blocking,
 //! outputs for logging go into a fixed-capacity lock-free queue ([`Outbox`])
@@ -60,6 +72,19 @@ pub struct ExecSettings {
     pub catch_up_max: u64,
     /// Histogram buckets, µs (cyclictest's `-h`); larger values count as overflow.
     pub histogram_us: usize,
+    /// Most frames read per period a wake-up covers (see the module docs).
+    pub rx_per_period: u64,
+}
+
+impl ExecSettings {
+    /// Twice the frames a classic CAN bus at 1 Mbit/s carries in `period`:
+    /// its shortest frame with interframe space is 47 bits. At least 8.
+    pub fn rx_budget_for(period: Nanos) -> u64 {
+        const BUS_BITS_PER_S: u64 = 1_000_000;
+        const SHORTEST_FRAME_BITS: u64 = 47;
+        let per_period = (period.0 * BUS_BITS_PER_S).div_ceil(SHORTEST_FRAME_BITS * 1_000_000_000);
+        (2 * per_period).max(8)
+    }
 }
 
 impl Default for ExecSettings {
@@ -69,6 +94,7 @@ impl Default for ExecSettings {
             duration_frames: None,
             catch_up_max: 100,
             histogram_us: 20_000,
+            rx_per_period: Self::rx_budget_for(Nanos::from_micros(1000)),
         }
     }
 }
@@ -96,6 +122,9 @@ pub struct RunStats {
     pub frames: u64,
     /// Deadlines missed.
     pub overruns: u64,
+    /// Wake-ups that found one deadline or more already missed (one stall
+    /// of the machine is one such wake-up, however many deadlines it cost).
+    pub overrun_wakes: u64,
     /// Frames skipped by the catch-up limit.
     pub skipped_frames: u64,
     /// Frame period, µs.
@@ -110,6 +139,8 @@ pub struct RunStats {
     pub bus: BusCounters,
     /// Items the outbox could not take (would be lost from the record).
     pub outbox_dropped: u64,
+    /// Wake-ups that read their whole receive budget (frames may still be waiting).
+    pub rx_budget_hits: u64,
 }
 
 /// What the loop tells its observer about one computed frame.
@@ -150,6 +181,10 @@ pub trait FrameObserver {
     fn clunk_closed(&mut self, _event: &crate::clunk::ClunkEvent, _frame_index: u64) {}
     /// A frame was computed.
     fn frame(&mut self, _core: &NodeCore, _info: &FrameInfo) {}
+    /// The loop has stopped; `last` is its last computed frame. Called once,
+    /// outside the loop: the place for a final status with the counters the
+    /// run ends on.
+    fn stopped(&mut self, _core: &NodeCore, _last: &FrameInfo) {}
 }
 
 /// The observer that observes nothing.
@@ -206,8 +241,10 @@ pub struct Executive {
     wake: Histogram,
     compute: Histogram,
     overruns: u64,
+    overrun_wakes: u64,
     skipped: u64,
     outbox_dropped: u64,
+    rx_budget_hits: u64,
 }
 
 impl Executive {
@@ -218,8 +255,10 @@ impl Executive {
             wake: Histogram::new(settings.histogram_us),
             compute: Histogram::new(settings.histogram_us),
             overruns: 0,
+            overrun_wakes: 0,
             skipped: 0,
             outbox_dropped: 0,
+            rx_budget_hits: 0,
         }
     }
 
@@ -249,6 +288,7 @@ impl Executive {
         let started = clock.now();
         let mut deadline = started.0 + period;
         let mut deadlines = 0u64;
+        let mut last: Option<FrameInfo> = None;
         while !stop.load(Ordering::Relaxed)
             && self.settings.duration_frames.is_none_or(|d| deadlines < d)
         {
@@ -259,6 +299,7 @@ impl Executive {
             // Deadlines after this one that have passed as well.
             let missed = late / period;
             self.overruns += missed;
+            self.overrun_wakes += u64::from(missed > 0);
             let catch_up = missed.min(self.settings.catch_up_max);
             self.skipped += missed - catch_up;
             let (overruns, skipped) = (self.overruns, self.skipped);
@@ -270,8 +311,17 @@ impl Executive {
                 dropped: &mut self.outbox_dropped,
             };
             core.begin_wake(catch_up);
-            while let Some(frame) = sink.bus.recv() {
+            let budget = self.settings.rx_per_period.saturating_mul(1 + catch_up);
+            let mut read = 0u64;
+            while read < budget {
+                let Some(frame) = sink.bus.recv() else { break };
                 core.receive(&frame, &mut sink);
+                read += 1;
+            }
+            // Without peeking: a wake-up that read exactly its budget and
+            // emptied the socket counts too (no real bus gets near it).
+            if read == budget {
+                self.rx_budget_hits += 1;
             }
             let mut frame_start = wake;
             for k in 0..=catch_up {
@@ -291,6 +341,7 @@ impl Executive {
                     bus: sink.bus.counters(),
                 };
                 sink.observer.frame(core, &info);
+                last = Some(info);
                 frame_start = now;
             }
             let compute_ns = clock.now().0.saturating_sub(wake);
@@ -302,6 +353,9 @@ impl Executive {
             deadline += period * (1 + missed);
             deadlines += 1 + missed;
         }
+        if let Some(info) = last {
+            observer.stopped(core, &info);
+        }
         self.stats(core, bus)
     }
 
@@ -310,6 +364,7 @@ impl Executive {
         RunStats {
             frames: core.counters().frames,
             overruns: self.overruns,
+            overrun_wakes: self.overrun_wakes,
             skipped_frames: self.skipped,
             frame_period_us: self.settings.period.0 as f64 / 1e3,
             wake_latency_us: self.wake.summary(),
@@ -317,6 +372,7 @@ impl Executive {
             node: core.counters(),
             bus: bus.counters(),
             outbox_dropped: self.outbox_dropped,
+            rx_budget_hits: self.rx_budget_hits,
         }
     }
 
@@ -333,14 +389,15 @@ pub fn describe(s: &RunStats) -> String {
     let n = &s.node;
     let b = &s.bus;
     format!(
-        "frames {} ({} µs), overruns {}, skipped {}\n\
+        "frames {} ({} µs), overruns {} (in {} wake-ups), skipped {}\n\
          wake-up latency µs: min {:.1} avg {:.1} p50 {:.0} p99 {:.0} max {:.1} (overflow {})\n\
          compute per wake-up µs: min {:.1} avg {:.1} p50 {:.0} p99 {:.0} max {:.1}\n\
          commands accepted {}, rejected: length {} crc {} repeated {} skipped {} range {}; unknown ids {}; timeouts {}\n\
-         clunk events {}; frames sent {}; bus: rx {} tx {} queue-full {} tx-errors {} error-frames {} bus-off {} down {} reconnects {}; log dropped {}\n",
+         clunk events {}; frames sent {}; bus: rx {} tx {} queue-full {} tx-errors {} error-frames {} bus-off {} down {} reconnects {}; rx budget hits {}; log dropped {}\n",
         s.frames,
         s.frame_period_us,
         s.overruns,
+        s.overrun_wakes,
         s.skipped_frames,
         w.min,
         w.avg,
@@ -371,6 +428,7 @@ pub fn describe(s: &RunStats) -> String {
         b.bus_off,
         b.interface_down,
         b.reconnects,
+        s.rx_budget_hits,
         s.outbox_dropped
     )
 }

@@ -97,6 +97,9 @@ pub struct LogSummary {
     pub files: Vec<PathBuf>,
     /// Frames received before the first status, then written.
     pub held_frames: u64,
+    /// The node's last status sample, as `driveline status --json` prints
+    /// it: a node that stopped cleanly sends one with its final counters.
+    pub last_status: Option<serde_json::Value>,
 }
 
 const G_FRAMES: GroupId = GroupId(0);
@@ -505,12 +508,16 @@ pub fn run(opts: &LogOptions, stop: &AtomicBool) -> Result<LogSummary, LogError>
     let mut last_flush = Instant::now();
     let mut last_counts = sub.counts();
     let mut failure: Option<LogError> = None;
+    let mut last_status: Option<StatusSample> = None;
     loop {
         let stopping =
             stop.load(Ordering::Acquire) || opts.duration.is_some_and(|d| start.elapsed() >= d);
         let n = sub.drain(|r| {
             if failure.is_some() {
                 return;
+            }
+            if let Received::Status(s) = r {
+                last_status = Some(*s);
             }
             if writers.is_none() {
                 if let Received::Status(s) = r {
@@ -582,6 +589,7 @@ pub fn run(opts: &LogOptions, stop: &AtomicBool) -> Result<LogSummary, LogError>
     let mut summary = LogSummary {
         counts: sub.counts(),
         held_frames,
+        last_status: last_status.map(|s| super::status::to_json(&opts.instance, &s)),
         ..LogSummary::default()
     };
     if let Some(w) = writers {

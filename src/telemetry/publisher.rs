@@ -578,4 +578,12 @@ impl FrameObserver for TelemetryTap {
             self.window_compute_max_ns = 0;
         }
     }
+
+    fn stopped(&mut self, core: &NodeCore, last: &FrameInfo) {
+        // The 10 Hz status would leave a logger up to 100 ms behind the
+        // counters the node ends on (and prints in its statistics); one more
+        // sample makes the last status row of every log the final count.
+        let status = self.status_sample(core, last);
+        self.q.push(&self.q.status, status);
+    }
 }
