@@ -41,9 +41,30 @@ mod node_cases;
 /// Set by the host-side [`vcan_suite`] for the test binary it runs in the guest.
 const IN_VM: &str = "DRIVELINE_IN_VM";
 
-/// Kill the guest after this long; a boot plus all cases takes well under a
-/// minute on the project's 2-core machines.
+/// Kill the guest after this long, plus the soak's length and replay
+/// ([`guest_timeout_s`]); a boot plus the other cases takes 2-4 minutes on
+/// the project's 2-core machines.
 const GUEST_TIMEOUT_S: u32 = 900;
+
+/// [`GUEST_TIMEOUT_S`] plus twice the soak's length (run, then replay).
+fn guest_timeout_s() -> u32 {
+    let soak: f64 = std::env::var("DRIVELINE_SOAK_S")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(240.0);
+    GUEST_TIMEOUT_S + (2.0 * soak.max(0.0)) as u32
+}
+
+/// `DRIVELINE_VCAN_CASES`: run only the cases whose names contain one of
+/// its comma-separated words (e.g. `soak` for an hour-long soak alone).
+fn selected(case: &Case) -> bool {
+    match std::env::var("DRIVELINE_VCAN_CASES") {
+        Ok(v) if !v.trim().is_empty() => v
+            .split(',')
+            .any(|w| !w.trim().is_empty() && case.name.contains(w.trim())),
+        _ => true,
+    }
+}
 
 /// Generous: the guest may freeze for a few hundred ms at a time.
 const DEADLINE: Duration = Duration::from_secs(10);
@@ -89,8 +110,9 @@ const CASES: &[Case] = &[
     },
     Case {
         name: "node_counts_and_survives_injected_faults",
-        what: "bad CRC, frozen and skipped counters, short frames, then 400 ms of silence: each \
-               counted by kind, one command timeout, back to running, replay identical",
+        what: "bad CRC, frozen and skipped counters, short frames, out-of-range requests, then \
+               400 ms of silence: each counted by kind, one command timeout, back to running, \
+               replay identical",
         run: node_cases::node_counts_and_survives_injected_faults,
     },
     Case {
@@ -125,10 +147,31 @@ const CASES: &[Case] = &[
         run: node_cases::tcu_sweep_rate_agrees_with_the_offline_sweep,
     },
     Case {
+        name: "node_counts_an_unknown_id_flood_at_full_bus_load",
+        what: "cangen floods vcan0 with an id the DBC does not know, faster than a 500 kbit/s \
+               bus's full load, beside a controller: every unknown frame counted, every command \
+               accepted, every clunk frame received, replay identical",
+        run: node_cases::node_counts_an_unknown_id_flood_at_full_bus_load,
+    },
+    Case {
+        name: "node_keeps_its_frames_under_a_flood_beyond_any_bus",
+        what: "cangen floods vcan0 with no gap for 2 s: the node reads within its receive budget \
+               (counted), keeps computing, is running again after the flood, replay identical",
+        run: node_cases::node_keeps_its_frames_under_a_flood_beyond_any_bus,
+    },
+    Case {
         name: "removed_interface_needs_new_sockets",
         what: "vcan2 deleted: readers get ENODEV; vcan2 created again: old sockets stay \
                unbound and dead, new sockets work",
         run: removed_interface_needs_new_sockets,
+    },
+    Case {
+        name: "soak_node_controller_and_logger",
+        what: "minutes of node + controller playing a seeded random throttle stream + telemetry \
+               logger, cyclictest beside them: overruns within the noise floor, flat memory, \
+               node, controller, logger and record counters equal, replay identical \
+               (DRIVELINE_SOAK_S, DRIVELINE_SOAK_SEED)",
+        run: node_cases::soak_node_controller_and_logger,
     },
 ];
 
@@ -177,7 +220,7 @@ fn vcan_suite_in_guest() {
 
 fn run_cases() {
     let mut failed = Vec::new();
-    for case in CASES {
+    for case in CASES.iter().filter(|c| selected(c)) {
         println!("vcan case {}: {}", case.name, case.what);
         let start = Instant::now();
         let outcome = std::panic::catch_unwind(|| (case.run)(&mut Report))
@@ -250,7 +293,7 @@ fn run_in_guest() {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/vcan/run-in-vm.sh");
     let mut cmd = Command::new("bash");
     cmd.arg(&script)
-        .args(["--timeout", &GUEST_TIMEOUT_S.to_string()]);
+        .args(["--timeout", &guest_timeout_s().to_string()]);
     cmd.arg("--")
         .arg(&exe)
         .args(["--exact", "vcan_suite_in_guest", "--ignored", "--nocapture"])
@@ -275,7 +318,7 @@ fn run_in_guest() {
              !!! Under CI=true this is a failure.",
         ),
         Some(77) => panic!("CI: the vcan guest cannot be set up on this machine"),
-        Some(124) => panic!("the vcan guest timed out after {GUEST_TIMEOUT_S} s"),
+        Some(124) => panic!("the vcan guest timed out after {} s", guest_timeout_s()),
         Some(125) => panic!("the vcan guest failed to boot or to start the cases"),
         code => panic!("vcan cases failed in the guest (exit status {code:?})"),
     }

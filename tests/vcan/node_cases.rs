@@ -231,6 +231,8 @@ pub fn node_counts_and_survives_injected_faults(r: &mut Report) -> Outcome {
             "1.0:1.0",
             "--wrong-length",
             "1.2:1.23",
+            "--out-of-range",
+            "1.3:1.33",
             "--silence",
             "1.5:1.9",
         ],
@@ -244,6 +246,7 @@ pub fn node_counts_and_survives_injected_faults(r: &mut Report) -> Outcome {
         "rejected_repeated_counter",
         "rejected_skipped_counter",
         "rejected_wrong_length",
+        "rejected_out_of_range",
     ] {
         if n(&stats, &["node", k]) < 1.0 {
             return Err(format!("{k} not counted"));
@@ -257,7 +260,7 @@ pub fn node_counts_and_survives_injected_faults(r: &mut Report) -> Outcome {
     if t["last_status"]["state"] != "running" {
         return Err(format!("node did not recover: {}", t["last_status"]));
     }
-    if n(&t, &["last_status", "e2e_error_count"]) < 4.0 {
+    if n(&t, &["last_status", "e2e_error_count"]) < 5.0 {
         return Err(format!("status frame E2EErrorCount {}", t["last_status"]));
     }
     replay_matches(&dir, r)
@@ -628,4 +631,529 @@ pub fn node_survives_a_killed_logger(r: &mut Report) -> Outcome {
     }
     // What the node records is whole: the replay is bit for bit the live run.
     replay_matches(&dir, r)
+}
+
+/// The id the floods use: in no message of the node's DBC (checked).
+const FLOOD_ID: &str = "7A5";
+
+fn check_flood_id_is_unknown() -> Outcome {
+    let cfg = driveline_hil::config::load(&repo().join("hil-configs/bench/vcan.toml"), &[])
+        .map_err(|e| e.to_string())?;
+    let codec = driveline_hil::session::codec_for(&cfg).map_err(|e| e.to_string())?;
+    let id = u16::from_str_radix(FLOOD_ID, 16).expect("hex id");
+    for kind in driveline_hil::can::MessageKind::ALL {
+        if codec.message(kind).id() == id {
+            return Err(format!("flood id 0x{FLOOD_ID} is the DBC's {kind:?}"));
+        }
+    }
+    Ok(())
+}
+
+/// `cangen` (can-utils) on `iface` with `args`.
+fn cangen(iface: &str, args: &[&str]) -> Result<Child, String> {
+    Command::new("cangen")
+        .arg(iface)
+        .args(["-I", FLOOD_ID, "-L", "8", "-D", "i"])
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| format!("cannot start cangen (can-utils): {e}"))
+}
+
+/// Frames per second a bus of `bit_rate` carries of 8-byte standard frames
+/// (108 bits and 3 of interframe space, before bit stuffing: the most).
+fn full_load_fps(bit_rate: f64) -> f64 {
+    bit_rate / 111.0
+}
+
+/// Unknown ids at the full load of a real bus beside the controller: every
+/// one read and counted, every command accepted, nothing else disturbed.
+pub fn node_counts_an_unknown_id_flood_at_full_bus_load(r: &mut Report) -> Outcome {
+    check_flood_id_is_unknown()?;
+    const N: u64 = 30_000;
+    let dir = scratch("flood");
+    let node = start_node(&dir)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let config = repo().join("hil-configs/bench/vcan.toml");
+    let controller = std::thread::spawn(move || {
+        tcu(
+            &[
+                "--config",
+                &config.to_string_lossy(),
+                "--profile",
+                "random:3:8",
+            ],
+            8.0,
+        )
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    // Bursts of 12 frames every millisecond: 12 000 frames/s asked for, more
+    // than a 1 Mbit/s bus carries; cangen's sleeps make it less (measured).
+    let start = std::time::Instant::now();
+    let mut flood = cangen("vcan0", &["-g", "1", "-c", "12", "-n", &N.to_string()])?;
+    let st = flood.wait().map_err(|e| e.to_string())?;
+    let secs = start.elapsed().as_secs_f64();
+    if !st.success() {
+        return Err(format!("cangen failed: {st}"));
+    }
+    let t = controller
+        .join()
+        .map_err(|_| "the controller thread panicked".to_string())??;
+    let stats = finish_node(node, &dir)?;
+    let fps = N as f64 / secs;
+    r.say(format!(
+        "flood: {N} frames of 0x{FLOOD_ID} in {secs:.2} s = {fps:.0} frames/s, {:.0} % of a \
+         500 kbit/s bus's full load, {:.0} % of 1 Mbit/s",
+        100.0 * fps / full_load_fps(500e3),
+        100.0 * fps / full_load_fps(1e6)
+    ));
+    r.say(format!(
+        "node: ignored unknown ids {}, commands accepted {} of {} sent, rx budget hits {}, \
+         overruns {}, clunk events {} (controller saw {})",
+        stats["node"]["ignored_unknown_id"],
+        stats["node"]["commands_accepted"],
+        t["commands_sent"],
+        stats["rx_budget_hits"],
+        stats["overruns"],
+        stats["node"]["clunk_events"],
+        t["clunks"].as_array().map_or(0, |a| a.len())
+    ));
+    if fps < full_load_fps(500e3) {
+        return Err(format!(
+            "the flood reached {fps:.0} frames/s only, below a 500 kbit/s bus's full load"
+        ));
+    }
+    // The node reads every frame on the bus: each unknown one is counted.
+    if n(&stats, &["node", "ignored_unknown_id"]) != N as f64 {
+        return Err(format!(
+            "{N} unknown frames sent, {} counted",
+            stats["node"]["ignored_unknown_id"]
+        ));
+    }
+    if n(&stats, &["node", "commands_accepted"]) != n(&t, &["commands_sent"]) {
+        return Err("a command was lost or rejected in the flood".into());
+    }
+    let clunks = t["clunks"].as_array().map_or(0, |a| a.len()) as f64;
+    if clunks != n(&stats, &["node", "clunk_events"]) || n(&t, &["frames_rejected"]) != 0.0 {
+        return Err("the controller missed clunk frames or rejected node frames".into());
+    }
+    replay_matches(&dir, r)
+}
+
+/// A process flooding vcan faster than any bus: the node reads within its
+/// budget, keeps computing, and is back to running once the flood stops.
+pub fn node_keeps_its_frames_under_a_flood_beyond_any_bus(r: &mut Report) -> Outcome {
+    check_flood_id_is_unknown()?;
+    let dir = scratch("overflood");
+    let node = start_node(&dir)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let config = repo().join("hil-configs/bench/vcan.toml");
+    let controller = std::thread::spawn(move || {
+        tcu(
+            &[
+                "--config",
+                &config.to_string_lossy(),
+                "--profile",
+                "random:4:6",
+            ],
+            6.0,
+        )
+    });
+    std::thread::sleep(Duration::from_millis(1000));
+    // No gap: as fast as the guest writes (`-i`: vcan never refuses, but a
+    // shaped queue would; go on regardless).
+    let mut flood = cangen("vcan0", &["-g", "0", "-i"])?;
+    std::thread::sleep(Duration::from_millis(2000));
+    // SAFETY: a plain signal to our own child.
+    unsafe { libc::kill(flood.id() as i32, libc::SIGTERM) };
+    let _ = flood.wait();
+    let t = controller
+        .join()
+        .map_err(|_| "the controller thread panicked".to_string())??;
+    let stats = finish_node(node, &dir)?;
+    r.say(format!(
+        "node: {} frames, overruns {} in {} wake-ups, skipped {}, rx budget hits {}, unknown ids \
+         read {}, commands accepted {} of {} sent, timeouts {}; controller's last status {}",
+        stats["frames"],
+        stats["overruns"],
+        stats["overrun_wakes"],
+        stats["skipped_frames"],
+        stats["rx_budget_hits"],
+        stats["node"]["ignored_unknown_id"],
+        stats["node"]["commands_accepted"],
+        t["commands_sent"],
+        stats["node"]["command_timeouts"],
+        t["last_status"]["state"]
+    ));
+    if n(&stats, &["rx_budget_hits"]) < 1.0 {
+        return Err("the flood never reached the receive budget: not a flood".into());
+    }
+    if t["last_status"]["state"] != "running" {
+        return Err(format!(
+            "node not running after the flood: {}",
+            t["last_status"]
+        ));
+    }
+    replay_matches(&dir, r)
+}
+
+/// Soak length, s: `DRIVELINE_SOAK_S`, default 240 (the suite's run).
+fn soak_seconds() -> f64 {
+    std::env::var("DRIVELINE_SOAK_S")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|v: &f64| *v >= 10.0)
+        .unwrap_or(240.0)
+}
+
+/// Resident memory of a process, kB (`VmRSS` in /proc).
+fn rss_kb(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// A cyclictest histogram (`-q -h N`, one thread): latency µs → count, and overflows.
+fn cyclictest_histogram(text: &str) -> Result<(Vec<u64>, u64), String> {
+    let mut buckets = Vec::new();
+    let mut overflow = None;
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("# Histogram Overflows:") {
+            overflow = rest.split_whitespace().next().and_then(|v| v.parse().ok());
+            continue;
+        }
+        if line.starts_with('#') {
+            continue;
+        }
+        let mut f = line.split_whitespace();
+        if let (Some(us), Some(count), None) = (f.next(), f.next(), f.next()) {
+            let (us, count): (usize, u64) = (
+                us.parse()
+                    .map_err(|_| format!("cyclictest line `{line}`"))?,
+                count
+                    .parse()
+                    .map_err(|_| format!("cyclictest line `{line}`"))?,
+            );
+            if buckets.len() <= us {
+                buckets.resize(us + 1, 0);
+            }
+            buckets[us] = count;
+        }
+    }
+    let overflow = overflow.ok_or("cyclictest printed no histogram summary")?;
+    Ok((buckets, overflow))
+}
+
+/// Percentile `q` of a histogram in µs, overflows counted as beyond its end.
+fn percentile_us(buckets: &[u64], overflow: u64, q: f64) -> f64 {
+    let total: u64 = buckets.iter().sum::<u64>() + overflow;
+    let want = (q * total as f64).ceil() as u64;
+    let mut seen = 0;
+    for (us, c) in buckets.iter().enumerate() {
+        seen += c;
+        if seen >= want.max(1) {
+            return us as f64;
+        }
+    }
+    f64::INFINITY
+}
+
+/// The node, the controller stand-in playing a seeded random throttle stream,
+/// and a telemetry logger, for minutes on vcan, with cyclictest measuring the
+/// guest's wake-up latency beside them: deadline misses no worse than the
+/// noise floor, flat memory, and every counter the same in the node's
+/// statistics, the controller's view and the logger's.
+pub fn soak_node_controller_and_logger(r: &mut Report) -> Outcome {
+    let secs = soak_seconds();
+    let seed: u64 = std::env::var("DRIVELINE_SOAK_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2026);
+    let dir = scratch("soak");
+    let config = repo().join("hil-configs/bench/vcan.toml");
+    r.say(format!(
+        "{secs} s, throttle stream random:{seed}:{secs} (rerun: DRIVELINE_SOAK_S={secs} \
+         DRIVELINE_SOAK_SEED={seed}); node and cyclictest at SCHED_FIFO 80, controller at 70"
+    ));
+    let file = |name: &str| std::fs::File::create(dir.join(name)).map_err(|e| e.to_string());
+    // The noise floor, measured beside the node for the whole run: same
+    // priority, same period, memory locked.
+    let mut cyc = Command::new("cyclictest")
+        .args(["-m", "-p", "80", "-i", "1000", "-q", "-h", "20000"])
+        .stdout(file("cyclictest.txt")?)
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cannot start cyclictest (rt-tests): {e}"))?;
+    let logger = Command::new(DRIVELINE)
+        .env("DRIVELINE_IPC_ROOT", dir.join("ipc"))
+        .args(["log", "--instance", "vcan", "--out"])
+        .arg(dir.join("soak.mf4"))
+        .arg("--summary-json")
+        .arg(dir.join("log.json"))
+        .stdout(Stdio::null())
+        .stderr(file("log.err")?)
+        .spawn()
+        .map_err(|e| format!("cannot start driveline log: {e}"))?;
+    let node = Command::new(DRIVELINE)
+        .env("DRIVELINE_IPC_ROOT", dir.join("ipc"))
+        .args(["run", "--can", "vcan0", "--config"])
+        .arg(&config)
+        .args(["--priority", "80", "--stats-json"])
+        .arg(dir.join("stats.json"))
+        .arg("--record")
+        .arg(dir.join("rec"))
+        .stdout(file("node.out")?)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| format!("cannot start the node: {e}"))?;
+    std::thread::sleep(Duration::from_millis(500));
+    // The controller is an ECU of its own on a rig; here it shares the
+    // guest, so it gets a real-time priority too, below the node's, or the
+    // node's and cyclictest's wake-ups would starve it into timeouts.
+    let mut controller = Command::new("chrt")
+        .args(["-f", "70"])
+        .arg(DRIVELINE)
+        .args([
+            "tcu",
+            "--can",
+            "vcan0",
+            "--json",
+            "--duration",
+            &secs.to_string(),
+        ])
+        .args(["--profile", &format!("random:{seed}:{secs}"), "--config"])
+        .arg(&config)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| format!("cannot start driveline tcu under chrt: {e}"))?;
+    // Resident memory every 5 s: (s since start, node kB, logger kB).
+    let start = std::time::Instant::now();
+    let mut rss = Vec::new();
+    let mut next = Duration::ZERO;
+    while controller.try_wait().map_err(|e| e.to_string())?.is_none() {
+        if start.elapsed() >= next {
+            if let (Some(a), Some(b)) = (rss_kb(node.id()), rss_kb(logger.id())) {
+                rss.push((start.elapsed().as_secs_f64(), a, b));
+            }
+            next += Duration::from_secs(5);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = controller.wait_with_output().map_err(|e| e.to_string())?;
+    if !out.status.success() {
+        return Err(format!("driveline tcu failed: {}", out.status));
+    }
+    let t: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("tcu JSON: {e}"))?;
+    // The controller's last commands may still wait in the node's socket:
+    // the node reads them at its next wake-ups, then is stopped.
+    std::thread::sleep(Duration::from_millis(300));
+    let stats = finish_node(node, &dir)?;
+    // The logger drains what the node published last, then stops.
+    std::thread::sleep(Duration::from_millis(500));
+    let stop = |child: &Child| {
+        // SAFETY: a plain signal to our own child.
+        unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    };
+    stop(&logger);
+    let log_status = logger.wait_with_output().map_err(|e| e.to_string())?.status;
+    stop(&cyc);
+    let _ = cyc.wait();
+    if !log_status.success() {
+        let err = std::fs::read_to_string(dir.join("log.err")).unwrap_or_default();
+        return Err(format!("driveline log exited with {log_status}: {err}"));
+    }
+    let log: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("log.json")).map_err(|e| format!("log.json: {e}"))?,
+    )
+    .map_err(|e| format!("log.json: {e}"))?;
+
+    let mut failures = Vec::new();
+    let mut check = |ok: bool, what: String| {
+        if !ok {
+            failures.push(what);
+        }
+    };
+
+    // 1. Deadline misses against the noise floor. The node misses a
+    // deadline when a wake-up comes a period late; a stall that makes
+    // cyclictest later than the node's slack (period minus its median
+    // compute time) would make the node's frame end after its next
+    // deadline. The node's compute is exposed to stalls as well (cyclictest
+    // is busy for microseconds a period, the node for its compute time), so
+    // twice that rate, plus 0.2 % of wake-ups, is the bound.
+    let text = std::fs::read_to_string(dir.join("cyclictest.txt")).map_err(|e| e.to_string())?;
+    let (buckets, overflow) = cyclictest_histogram(&text)?;
+    let cyc_total = buckets.iter().sum::<u64>() + overflow;
+    let period_us = n(&stats, &["frame_period_us"]);
+    let slack_us = (period_us - n(&stats, &["compute_us", "p50"])).max(0.0);
+    let cyc_late = buckets.iter().skip(slack_us as usize).sum::<u64>() + overflow;
+    let cyc_frac = cyc_late as f64 / cyc_total.max(1) as f64;
+    let wakes = n(&stats, &["wake_latency_us", "samples"]);
+    let node_frac = n(&stats, &["overrun_wakes"]) / wakes;
+    r.say(format!(
+        "cyclictest: {cyc_total} wake-ups, p50 {} µs, p99 {} µs, {} beyond 20 ms; {:.3} % later than the \
+         node's slack of {slack_us:.0} µs",
+        percentile_us(&buckets, overflow, 0.5),
+        percentile_us(&buckets, overflow, 0.99),
+        overflow,
+        100.0 * cyc_frac
+    ));
+    r.say(format!(
+        "node: {wakes} wake-ups, latency p50 {} µs, p99 {} µs, max {} µs; compute p50 {} µs, p99 {} µs; \
+         {} wake-ups overran ({:.3} %), {} deadlines missed, {} frames skipped",
+        stats["wake_latency_us"]["p50"],
+        stats["wake_latency_us"]["p99"],
+        stats["wake_latency_us"]["max"],
+        stats["compute_us"]["p50"],
+        stats["compute_us"]["p99"],
+        stats["overrun_wakes"],
+        100.0 * node_frac,
+        stats["overruns"],
+        stats["skipped_frames"]
+    ));
+    check(
+        cyc_total > 0 && node_frac <= 2.0 * cyc_frac + 0.002,
+        format!(
+            "node overran {:.3} % of wake-ups, beyond the noise floor (cyclictest {:.3} % past the slack)",
+            100.0 * node_frac,
+            100.0 * cyc_frac
+        ),
+    );
+
+    // 2. Flat memory: after the first quarter (start-up, first files, page
+    // faults of the locked stack), resident memory stays within 1 MiB for
+    // the node, which sizes everything before its loop, and 2 MiB for the
+    // logger, whose files' block lists grow by a few bytes a second.
+    let warm: Vec<_> = rss.iter().filter(|s| s.0 >= secs * 0.25).collect();
+    let span = |f: fn(&(f64, u64, u64)) -> u64| {
+        let v: Vec<u64> = warm.iter().map(|s| f(s)).collect();
+        (
+            v.first().copied().unwrap_or(0),
+            v.iter().copied().max().unwrap_or(0),
+            v.last().copied().unwrap_or(0),
+        )
+    };
+    let (n0, nmax, n1) = span(|s| s.1);
+    let (l0, lmax, l1) = span(|s| s.2);
+    r.say(format!(
+        "resident memory over {} samples after warm-up: node {n0} → {n1} kB (max {nmax}), logger {l0} → {l1} kB (max {lmax})",
+        warm.len()
+    ));
+    check(
+        warm.len() >= 3,
+        format!("only {} memory samples", warm.len()),
+    );
+    check(
+        nmax.saturating_sub(n0) <= 1024,
+        format!("node memory grew {} kB", nmax.saturating_sub(n0)),
+    );
+    check(
+        lmax.saturating_sub(l0) <= 2048,
+        format!("logger memory grew {} kB", lmax.saturating_sub(l0)),
+    );
+
+    // 3. Counters: node, controller, logger, record.
+    let clunks = t["clunks"].as_array().map_or(0, |a| a.len()) as f64;
+    let node_clunks = n(&stats, &["node", "clunk_events"]);
+    let ls = &log["last_status"];
+    r.say(format!(
+        "commands: controller sent {}, node accepted {}, logger's last status {}; clunk events: node {node_clunks}, \
+         controller {clunks}, logger {} (last status {}); frames: node {}, logger {} received, {} lost; \
+         timeouts: node {}, controller's last status {}",
+        t["commands_sent"],
+        stats["node"]["commands_accepted"],
+        ls["commands_accepted"],
+        log["counts"]["clunk"]["received"],
+        ls["clunk_events"],
+        stats["frames"],
+        log["counts"]["frames"]["received"],
+        log["counts"]["frames"]["lost"],
+        stats["node"]["command_timeouts"],
+        t["last_status"]["cmd_timeout_count"]
+    ));
+    check(node_clunks >= 1.0, "no clunk in the whole soak".into());
+    check(
+        n(&stats, &["node", "commands_accepted"]) == n(&t, &["commands_sent"]),
+        "commands accepted ≠ commands sent".into(),
+    );
+    for k in [
+        "rejected_bad_crc",
+        "rejected_wrong_length",
+        "rejected_out_of_range",
+        "rejected_repeated_counter",
+        "rejected_skipped_counter",
+        "ignored_unknown_id",
+    ] {
+        check(n(&stats, &["node", k]) == 0.0, format!("node counted {k}"));
+    }
+    check(
+        n(&t, &["frames_rejected"]) == 0.0 && n(&t, &["last_status", "e2e_error_count"]) == 0.0,
+        "the controller rejected node frames, or the node saw E2E errors".into(),
+    );
+    check(clunks == node_clunks, "clunk frames ≠ node's events".into());
+    check(
+        n(&log, &["counts", "clunk", "received"]) == node_clunks
+            && log["rows"][2].as_f64() == Some(node_clunks),
+        "logger's clunk events ≠ node's".into(),
+    );
+    check(
+        n(&log, &["counts", "frames", "received"]) == n(&stats, &["frames"])
+            && n(&log, &["counts", "frames", "lost"]) == 0.0
+            && n(&stats, &["telemetry_dropped"]) == 0.0
+            && n(&stats, &["outbox_dropped"]) == 0.0,
+        "the logger missed frames, or the node dropped telemetry or record items".into(),
+    );
+    for (k, path) in [
+        ("commands_accepted", &["node", "commands_accepted"][..]),
+        ("clunk_events", &["node", "clunk_events"]),
+        ("command_timeouts", &["node", "command_timeouts"]),
+        ("frames", &["frames"]),
+        ("overruns", &["overruns"]),
+    ] {
+        check(
+            n(ls, &[k]) == n(&stats, path),
+            format!(
+                "logger's last status {k} {} ≠ node's {}",
+                ls[k],
+                n(&stats, path)
+            ),
+        );
+    }
+    // The controller's last status is up to 100 ms old, and the node may
+    // time out once after the controller has stopped, before its SIGTERM.
+    let extra =
+        n(&stats, &["node", "command_timeouts"]) - n(&t, &["last_status", "cmd_timeout_count"]);
+    check(
+        extra == 0.0 || extra == 1.0,
+        format!("node timeouts and the controller's view differ by {extra}"),
+    );
+    let rec = dir.join("rec");
+    let cmds = driveline_hil::node::record::read_command_log(&rec).map_err(|e| e.to_string())?;
+    let tx = driveline_hil::node::record::read_candump_log(&rec.join("tx.log"))
+        .map_err(|e| e.to_string())?;
+    r.say(format!(
+        "record: {} commands, {} sent frames",
+        cmds.commands.len(),
+        tx.len()
+    ));
+    check(
+        cmds.commands.len() as f64 == n(&stats, &["node", "commands_accepted"])
+            && tx.len() as f64 == n(&stats, &["bus", "tx_frames"]),
+        "the record's commands or sent frames ≠ the node's counters".into(),
+    );
+    if !failures.is_empty() {
+        return Err(failures.join("; "));
+    }
+    // Bit for bit, unless the run is long: the guest replays at about its
+    // real-time speed (TCG), which an hour's soak cannot afford; the record's
+    // counts are checked above either way.
+    if secs <= 600.0 || std::env::var_os("DRIVELINE_SOAK_REPLAY").is_some() {
+        replay_matches(&dir, r)?;
+    } else {
+        r.say("replay skipped for a run this long (DRIVELINE_SOAK_REPLAY=1 asks for it)");
+    }
+    Ok(())
 }

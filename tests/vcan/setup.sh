@@ -26,7 +26,9 @@ log() { echo "vcan-vm setup: $*" >&2; }
 
 # --- 1. packages -----------------------------------------------------------
 # systemd: PID 1 of the guests that run-in-vm.sh --systemd boots.
-packages=(qemu-system-x86 linux-image-amd64 busybox-static cpio kmod systemd)
+# can-utils (cangen) and rt-tests (cyclictest) run in the guest, from the
+# host's / : the floods and the soak's noise floor.
+packages=(qemu-system-x86 linux-image-amd64 busybox-static cpio kmod systemd can-utils rt-tests)
 missing=()
 for p in "${packages[@]}"; do
     status=$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)
