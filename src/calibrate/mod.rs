@@ -58,6 +58,18 @@ pub enum CalibrateError {
         /// What is wrong.
         reason: String,
     },
+    /// `sweep.csv` holds what the writer cannot have written (or a table to be
+    /// written holds what the reader would refuse), at a known place: typed,
+    /// so that callers and tests see the row and column, not only the message.
+    #[error("{path}: {at}: {problem}")]
+    Table {
+        /// The file.
+        path: PathBuf,
+        /// Where in it.
+        at: sweep::TablePlace,
+        /// What is wrong.
+        problem: sweep::TableProblem,
+    },
     /// Shard directories do not make one sweep.
     #[error("merge: {0}")]
     Merge(String),

@@ -258,15 +258,174 @@ fn csv_err(path: &Path) -> impl Fn(csv::Error) -> CalibrateError + '_ {
     }
 }
 
+/// Where in `sweep.csv` a [`TableProblem`] is.
+///
+/// Rows count from 1 after the header. The writer writes one row per line and
+/// the reader takes every line as a row (a blank one too), so row `r` is line
+/// `r + 1`; messages give both, the row for the table and the line for an editor.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TablePlace {
+    /// The header, line 1.
+    Header,
+    /// A data row as a whole.
+    Row {
+        /// Row number, from 1.
+        row: usize,
+    },
+    /// One cell of a data row.
+    Cell {
+        /// Row number, from 1.
+        row: usize,
+        /// The column's name in the header.
+        column: String,
+    },
+}
+
+impl TablePlace {
+    /// The line of the file, from 1.
+    pub fn line(&self) -> usize {
+        match self {
+            Self::Header => 1,
+            Self::Row { row } | Self::Cell { row, .. } => row + 1,
+        }
+    }
+}
+
+impl std::fmt::Display for TablePlace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Header => write!(f, "line 1 (header)"),
+            Self::Row { row } => write!(f, "row {row} (line {})", self.line()),
+            Self::Cell { row, column } => {
+                write!(f, "row {row} (line {}), column {column}", self.line())
+            }
+        }
+    }
+}
+
+/// What is wrong at a [`TablePlace`] of `sweep.csv`: something the writer
+/// cannot have written.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TableProblem {
+    /// No bytes at all: the writer writes the header first.
+    Empty,
+    /// The file ends inside this line, without its line end.
+    Truncated,
+    /// The header's columns are not those of `sweep.json`'s grid and meshes.
+    Columns {
+        /// The header's.
+        got: Vec<String>,
+        /// `sweep.json`'s.
+        want: Vec<String>,
+    },
+    /// A row with another number of cells than the header.
+    Fields {
+        /// The row's.
+        got: usize,
+        /// The header's.
+        want: usize,
+    },
+    /// Bytes that are not UTF-8.
+    NotUtf8,
+    /// An empty cell in a column that always has a value (only what the
+    /// table's source could not measure may be empty).
+    Missing,
+    /// Not a number.
+    NotANumber(String),
+    /// Not a whole number from 0 to the column's largest value.
+    NotAWholeNumber {
+        /// The cell.
+        text: String,
+        /// The largest the column holds.
+        max: u64,
+    },
+    /// NaN, an infinity, or a number beyond `f64`'s range: a sweep table
+    /// holds finite numbers only, so the writer refuses them too.
+    NotFinite(String),
+}
+
+impl std::fmt::Display for TableProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Empty => write!(f, "the file is empty (a sweep writes the header first)"),
+            Self::Truncated => write!(
+                f,
+                "the file ends inside this line (no line end): a sweep stopped while \
+                 writing, or a copy cut short"
+            ),
+            Self::Columns { got, want } => write!(
+                f,
+                "columns {got:?} do not match sweep.json's grid and meshes {want:?}"
+            ),
+            Self::Fields { got, want } => write!(
+                f,
+                "{got} field{}, the header has {want}",
+                if *got == 1 { "" } else { "s" }
+            ),
+            Self::NotUtf8 => write!(f, "not UTF-8"),
+            Self::Missing => write!(f, "empty, but this column always has a value"),
+            Self::NotANumber(s) => write!(f, "`{s}` is not a number"),
+            Self::NotAWholeNumber { text, max } => {
+                write!(f, "`{text}` is not a whole number from 0 to {max}")
+            }
+            Self::NotFinite(s) => write!(
+                f,
+                "`{s}` is not a finite number (a sweep table holds finite numbers only)"
+            ),
+        }
+    }
+}
+
 /// A cell of `sweep.csv`: the value, or empty where it was not measured.
 fn cell<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or_else(String::new, |v| v.to_string())
 }
 
+/// The first value of `t` that is not finite, as the error [`read_table`]
+/// would give for it. The writer checks before it creates any file, so it
+/// never leaves a `NaN` or `inf` that its reader refuses: the offline runs and
+/// the live node's decoded frames give finite figures, and a value that is not
+/// is a fault to report where it arises, not a table to write.
+fn check_finite(path: &Path, t: &SweepTable) -> Result<(), CalibrateError> {
+    let columns = header(&t.manifest);
+    for (i, r) in t.rows.iter().enumerate() {
+        let m = &r.metrics;
+        let c = 1 + r.values.len() + 3 * m.per_mesh.len();
+        let cells = r.values.iter().enumerate().map(|(k, &v)| (1 + k, Some(v)));
+        let cells = cells.chain([
+            (c + 1, Some(m.max_impact_velocity_m_s)),
+            (c + 2, Some(m.max_severity_j)),
+            (c + 3, m.shuffle_p2p_rad_s),
+            (c + 4, m.max_jerk_m_s3),
+        ]);
+        for (k, v) in cells.filter_map(|(k, v)| Some((k, v?))) {
+            if !v.is_finite() {
+                return Err(CalibrateError::Table {
+                    path: path.to_owned(),
+                    at: TablePlace::Cell {
+                        row: i + 1,
+                        // A row longer than the header has no name for its cell.
+                        column: columns
+                            .get(k)
+                            .cloned()
+                            .unwrap_or_else(|| format!("#{}", k + 1)),
+                    },
+                    problem: TableProblem::NotFinite(format_value(v)),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Writes `dir/sweep.csv` and `dir/sweep.json` (an empty cell: not measured).
+///
+/// Every row ends with a line end, the last one too: that is how
+/// [`read_table`] tells a whole table from one cut inside its last row.
 pub fn write_table(dir: &Path, t: &SweepTable) -> Result<(), CalibrateError> {
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let path = dir.join("sweep.csv");
+    check_finite(&path, t)?;
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let mut w = csv::Writer::from_path(&path).map_err(csv_err(&path))?;
     w.write_record(header(&t.manifest))
         .map_err(csv_err(&path))?;
@@ -293,94 +452,234 @@ pub fn write_table(dir: &Path, t: &SweepTable) -> Result<(), CalibrateError> {
     Ok(())
 }
 
+/// How a line of `sweep.csv` ended.
+enum Line {
+    /// With its line end.
+    Whole,
+    /// At the end of the file, without a line end.
+    Cut,
+    /// No line: the end of the file.
+    End,
+}
+
+/// Reads the next line into `buf` without its line end: `\n`, or `\r\n` as a
+/// copy through a tool that writes CR LF leaves it.
+fn read_line(input: &mut impl std::io::BufRead, buf: &mut Vec<u8>) -> std::io::Result<Line> {
+    buf.clear();
+    if input.read_until(b'\n', buf)? == 0 {
+        return Ok(Line::End);
+    }
+    if buf.pop() != Some(b'\n') {
+        return Ok(Line::Cut);
+    }
+    if buf.last() == Some(&b'\r') {
+        buf.pop();
+    }
+    Ok(Line::Whole)
+}
+
+/// The header's column names. The writer quotes a name with a comma or a
+/// quote in it (mesh names are the config's), so the line is read as CSV.
+fn header_cells(line: &[u8]) -> Result<Vec<String>, TableProblem> {
+    let mut rd = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(line);
+    let mut rec = csv::ByteRecord::new();
+    // Bytes in memory do not fail to read; a blank line is a header of no columns.
+    if !rd.read_byte_record(&mut rec).unwrap_or(false) {
+        return Ok(Vec::new());
+    }
+    rec.iter()
+        .map(|c| {
+            std::str::from_utf8(c)
+                .map(str::to_owned)
+                .map_err(|_| TableProblem::NotUtf8)
+        })
+        .collect()
+}
+
+/// The cells of one data row, checked as the writer writes them.
+///
+/// The writer writes numbers and empty cells only, never a quote, so a row is
+/// its line split at the commas; a quote or anything else in a cell is
+/// refused by that cell's check.
+struct RowCells<'a> {
+    row: usize,
+    cells: Vec<&'a [u8]>,
+    columns: &'a [String],
+}
+
+impl<'a> RowCells<'a> {
+    fn new(
+        line: &'a [u8],
+        row: usize,
+        columns: &'a [String],
+    ) -> Result<Self, (TablePlace, TableProblem)> {
+        let cells: Vec<&[u8]> = line.split(|&b| b == b',').collect();
+        if cells.len() != columns.len() {
+            return Err((
+                TablePlace::Row { row },
+                TableProblem::Fields {
+                    got: cells.len(),
+                    want: columns.len(),
+                },
+            ));
+        }
+        Ok(Self {
+            row,
+            cells,
+            columns,
+        })
+    }
+
+    fn fail(&self, i: usize, problem: TableProblem) -> (TablePlace, TableProblem) {
+        let at = TablePlace::Cell {
+            row: self.row,
+            column: self.columns[i].clone(),
+        };
+        (at, problem)
+    }
+
+    fn text(&self, i: usize) -> Result<&'a str, (TablePlace, TableProblem)> {
+        std::str::from_utf8(self.cells[i]).map_err(|_| self.fail(i, TableProblem::NotUtf8))
+    }
+
+    /// A finite number, or `None` for an empty cell (not measured).
+    fn opt_num(&self, i: usize) -> Result<Option<f64>, (TablePlace, TableProblem)> {
+        let s = self.text(i)?;
+        if s.is_empty() {
+            return Ok(None);
+        }
+        let v: f64 = s
+            .parse()
+            .map_err(|_| self.fail(i, TableProblem::NotANumber(s.to_owned())))?;
+        // Rust reads `NaN`, `inf` and `1e400` as numbers; the writer writes none of them.
+        if !v.is_finite() {
+            return Err(self.fail(i, TableProblem::NotFinite(s.to_owned())));
+        }
+        Ok(Some(v))
+    }
+
+    fn num(&self, i: usize) -> Result<f64, (TablePlace, TableProblem)> {
+        self.opt_num(i)?
+            .ok_or_else(|| self.fail(i, TableProblem::Missing))
+    }
+
+    /// A whole number from 0 to `max` (the column's type: a larger count must
+    /// not wrap), or `None` for an empty cell (not measured).
+    fn opt_whole(&self, i: usize, max: u64) -> Result<Option<u64>, (TablePlace, TableProblem)> {
+        let s = self.text(i)?;
+        if s.is_empty() {
+            return Ok(None);
+        }
+        match s.parse::<u64>() {
+            Ok(v) if v <= max => Ok(Some(v)),
+            _ => Err(self.fail(
+                i,
+                TableProblem::NotAWholeNumber {
+                    text: s.to_owned(),
+                    max,
+                },
+            )),
+        }
+    }
+
+    fn whole(&self, i: usize, max: u64) -> Result<u64, (TablePlace, TableProblem)> {
+        self.opt_whole(i, max)?
+            .ok_or_else(|| self.fail(i, TableProblem::Missing))
+    }
+
+    fn count(&self, i: usize) -> Result<u32, (TablePlace, TableProblem)> {
+        // Within u32::MAX, so the cast is exact.
+        Ok(self.whole(i, u32::MAX.into())? as u32)
+    }
+
+    /// The row, for a table of `np` parameters and `nm` meshes.
+    fn parse(&self, np: usize, nm: usize) -> Result<SweepRow, (TablePlace, TableProblem)> {
+        // Within usize::MAX, so the cast is exact.
+        let point = self.whole(0, usize::MAX as u64)? as usize;
+        let values = (0..np)
+            .map(|i| self.num(1 + i))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut per_mesh = Vec::with_capacity(nm);
+        for m in 0..nm {
+            let c = 1 + np + 3 * m;
+            per_mesh.push((
+                self.count(c)?,
+                self.count(c + 1)?,
+                self.opt_whole(c + 2, u64::MAX)?,
+            ));
+        }
+        let c = 1 + np + 3 * nm;
+        Ok(SweepRow {
+            point,
+            values,
+            metrics: Metrics {
+                per_mesh,
+                events: self.count(c)?,
+                max_impact_velocity_m_s: self.num(c + 1)?,
+                max_severity_j: self.num(c + 2)?,
+                shuffle_p2p_rad_s: self.opt_num(c + 3)?,
+                max_jerk_m_s3: self.opt_num(c + 4)?,
+            },
+        })
+    }
+}
+
 /// Reads a sweep directory (`sweep.json` and `sweep.csv`) back.
+///
+/// Whatever the writer cannot have written is an error naming the file and,
+/// in `sweep.csv`, the row and column ([`CalibrateError::Table`]); in
+/// `sweep.json`, serde_json's line and column. A last line without its line
+/// end is an error too, not a shorter row: the writer ends every row with
+/// one, and a row cut short (a sweep killed while writing, a copy cut short)
+/// may still parse, with the last digits of a number or an empty cell lost.
+/// A file cut at a line end is a table of fewer rows; which points are
+/// missing is [`merge`]'s question, which knows the grid.
 pub fn read_table(dir: &Path) -> Result<SweepTable, CalibrateError> {
     let path = dir.join("sweep.json");
-    let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
-    let manifest: Manifest = serde_json::from_str(&text).map_err(|e| CalibrateError::Parse {
+    // From bytes, not a String: serde_json then gives a byte that is not UTF-8
+    // its line and column, which `read_to_string`'s error does not.
+    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+    let manifest: Manifest = serde_json::from_slice(&bytes).map_err(|e| CalibrateError::Parse {
         path: path.clone(),
         reason: e.to_string(),
     })?;
     let path = dir.join("sweep.csv");
-    let bad = |reason: String| CalibrateError::Parse {
+    let file = std::fs::File::open(&path).map_err(io_err(&path))?;
+    let mut input = std::io::BufReader::new(file);
+    let bad = |(at, problem): (TablePlace, TableProblem)| CalibrateError::Table {
         path: path.clone(),
-        reason,
+        at,
+        problem,
     };
-    let mut rd = csv::Reader::from_path(&path).map_err(|e| bad(e.to_string()))?;
     let want = header(&manifest);
-    let got: Vec<String> = rd
-        .headers()
-        .map_err(|e| bad(e.to_string()))?
-        .iter()
-        .map(str::to_owned)
-        .collect();
+    let mut line = Vec::new();
+    match read_line(&mut input, &mut line).map_err(io_err(&path))? {
+        Line::Whole => {}
+        Line::Cut => return Err(bad((TablePlace::Header, TableProblem::Truncated))),
+        Line::End => return Err(bad((TablePlace::Header, TableProblem::Empty))),
+    }
+    let got = header_cells(&line).map_err(|p| bad((TablePlace::Header, p)))?;
     if got != want {
-        return Err(bad(format!(
-            "columns {got:?} do not match sweep.json's grid and meshes {want:?}"
+        return Err(bad((
+            TablePlace::Header,
+            TableProblem::Columns { got, want },
         )));
     }
     let np = manifest.grid.params.len();
     let nm = manifest.meshes.len();
     let mut rows = Vec::new();
-    for (line, rec) in rd.records().enumerate() {
-        let rec = rec.map_err(|e| bad(e.to_string()))?;
-        let field = |i: usize| -> Result<&str, CalibrateError> {
-            rec.get(i)
-                .ok_or_else(|| bad(format!("row {}: too few fields", line + 1)))
-        };
-        let num = |i: usize| -> Result<f64, CalibrateError> {
-            field(i)?.parse::<f64>().map_err(|_| {
-                bad(format!(
-                    "row {}, column {}: not a number",
-                    line + 1,
-                    want[i]
-                ))
-            })
-        };
-        let int = |i: usize| -> Result<u64, CalibrateError> {
-            field(i)?.parse::<u64>().map_err(|_| {
-                bad(format!(
-                    "row {}, column {}: not a whole number",
-                    line + 1,
-                    want[i]
-                ))
-            })
-        };
-        // An empty cell is a figure the table's source could not measure.
-        let opt_num = |i: usize| -> Result<Option<f64>, CalibrateError> {
-            if field(i)?.is_empty() {
-                Ok(None)
-            } else {
-                num(i).map(Some)
-            }
-        };
-        let opt_int = |i: usize| -> Result<Option<u64>, CalibrateError> {
-            if field(i)?.is_empty() {
-                Ok(None)
-            } else {
-                int(i).map(Some)
-            }
-        };
-        let point = int(0)? as usize;
-        let values = (0..np).map(|i| num(1 + i)).collect::<Result<Vec<_>, _>>()?;
-        let mut per_mesh = Vec::with_capacity(nm);
-        for m in 0..nm {
-            let c = 1 + np + 3 * m;
-            per_mesh.push((int(c)? as u32, int(c + 1)? as u32, opt_int(c + 2)?));
+    loop {
+        let row = rows.len() + 1;
+        match read_line(&mut input, &mut line).map_err(io_err(&path))? {
+            Line::Whole => {}
+            Line::Cut => return Err(bad((TablePlace::Row { row }, TableProblem::Truncated))),
+            Line::End => break,
         }
-        let c = 1 + np + 3 * nm;
-        rows.push(SweepRow {
-            point,
-            values,
-            metrics: Metrics {
-                per_mesh,
-                events: int(c)? as u32,
-                max_impact_velocity_m_s: num(c + 1)?,
-                max_severity_j: num(c + 2)?,
-                shuffle_p2p_rad_s: opt_num(c + 3)?,
-                max_jerk_m_s3: opt_num(c + 4)?,
-            },
-        });
+        let r = RowCells::new(&line, row, &want).and_then(|c| c.parse(np, nm));
+        rows.push(r.map_err(bad)?);
     }
     Ok(SweepTable { manifest, rows })
 }
