@@ -2,8 +2,7 @@
 //! the catch-up policy, command rejects, timeout and recovery, faults, and zero
 //! allocations over many frames.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use crossbeam::queue::ArrayQueue;
 use driveline_hil::can::{Bus, BusCounters, CanFrame, Codec, MessageKind, NodeState, TxError};
@@ -15,30 +14,8 @@ use driveline_hil::rt::{MockClock, Nanos};
 use driveline_hil::session::{codec_for, record_header};
 use driveline_hil::tcu::{scenario_throttle, FaultPlan, TcuStandIn};
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static ON: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::SeqCst);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::SeqCst);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 /// A bus whose controller is a [`TcuStandIn`] ticking every 10 wake-ups; sent frames are kept.
 struct ScriptedBus {
@@ -277,11 +254,8 @@ fn the_loop_allocates_nothing_over_many_frames_through_clunks() {
     let outbox = ArrayQueue::new(1 << 17);
     let stop = AtomicBool::new(false);
     let mut ex = exec(1300);
-    let before = ALLOCS.load(Ordering::SeqCst);
-    ON.with(|c| c.set(true));
-    let stats = ex.run(&mut clock, &mut bus, &mut core, &outbox, &stop);
-    ON.with(|c| c.set(false));
-    let allocs = ALLOCS.load(Ordering::SeqCst) - before;
+    let (stats, allocs) =
+        counting_alloc::allocations_in(|| ex.run(&mut clock, &mut bus, &mut core, &outbox, &stop));
     // `run` builds the returned stats (no heap) after the loop; the loop itself must not allocate.
     assert!(stats.node.clunk_events > 0 && stats.overruns > 0);
     assert_eq!(allocs, 0, "{allocs} allocations");

@@ -4,8 +4,7 @@
 //! subscriber that never reads costs the loop nothing but its own old
 //! samples, and publishing allocates nothing in the loop.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use crossbeam::queue::ArrayQueue;
 use driveline_hil::can::{Bus, BusCounters, CanFrame, TxError};
@@ -25,30 +24,8 @@ use driveline_hil::telemetry::{
 };
 use std::sync::Arc;
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static ON: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::SeqCst);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::SeqCst);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 /// The controller stand-in every 10 wake-ups; sent frames are only counted.
 struct TcuBus {
@@ -149,33 +126,35 @@ impl Bench {
 
     /// Runs `frames` more frames.
     fn run(&mut self, frames: u64) {
-        self.run_counting(frames, false);
+        self.run_counting(frames);
     }
 
-    /// Runs `frames` more frames, counting allocations in the loop only if `count`.
-    fn run_counting(&mut self, frames: u64, count: bool) {
+    /// Runs `frames` more frames; returns the allocations in the loop (the
+    /// publisher's pump after it is not counted).
+    fn run_counting(&mut self, frames: u64) -> u64 {
         let mut ex = Executive::new(ExecSettings {
             period: Nanos::from_micros(1000),
             duration_frames: Some(frames),
             ..ExecSettings::default()
         });
         let stop = AtomicBool::new(false);
-        ON.with(|c| c.set(count));
-        ex.run_observed(
-            &mut self.clock,
-            &mut self.bus,
-            &mut self.core,
-            &self.outbox,
-            &mut self.tap,
-            &stop,
-        );
-        ON.with(|c| c.set(false));
+        let (_, allocs) = counting_alloc::allocations_in(|| {
+            ex.run_observed(
+                &mut self.clock,
+                &mut self.bus,
+                &mut self.core,
+                &self.outbox,
+                &mut self.tap,
+                &stop,
+            )
+        });
         self.publisher.pump();
         while let Some(item) = self.outbox.pop() {
             if let Outgoing::Clunk(ClunkNotice::Closed(ev)) = item {
                 self.closed.push(ev);
             }
         }
+        allocs
     }
 }
 
@@ -323,9 +302,7 @@ fn publishing_allocates_nothing_in_the_loop() {
     drain(&mut sub, &mut got);
     let mut allocs = 0;
     for _ in 0..5 {
-        let before = ALLOCS.load(Ordering::SeqCst);
-        bench.run_counting(250, true);
-        allocs += ALLOCS.load(Ordering::SeqCst) - before;
+        allocs += bench.run_counting(250);
         drain(&mut sub, &mut got);
     }
     assert!(
