@@ -9,7 +9,7 @@ use std::sync::atomic::AtomicBool;
 use crossbeam::queue::ArrayQueue;
 use driveline_hil::can::{Bus, BusCounters, CanFrame, TxError};
 use driveline_hil::clunk::ClunkNotice;
-use driveline_hil::config::{load_embedded, RunConfig};
+use driveline_hil::config::{load_embedded, Override, RunConfig};
 use driveline_hil::node::NodeCore;
 use driveline_hil::rt::executive::{ExecSettings, Executive, Outgoing};
 use driveline_hil::rt::sched::RtReport;
@@ -95,7 +95,12 @@ struct Bench {
 
 impl Bench {
     fn new(name: &str, steps: bool) -> Self {
-        let cfg = load_embedded(&[]).unwrap();
+        Self::with(name, steps, &[])
+    }
+
+    /// A bench whose config has `overrides`.
+    fn with(name: &str, steps: bool, overrides: &[Override]) -> Self {
+        let cfg = load_embedded(overrides).unwrap();
         let core = NodeCore::new(&cfg, codec_for(&cfg).unwrap()).unwrap();
         let queues = Arc::new(TelemetryQueues::new(steps));
         let tap = TelemetryTap::new(
@@ -316,4 +321,135 @@ fn publishing_allocates_nothing_in_the_loop() {
     assert_eq!(got.clunk.len(), bench.closed.len());
     assert_eq!(sub.counts().frames.received, 1300);
     assert_eq!(allocs, 0, "{allocs} allocations in 1250 published frames");
+}
+
+/// Every floating-point field of every sample a subscriber can get.
+fn all_finite(got: &AllGot) -> Result<(), String> {
+    let bad = |what: &str, i: u64, v: f64| Err(format!("{what} {i}: {v}"));
+    for f in &got.frames {
+        let vals = f
+            .theta_rad
+            .iter()
+            .chain(&f.omega_rad_s)
+            .chain(&f.shaft_twist_rad)
+            .chain(&f.mesh_x_rel_m)
+            .chain(&f.mesh_v_rel_m_s)
+            .chain([
+                &f.sim_time_s,
+                &f.engine_torque_nm,
+                &f.mean_torque_nm,
+                &f.throttle_pct,
+                &f.wake_latency_us,
+                &f.compute_us,
+            ]);
+        for &v in vals {
+            if !v.is_finite() {
+                return bad("frame", f.frame_index, v);
+            }
+        }
+    }
+    for b in &got.blocks {
+        for row in &b.rows[..b.n_steps as usize] {
+            for &v in row
+                .omega_rad_s
+                .iter()
+                .chain(&row.mesh_x_rel_m)
+                .chain([&row.t_s, &row.engine_torque_nm])
+            {
+                if !v.is_finite() {
+                    return bad("step block of frame", b.frame_index, v);
+                }
+            }
+        }
+    }
+    for c in &got.clunk {
+        for v in [
+            c.t_s,
+            c.impact_velocity_m_s,
+            c.severity_j,
+            c.last_impact_t_s,
+        ] {
+            if !v.is_finite() {
+                return bad("clunk event", u64::from(c.index), v);
+            }
+        }
+    }
+    for st in &got.status {
+        for v in [
+            st.sim_time_s,
+            st.uptime_s,
+            st.wake_latency_max_us,
+            st.compute_max_us,
+        ] {
+            if !v.is_finite() {
+                return bad("status of frame", st.frame_index, v);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Whole samples, step blocks included.
+#[derive(Default)]
+struct AllGot {
+    frames: Vec<FrameSample>,
+    blocks: Vec<Box<driveline_hil::telemetry::payload::StepBlock>>,
+    clunk: Vec<ClunkSample>,
+    status: Vec<StatusSample>,
+}
+
+#[test]
+fn a_run_away_state_is_published_as_a_fault_and_never_as_a_nan() {
+    // A throttle map with an absurd torque: the scenario's tip-in drives the
+    // state to infinity (tests/node_loop.rs has the same on the bus side).
+    let runaway = [Override {
+        name: "engine.throttle.map.2.1".into(),
+        value: "1.7e308".into(),
+    }];
+    let mut bench = Bench::with("runaway", true, &runaway);
+    // Full throttle from the start: the absurd end of the map.
+    bench.bus.tcu = TcuStandIn::new(
+        codec_for(&bench.cfg).unwrap(),
+        driveline_hil::model::forcing::PiecewiseLinear::new(vec![(0.0, 100.0)]),
+        FaultPlan::default(),
+    );
+    let mut sub = TelemetrySubscriber::create(
+        &instance("runaway"),
+        "test",
+        Streams {
+            steps: true,
+            ..Streams::DEFAULT
+        },
+    )
+    .unwrap();
+    let mut got = AllGot::default();
+    for _ in 0..13 {
+        bench.run(100);
+        sub.drain(|r| match r {
+            Received::Frame(f) => got.frames.push(*f),
+            Received::Steps(b) => got.blocks.push(Box::new(*b)),
+            Received::Clunk(c) => got.clunk.push(*c),
+            Received::Status(s) => got.status.push(*s),
+        })
+        .unwrap();
+    }
+    assert_eq!(
+        bench.core.state(),
+        driveline_hil::can::NodeState::Fault,
+        "the override must make the state run away"
+    );
+    // The frame that found the state non-finite says so itself: caught
+    // within that frame, and every frame after it says fault too.
+    let first = got
+        .frames
+        .iter()
+        .position(|f| f.fault != 0)
+        .expect("a frame sample with the fault");
+    assert!(first > 0, "the run must start healthy");
+    assert!(got.frames[first..]
+        .iter()
+        .all(|f| f.fault != 0 && f.node_state == state_code(driveline_hil::can::NodeState::Fault)));
+    let last = got.status.last().unwrap();
+    assert_ne!(last.fault, 0, "the status names the fault");
+    all_finite(&got).unwrap();
 }

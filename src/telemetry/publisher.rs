@@ -507,6 +507,13 @@ fn fault_code(f: Option<FaultReason>) -> u8 {
     }
 }
 
+fn row_is_finite(r: &StepRow) -> bool {
+    r.t_s.is_finite()
+        && r.engine_torque_nm.is_finite()
+        && r.omega_rad_s.iter().all(|v| v.is_finite())
+        && r.mesh_x_rel_m.iter().all(|v| v.is_finite())
+}
+
 fn sanitize(s: &mut FrameSample) {
     let fix = |v: &mut f64| {
         if !v.is_finite() {
@@ -557,7 +564,16 @@ impl FrameObserver for TelemetryTap {
         let sample = self.frame_sample(core, info);
         self.q.push(&self.q.frames, sample);
         if let Some(steps) = &self.q.steps {
-            let n = self.block_len;
+            let mut n = self.block_len;
+            if core.fault().is_some() {
+                // The frame that ran away: its steps are real up to the first
+                // that is not finite, and the block ends there (never a NaN,
+                // nor zeros that look like a state).
+                n = self.block.rows[..n]
+                    .iter()
+                    .position(|r| !row_is_finite(r))
+                    .unwrap_or(n);
+            }
             self.block.frame_index = info.frame_index;
             self.block.first_step_index = self.block_first_step;
             self.block.n_steps = n as u32;
