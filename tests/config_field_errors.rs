@@ -580,6 +580,13 @@ fn cases() -> Vec<Case> {
             "node.instance",
             "letters, digits",
         ),
+        case(
+            "node.instance",
+            "node.instance",
+            "\"xxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx\"",
+            "node.instance",
+            "1 to 64",
+        ),
         any_of_type("node.can", "node.can", "\"vcan9\""),
         case(
             "node.frame_period_s",

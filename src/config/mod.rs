@@ -388,6 +388,22 @@ fn parse_scalar(text: &str) -> toml::Value {
         .unwrap_or_else(|| toml::Value::String(text.to_owned()))
 }
 
+/// Longest instance name: it becomes part of iceoryx2 service names and of a
+/// systemd unit's instance (`driveline-hil@NAME.service`).
+pub const INSTANCE_NAME_MAX: usize = 64;
+
+/// Whether `name` can name a node instance: 1 to [`INSTANCE_NAME_MAX`] ASCII
+/// letters, digits, `_` and `-`. One rule for the config's `node.instance`,
+/// the `--instance` flags and the telemetry services, so a name the config
+/// accepts is never refused later by the services, nor the other way round.
+pub fn is_valid_instance_name(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= INSTANCE_NAME_MAX
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -470,17 +470,13 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     };
 
     let nd = &spec.node;
-    if nd.instance.is_empty()
-        || !nd
-            .instance
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-    {
+    if !super::is_valid_instance_name(&nd.instance) {
         return ck.fail(
             "node.instance",
             format!(
-                "`{}` must be non-empty letters, digits, `_` or `-`",
-                nd.instance
+                "`{}` must be 1 to {} letters, digits, `_` or `-`",
+                nd.instance,
+                super::INSTANCE_NAME_MAX
             ),
         );
     }

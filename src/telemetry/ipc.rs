@@ -69,7 +69,7 @@ pub const STATUS_BUFFER: usize = 16;
 pub enum IpcError {
     /// The instance name cannot be part of a service name.
     #[error(
-        "instance name `{0}` cannot name an iceoryx2 service (use letters, digits, `-` and `_`)"
+        "instance name `{0}` cannot name an iceoryx2 service (use 1 to 64 letters, digits, `-` and `_`)"
     )]
     BadInstance(String),
     /// `DRIVELINE_IPC_ROOT` is not a usable path.
@@ -138,12 +138,7 @@ pub fn service_name(instance: &str, topic: Topic) -> String {
 
 /// Checks that an instance name is fit for service names and file names.
 pub fn check_instance(instance: &str) -> Result<(), IpcError> {
-    let ok = !instance.is_empty()
-        && instance.len() <= 64
-        && instance
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.');
-    if ok {
+    if crate::config::is_valid_instance_name(instance) {
         Ok(())
     } else {
         Err(IpcError::BadInstance(instance.to_owned()))
