@@ -924,7 +924,9 @@ pub fn soak_node_controller_and_logger(r: &mut Report) -> Outcome {
         ])
         .args(["--profile", &format!("random:{seed}:{secs}"), "--config"])
         .arg(&config)
-        .stdout(Stdio::piped())
+        // A file, not a pipe: an hour's summary (every clunk) is more than a
+        // pipe holds, and nothing reads it until the controller has exited.
+        .stdout(file("tcu.json")?)
         .stderr(Stdio::inherit())
         .spawn()
         .map_err(|e| format!("cannot start driveline tcu under chrt: {e}"))?;
@@ -941,12 +943,14 @@ pub fn soak_node_controller_and_logger(r: &mut Report) -> Outcome {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    let out = controller.wait_with_output().map_err(|e| e.to_string())?;
-    if !out.status.success() {
-        return Err(format!("driveline tcu failed: {}", out.status));
+    let status = controller.wait().map_err(|e| e.to_string())?;
+    if !status.success() {
+        return Err(format!("driveline tcu failed: {status}"));
     }
-    let t: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| format!("tcu JSON: {e}"))?;
+    let t: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("tcu.json")).map_err(|e| format!("tcu.json: {e}"))?,
+    )
+    .map_err(|e| format!("tcu JSON: {e}"))?;
     // The controller's last commands may still wait in the node's socket:
     // the node reads them at its next wake-ups, then is stopped.
     std::thread::sleep(Duration::from_millis(300));
