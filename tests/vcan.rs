@@ -155,8 +155,9 @@ const CASES: &[Case] = &[
     },
     Case {
         name: "node_keeps_its_frames_under_a_flood_beyond_any_bus",
-        what: "cangen floods vcan0 with no gap for 2 s: the node reads within its receive budget \
-               (counted), keeps computing, is running again after the flood, replay identical",
+        what: "cangen floods vcan0 with no gap for 2 s: the node reads it within its receive \
+               budget (hits counted), keeps computing, is running again after the flood, replay \
+               identical",
         run: node_cases::node_keeps_its_frames_under_a_flood_beyond_any_bus,
     },
     Case {

@@ -741,8 +741,9 @@ pub fn node_counts_an_unknown_id_flood_at_full_bus_load(r: &mut Report) -> Outco
     replay_matches(&dir, r)
 }
 
-/// A process flooding vcan faster than any bus: the node reads within its
-/// budget, keeps computing, and is back to running once the flood stops.
+/// A process flooding vcan as fast as the guest lets it (faster than any bus
+/// on a quiet machine): the node reads within its budget, keeps computing,
+/// and is back to running once the flood stops.
 pub fn node_keeps_its_frames_under_a_flood_beyond_any_bus(r: &mut Report) -> Outcome {
     check_flood_id_is_unknown()?;
     let dir = scratch("overflood");
@@ -786,8 +787,16 @@ pub fn node_keeps_its_frames_under_a_flood_beyond_any_bus(r: &mut Report) -> Out
         stats["node"]["command_timeouts"],
         t["last_status"]["state"]
     ));
-    if n(&stats, &["rx_budget_hits"]) < 1.0 {
-        return Err("the flood never reached the receive budget: not a flood".into());
+    // Whether the budget is reached depends on how fast the guest's cangen
+    // is: on a quiet machine it outruns the node (212-861 wake-ups at the
+    // budget in 2 s), beside another guest it made 11 000 frames/s, which the
+    // node read whole. tests/rx_flood.rs holds the budget itself; here the
+    // node must have read the flood, kept its frames and come back.
+    if n(&stats, &["node", "ignored_unknown_id"]) < 1000.0 {
+        return Err("the flood did not reach the node".into());
+    }
+    if n(&stats, &["frames"]) < 1000.0 {
+        return Err("the node stopped computing under the flood".into());
     }
     if t["last_status"]["state"] != "running" {
         return Err(format!(
