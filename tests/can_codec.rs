@@ -7,6 +7,9 @@ use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+#[path = "support/python_venv.rs"]
+mod python_venv;
+
 use driveline_hil::can::codec::{LayoutError, SignalSpec};
 use driveline_hil::can::dbc::{ATTR_CYCLE_TIME, ATTR_E2E_DATA_ID, ATTR_SIGNAL_TIMEOUT};
 use driveline_hil::can::e2e::{crc8_sae_j1850, e2e_crc};
@@ -1508,38 +1511,6 @@ fn windows_1252_dbc_files_load() {
 // ---------------------------------------------------------------------------
 // Against cantools (PyPI).
 
-/// A Python with cantools, made by `tests/cantools/setup.sh` in a venv under
-/// the target directory. Under CI (`CI` set), failing to set it up fails the
-/// test; elsewhere the comparison is skipped with the reason printed.
-fn cantools_python() -> Option<PathBuf> {
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cantools-venv");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cantools/setup.sh");
-    let why = match Command::new("bash")
-        .arg(&script)
-        .arg(&venv)
-        .stdin(Stdio::null())
-        .output()
-    {
-        Ok(out) if out.status.success() => {
-            let python = String::from_utf8_lossy(&out.stdout).trim().to_owned();
-            return Some(PathBuf::from(python));
-        }
-        Ok(out) => format!(
-            "{} exited with {}:\n{}",
-            script.display(),
-            out.status,
-            String::from_utf8_lossy(&out.stderr)
-        ),
-        Err(e) => format!("cannot run bash {}: {e}", script.display()),
-    };
-    let in_ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false" && v != "0");
-    if in_ci {
-        panic!("cantools comparison cannot run, and CI is set so it may not be skipped: {why}");
-    }
-    eprintln!("SKIPPED cantools comparison (CI is not set): {why}");
-    None
-}
-
 /// splitmix64: a fixed, dependency-free sequence of test values.
 struct Rng(u64);
 
@@ -1733,7 +1704,7 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
 
 #[test]
 fn codec_matches_cantools_and_an_independent_python_crc() {
-    let Some(python) = cantools_python() else {
+    let Some(python) = python_venv::venv_python("cantools") else {
         return;
     };
     let codec = codec();

@@ -12,12 +12,12 @@ use driveline_hil::telemetry::csv_log::{csv_paths, CsvLog};
 use driveline_hil::telemetry::mf4::Mf4Writer;
 use serde_json::Value as Json;
 
-#[path = "support/asammdf.rs"]
-mod asammdf;
 #[path = "support/log_rows.rs"]
 mod log_rows;
-use asammdf::asammdf_python;
+#[path = "support/python_venv.rs"]
+mod python_venv;
 use log_rows::*;
+use python_venv::venv_python;
 
 /// What asammdf read, as printed by `tests/asammdf/dump.py`.
 fn asammdf_dump(python: &Path, mf4: &Path) -> Json {
@@ -131,7 +131,7 @@ fn split(rows: &[(GroupId, f64, Vec<Value>)], n_groups: usize) -> Vec<Vec<(f64, 
 
 #[test]
 fn asammdf_reads_every_value_name_and_unit_of_finished_files() {
-    let Some(python) = asammdf_python() else {
+    let Some(python) = venv_python("asammdf") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -166,7 +166,7 @@ fn asammdf_reads_every_value_name_and_unit_of_finished_files() {
 
 #[test]
 fn asammdf_reads_every_flushed_row_of_a_writer_that_died() {
-    let Some(python) = asammdf_python() else {
+    let Some(python) = venv_python("asammdf") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -252,7 +252,7 @@ fn asammdf_opens_the_file_of_a_writer_killed_with_sigkill() {
         std::process::exit(1);
     }
 
-    let Some(python) = asammdf_python() else {
+    let Some(python) = venv_python("asammdf") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

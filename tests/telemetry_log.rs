@@ -15,9 +15,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value as Json;
 
-#[path = "support/asammdf.rs"]
-mod asammdf;
-use asammdf::asammdf_python;
+#[path = "support/python_venv.rs"]
+mod python_venv;
+use python_venv::venv_python;
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_driveline")
@@ -166,7 +166,7 @@ fn the_mf4_of_a_real_run_holds_every_frame_of_the_replayed_node() {
         "{}",
         String::from_utf8_lossy(&rep.stderr)
     );
-    let Some(python) = asammdf_python() else {
+    let Some(python) = venv_python("asammdf") else {
         return;
     };
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/asammdf/compare_trace.py");

@@ -48,11 +48,7 @@ const GUEST_TIMEOUT_S: u32 = 900;
 
 /// [`GUEST_TIMEOUT_S`] plus twice the soak's length (run, then replay).
 fn guest_timeout_s() -> u32 {
-    let soak: f64 = std::env::var("DRIVELINE_SOAK_S")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(240.0);
-    GUEST_TIMEOUT_S + (2.0 * soak.max(0.0)) as u32
+    GUEST_TIMEOUT_S + (2.0 * node_cases::soak_seconds()) as u32
 }
 
 /// `DRIVELINE_VCAN_CASES`: run only the cases whose names contain one of

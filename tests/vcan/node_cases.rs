@@ -667,26 +667,34 @@ fn full_load_fps(bit_rate: f64) -> f64 {
     bit_rate / 111.0
 }
 
+/// The node on vcan0 recording into a fresh `scratch(name)`, and, 300 ms
+/// later, a controller thread playing `profile` for `secs` seconds.
+type Controller = std::thread::JoinHandle<Result<serde_json::Value, String>>;
+fn node_and_controller(
+    name: &str,
+    profile: &str,
+    secs: f64,
+) -> Result<(PathBuf, Child, Controller), String> {
+    let dir = scratch(name);
+    let node = start_node(&dir)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let config = repo().join("hil-configs/bench/vcan.toml");
+    let profile = profile.to_owned();
+    let controller = std::thread::spawn(move || {
+        tcu(
+            &["--config", &config.to_string_lossy(), "--profile", &profile],
+            secs,
+        )
+    });
+    Ok((dir, node, controller))
+}
+
 /// Unknown ids at the full load of a real bus beside the controller: every
 /// one read and counted, every command accepted, nothing else disturbed.
 pub fn node_counts_an_unknown_id_flood_at_full_bus_load(r: &mut Report) -> Outcome {
     check_flood_id_is_unknown()?;
     const N: u64 = 30_000;
-    let dir = scratch("flood");
-    let node = start_node(&dir)?;
-    std::thread::sleep(Duration::from_millis(300));
-    let config = repo().join("hil-configs/bench/vcan.toml");
-    let controller = std::thread::spawn(move || {
-        tcu(
-            &[
-                "--config",
-                &config.to_string_lossy(),
-                "--profile",
-                "random:3:8",
-            ],
-            8.0,
-        )
-    });
+    let (dir, node, controller) = node_and_controller("flood", "random:3:8", 8.0)?;
     std::thread::sleep(Duration::from_millis(500));
     // Bursts of 12 frames every millisecond: 12 000 frames/s asked for, more
     // than a 1 Mbit/s bus carries; cangen's sleeps make it less (measured).
@@ -746,21 +754,7 @@ pub fn node_counts_an_unknown_id_flood_at_full_bus_load(r: &mut Report) -> Outco
 /// and is back to running once the flood stops.
 pub fn node_keeps_its_frames_under_a_flood_beyond_any_bus(r: &mut Report) -> Outcome {
     check_flood_id_is_unknown()?;
-    let dir = scratch("overflood");
-    let node = start_node(&dir)?;
-    std::thread::sleep(Duration::from_millis(300));
-    let config = repo().join("hil-configs/bench/vcan.toml");
-    let controller = std::thread::spawn(move || {
-        tcu(
-            &[
-                "--config",
-                &config.to_string_lossy(),
-                "--profile",
-                "random:4:6",
-            ],
-            6.0,
-        )
-    });
+    let (dir, node, controller) = node_and_controller("overflood", "random:4:6", 6.0)?;
     std::thread::sleep(Duration::from_millis(1000));
     // No gap: as fast as the guest writes (`-i`: vcan never refuses, but a
     // shaped queue would; go on regardless).
@@ -807,8 +801,8 @@ pub fn node_keeps_its_frames_under_a_flood_beyond_any_bus(r: &mut Report) -> Out
     replay_matches(&dir, r)
 }
 
-/// Soak length, s: `DRIVELINE_SOAK_S`, default 240 (the suite's run).
-fn soak_seconds() -> f64 {
+/// Soak length, s: `DRIVELINE_SOAK_S`, default 240.
+pub fn soak_seconds() -> f64 {
     std::env::var("DRIVELINE_SOAK_S")
         .ok()
         .and_then(|v| v.parse().ok())
