@@ -11,6 +11,7 @@ mod counting_alloc;
 use can_fixtures::{codec, counter, crc8_bitwise, frame, with_good_crc};
 use counting_alloc::allocations_in;
 use driveline_hil::can::codec::{LayoutError, SignalSpec};
+use driveline_hil::can::signal::ByteOrder;
 use driveline_hil::can::*;
 
 // ---------------------------------------------------------------------------
@@ -313,6 +314,7 @@ fn signal_layout_rounds_half_to_even_like_python() {
         &SignalSpec {
             start_bit: 16,
             bit_len: 16,
+            byte_order: ByteOrder::Intel,
             signed: true,
             factor: 0.25,
             offset: 0.0,
@@ -334,6 +336,7 @@ fn signal_layout_refuses_what_it_cannot_encode() {
     let spec = SignalSpec {
         start_bit: 0,
         bit_len: 8,
+        byte_order: ByteOrder::Intel,
         signed: false,
         factor: 1.0,
         offset: 0.0,
@@ -347,12 +350,12 @@ fn signal_layout_refuses_what_it_cannot_encode() {
     assert_eq!(
         SignalLayout::new(
             &SignalSpec {
-                bit_len: 33,
+                bit_len: 65,
                 ..spec
             },
             8
         ),
-        Err(LayoutError::BadLength { bit_len: 33 })
+        Err(LayoutError::BadLength { bit_len: 65 })
     );
     assert_eq!(
         SignalLayout::new(

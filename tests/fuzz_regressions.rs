@@ -3,6 +3,7 @@
 //! guards. See docs/fuzzing.md.
 
 use driveline_hil::can::codec::{LayoutError, SignalLayout, SignalSpec};
+use driveline_hil::can::signal::ByteOrder;
 use driveline_hil::can::{
     AliveCounter, Codec, DbcLoadError, DbcNames, E2eReceiver, ThrottleCmd, BUILTIN_DBC,
 };
@@ -41,6 +42,7 @@ fn dbc_signal_scaling_past_f64_max_is_refused_not_decoded_as_infinity() {
     let spec = SignalSpec {
         start_bit: 16,
         bit_len: 16,
+        byte_order: ByteOrder::Intel,
         signed: true,
         factor: -1e308,
         offset: 0.0,

@@ -23,262 +23,25 @@
 //!
 //! Nothing here allocates: a [`Codec`] is plain data built once by
 //! [`Codec::from_dbc_str`](crate::can::Codec::from_dbc_str) and friends
-//! (`dbc.rs`), and every call works on an 8-byte stack buffer.
+//! (`dbc.rs`), and every call works on an 8-byte stack buffer. The signals themselves are
+//! [`super::signal`]'s.
 
-use super::bits::{mask, read_bits, write_bits};
+use super::bits::mask;
 use super::e2e::{AliveCounter, E2eLayout, E2eReceiver, RejectKind};
-use super::frame::{CanFrame, MAX_DATA_LEN};
+use super::frame::CanFrame;
 use super::messages::{
     ClunkEventMsg, NodeStatus, RawEnum, ShaftSpeeds, SpeedsPage, SpeedsPageKind, ThrottleCmd,
     WheelSpeeds,
 };
+pub use super::signal::{LayoutError, SignalLayout, SignalSpec, MAX_SIGNAL_BITS};
 
-/// The widest signal the codec takes, bits: keeps every raw value exact in
-/// an `f64` and an `i64`.
-pub const MAX_SIGNAL_BITS: u8 = 32;
-
-/// A signal as a DBC states it, before it is checked and compiled.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SignalSpec {
-    /// Intel start bit: the bit number of the least significant bit.
-    pub start_bit: u64,
-    /// Length, bits.
-    pub bit_len: u64,
-    /// Two's-complement signed (`-`) or unsigned (`+`).
-    pub signed: bool,
-    /// Physical units per raw step.
-    pub factor: f64,
-    /// Physical value of raw 0.
-    pub offset: f64,
-    /// Smallest physical value; `min == max == 0` means "the raw type's range".
-    pub min: f64,
-    /// Largest physical value.
-    pub max: f64,
-}
-
-/// Why a [`SignalSpec`] cannot be compiled.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum LayoutError {
-    /// Zero bits, or more than [`MAX_SIGNAL_BITS`].
-    #[error("{bit_len} bits; the codec takes 1..=32")]
-    BadLength {
-        /// The length given.
-        bit_len: u64,
-    },
-    /// The bits reach past the end of the message.
-    #[error("bits {start_bit}..{end} do not fit in a {frame_len}-byte message")]
-    OutOfFrame {
-        /// The start bit.
-        start_bit: u64,
-        /// One past the last bit.
-        end: u64,
-        /// The message length, bytes.
-        frame_len: u8,
-    },
-    /// A factor of zero or a non-finite factor, offset or range, or scaling
-    /// that takes a valid raw value past the largest `f64`.
-    #[error("factor {factor}, offset {offset}: need a finite non-zero factor and finite offset and range, and finite physical values")]
-    BadScaling {
-        /// The factor.
-        factor: f64,
-        /// The offset.
-        offset: f64,
-    },
-    /// No raw value lies in `[min, max]`.
-    #[error("no raw value lies in the range [{min}, {max}]")]
-    EmptyRange {
-        /// The minimum.
-        min: f64,
-        /// The maximum.
-        max: f64,
-    },
-}
-
-/// A compiled signal: where its bits are, how to scale them, which raw values
-/// are valid.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SignalLayout {
-    start_bit: u8,
-    bit_len: u8,
-    signed: bool,
-    factor: f64,
-    offset: f64,
-    raw_min: i64,
-    raw_max: i64,
-}
-
+/// The codec's own uses of a signal: enums and counts.
 impl SignalLayout {
-    /// Checks `spec` against a `frame_len`-byte message and compiles it.
-    pub fn new(spec: &SignalSpec, frame_len: u8) -> Result<Self, LayoutError> {
-        let bit_len = match u8::try_from(spec.bit_len) {
-            Ok(n) if (1..=MAX_SIGNAL_BITS).contains(&n) => n,
-            _ => {
-                return Err(LayoutError::BadLength {
-                    bit_len: spec.bit_len,
-                })
-            }
-        };
-        let end = spec.start_bit.saturating_add(spec.bit_len);
-        if end > 8 * u64::from(frame_len) || usize::from(frame_len) > MAX_DATA_LEN {
-            return Err(LayoutError::OutOfFrame {
-                start_bit: spec.start_bit,
-                end,
-                frame_len,
-            });
-        }
-        // end <= 64 was just checked, so the start bit fits in a u8.
-        let start_bit = spec.start_bit as u8;
-        let finite = spec.offset.is_finite() && spec.min.is_finite() && spec.max.is_finite();
-        if spec.factor == 0.0 || !spec.factor.is_finite() || !finite {
-            return Err(LayoutError::BadScaling {
-                factor: spec.factor,
-                offset: spec.offset,
-            });
-        }
-        let (type_min, type_max) = if spec.signed {
-            (-(1i64 << (bit_len - 1)), (1i64 << (bit_len - 1)) - 1)
-        } else {
-            (0, (1i64 << bit_len) - 1)
-        };
-        let (raw_min, raw_max) = if spec.min == 0.0 && spec.max == 0.0 {
-            (type_min, type_max)
-        } else {
-            if spec.min > spec.max {
-                return Err(LayoutError::EmptyRange {
-                    min: spec.min,
-                    max: spec.max,
-                });
-            }
-            let a = (spec.min - spec.offset) / spec.factor;
-            let b = (spec.max - spec.offset) / spec.factor;
-            let (lo, hi) = if spec.factor > 0.0 { (a, b) } else { (b, a) };
-            let lo = snap(lo, f64::ceil).max(type_min as f64);
-            let hi = snap(hi, f64::floor).min(type_max as f64);
-            (lo as i64, hi as i64)
-        };
-        if raw_min > raw_max {
-            return Err(LayoutError::EmptyRange {
-                min: spec.min,
-                max: spec.max,
-            });
-        }
-        // Physical is linear in raw, so finite ends mean every valid raw value
-        // decodes finite; a huge factor over the whole raw range (`[0|0]`)
-        // would otherwise hand ±inf to the model (found by fuzz/fuzz_targets/dbc_load.rs).
-        let physical = |raw: i64| raw as f64 * spec.factor + spec.offset;
-        if !physical(raw_min).is_finite() || !physical(raw_max).is_finite() {
-            return Err(LayoutError::BadScaling {
-                factor: spec.factor,
-                offset: spec.offset,
-            });
-        }
-        Ok(Self {
-            start_bit,
-            bit_len,
-            signed: spec.signed,
-            factor: spec.factor,
-            offset: spec.offset,
-            raw_min,
-            raw_max,
-        })
+    fn encode_enum<T: RawEnum>(&self, data: &mut [u8], value: T) {
+        self.write_raw(data, i128::from(value.raw()));
     }
 
-    /// Intel start bit (LSB).
-    pub const fn start_bit(&self) -> u8 {
-        self.start_bit
-    }
-
-    /// Length, bits.
-    pub const fn bit_len(&self) -> u8 {
-        self.bit_len
-    }
-
-    /// Signed raw value.
-    pub const fn is_signed(&self) -> bool {
-        self.signed
-    }
-
-    /// Physical units per raw step.
-    pub const fn factor(&self) -> f64 {
-        self.factor
-    }
-
-    /// Physical value of raw 0.
-    pub const fn offset(&self) -> f64 {
-        self.offset
-    }
-
-    /// Smallest valid raw value.
-    pub const fn raw_min(&self) -> i64 {
-        self.raw_min
-    }
-
-    /// Largest valid raw value.
-    pub const fn raw_max(&self) -> i64 {
-        self.raw_max
-    }
-
-    /// The bits this signal occupies in the 64-bit little-endian payload word.
-    pub const fn bit_mask(&self) -> u64 {
-        mask(self.bit_len) << self.start_bit
-    }
-
-    /// The raw value for `physical`: rounded half to even, saturated to the
-    /// valid raw range; NaN gives the raw value nearest physical 0.
-    pub fn raw_from_physical(&self, physical: f64) -> i64 {
-        let p = if physical.is_nan() { 0.0 } else { physical };
-        let raw = ((p - self.offset) / self.factor).round_ties_even();
-        // The raw bounds are within 32 bits, so after the clamp the cast is exact.
-        raw.clamp(self.raw_min as f64, self.raw_max as f64) as i64
-    }
-
-    /// The physical value of `raw`.
-    pub fn physical_from_raw(&self, raw: i64) -> f64 {
-        raw as f64 * self.factor + self.offset
-    }
-
-    /// The raw value in `data`, sign-extended if signed (not range-checked).
-    pub fn read_raw(&self, data: &[u8; 8]) -> i64 {
-        let bits = read_bits(data, self.start_bit, self.bit_len);
-        if self.signed {
-            let shift = 64 - u32::from(self.bit_len);
-            ((bits << shift) as i64) >> shift
-        } else {
-            bits as i64
-        }
-    }
-
-    /// Writes `raw`, saturated to the valid raw range, into `data`.
-    pub fn write_raw(&self, data: &mut [u8; 8], raw: i64) {
-        let raw = raw.clamp(self.raw_min, self.raw_max);
-        write_bits(data, self.start_bit, self.bit_len, raw as u64);
-    }
-
-    /// Encodes `physical` into `data` (saturating).
-    pub fn encode(&self, data: &mut [u8; 8], physical: f64) {
-        self.write_raw(data, self.raw_from_physical(physical));
-    }
-
-    /// The raw value in `data`, or [`RejectKind::OutOfRange`].
-    pub fn decode_raw(&self, data: &[u8; 8]) -> Result<i64, RejectKind> {
-        let raw = self.read_raw(data);
-        if (self.raw_min..=self.raw_max).contains(&raw) {
-            Ok(raw)
-        } else {
-            Err(RejectKind::OutOfRange)
-        }
-    }
-
-    /// The physical value in `data`, or [`RejectKind::OutOfRange`].
-    pub fn decode(&self, data: &[u8; 8]) -> Result<f64, RejectKind> {
-        self.decode_raw(data).map(|raw| self.physical_from_raw(raw))
-    }
-
-    fn encode_enum<T: RawEnum>(&self, data: &mut [u8; 8], value: T) {
-        self.write_raw(data, i64::from(value.raw()));
-    }
-
-    fn decode_enum<T: RawEnum>(&self, data: &[u8; 8]) -> Result<T, RejectKind> {
+    fn decode_enum<T: RawEnum>(&self, data: &[u8]) -> Result<T, RejectKind> {
         let raw = self.decode_raw(data)?;
         u8::try_from(raw)
             .ok()
@@ -286,24 +49,13 @@ impl SignalLayout {
             .ok_or(RejectKind::OutOfRange)
     }
 
-    fn encode_count(&self, data: &mut [u8; 8], count: u32) {
+    fn encode_count(&self, data: &mut [u8], count: u32) {
         self.encode(data, f64::from(count));
     }
 
-    fn decode_count(&self, data: &[u8; 8]) -> Result<u32, RejectKind> {
+    fn decode_count(&self, data: &[u8]) -> Result<u32, RejectKind> {
         // `as` saturates; the range check already bounded the value.
         self.decode(data).map(|v| v.round() as u32)
-    }
-}
-
-/// Rounds `x` to the nearest integer when it is within 1e-6 of one (the DBC's
-/// decimal range bounds rarely divide exactly in binary), else applies `dir`.
-fn snap(x: f64, dir: fn(f64) -> f64) -> f64 {
-    let r = x.round();
-    if (x - r).abs() < 1e-6 {
-        r
-    } else {
-        dir(x)
     }
 }
 
@@ -398,9 +150,9 @@ pub(crate) struct ShaftSpeedsLayout {
     /// The multiplexor.
     pub(crate) page: SignalLayout,
     /// Its raw value on the shaft page.
-    pub(crate) shaft_page: i64,
+    pub(crate) shaft_page: i128,
     /// Its raw value on the wheel page.
-    pub(crate) wheel_page: i64,
+    pub(crate) wheel_page: i128,
     pub(crate) turbine_speed: SignalLayout,
     pub(crate) output_shaft_speed: SignalLayout,
     pub(crate) prop_shaft_speed: SignalLayout,
@@ -410,7 +162,7 @@ pub(crate) struct ShaftSpeedsLayout {
 
 impl ShaftSpeedsLayout {
     /// The page a raw multiplexor value names, if either.
-    fn page_kind(&self, raw: i64) -> Option<SpeedsPageKind> {
+    fn page_kind(&self, raw: i128) -> Option<SpeedsPageKind> {
         if raw == self.shaft_page {
             Some(SpeedsPageKind::Shaft)
         } else if raw == self.wheel_page {
@@ -500,15 +252,15 @@ impl Codec {
     pub fn encode_throttle_out_of_range(&self, counter: AliveCounter) -> Option<CanFrame> {
         let l = &self.throttle_cmd;
         let s = &l.throttle_req;
-        let top = mask(s.bit_len);
+        let top = mask(s.bit_len());
         // Signed fields: the all-ones pattern is -1, so take the largest
         // positive pattern; unsigned fields: all ones.
-        let raw = if s.signed { top >> 1 } else { top };
-        if raw as i64 <= s.raw_max {
+        let raw = if s.is_signed() { top >> 1 } else { top };
+        if i128::from(raw) <= s.raw_max() {
             return None;
         }
         let mut data = [0u8; 8];
-        write_bits(&mut data, s.start_bit, s.bit_len, raw);
+        s.write_bits(&mut data, raw);
         Some(l.msg.seal(data, counter))
     }
 
@@ -600,7 +352,7 @@ impl Codec {
         l.flank.encode_enum(&mut data, v.flank);
         l.sided.encode_enum(&mut data, v.sided);
         l.event_counter
-            .write_raw(&mut data, i64::from(v.event_counter));
+            .write_raw(&mut data, i128::from(v.event_counter));
         l.impact_velocity.encode(&mut data, v.impact_velocity_m_s);
         l.severity.encode(&mut data, v.severity_j);
         l.msg.seal(data, counter)

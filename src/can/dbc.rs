@@ -572,7 +572,7 @@ struct Resolver<'a> {
     msg: &'a Message,
     id: u16,
     len: u8,
-    taken: Vec<(&'a str, Option<Page>, u64)>,
+    taken: Vec<(&'a str, Option<Page>, SignalLayout)>,
 }
 
 impl<'a> Resolver<'a> {
@@ -618,15 +618,14 @@ impl<'a> Resolver<'a> {
     /// The message layout: E2E signals, data id and cycle time.
     fn layout(&mut self, crc: &str, counter: &str) -> Result<MessageLayout, DbcLoadError> {
         let crc_sig = self.signal(crc, Unit::Any)?;
-        let raw = |s: &SignalLayout| !s.is_signed() && s.factor() == 1.0 && s.offset() == 0.0;
-        if crc_sig.bit_len() != 8 || crc_sig.start_bit() % 8 != 0 || !raw(&crc_sig) {
+        if crc_sig.bit_len() != 8 || crc_sig.start_bit() % 8 != 0 || !crc_sig.is_raw_unsigned() {
             return Err(DbcLoadError::BadCrcSignal {
                 message: self.message_name(),
                 signal: crc.to_owned(),
             });
         }
         let counter_sig = self.signal(counter, Unit::Any)?;
-        if counter_sig.bit_len() != 4 || !raw(&counter_sig) {
+        if counter_sig.bit_len() != 4 || !counter_sig.is_raw_unsigned() {
             return Err(DbcLoadError::BadCounterSignal {
                 message: self.message_name(),
                 signal: counter.to_owned(),
@@ -655,8 +654,8 @@ impl<'a> Resolver<'a> {
             cycle_time_ms: cycle_time_ms as u32,
             e2e: E2eLayout {
                 data_id: data_id as u16,
-                crc_byte: crc_sig.start_bit() / 8,
-                counter_start_bit: counter_sig.start_bit(),
+                crc_byte: (crc_sig.start_bit() / 8) as u8,
+                counter_start_bit: counter_sig.start_bit() as u8,
             },
         })
     }
@@ -705,7 +704,7 @@ impl<'a> Resolver<'a> {
         name: &str,
         first: u32,
         second: u32,
-    ) -> Result<(SignalLayout, i64, i64), DbcLoadError> {
+    ) -> Result<(SignalLayout, i128, i128), DbcLoadError> {
         let layout = self.resolve(name, Unit::Any, Kind::Multiplexor)?;
         if layout.is_signed() || layout.factor() != 1.0 || layout.offset() != 0.0 {
             return Err(DbcLoadError::BadMultiplexor {
@@ -715,9 +714,9 @@ impl<'a> Resolver<'a> {
         }
         let table = self.dbc.value_descriptions_for_signal(self.msg.id, name);
         let check = |page: u32| {
-            let raw = i64::from(page);
+            let raw = i128::from(page);
             let in_range = (layout.raw_min()..=layout.raw_max()).contains(&raw);
-            let in_table = table.is_none_or(|t| t.iter().any(|v| v.id == raw));
+            let in_table = table.is_none_or(|t| t.iter().any(|v| i128::from(v.id) == raw));
             if in_range && in_table && first != second {
                 Ok(raw)
             } else {
@@ -803,6 +802,7 @@ impl<'a> Resolver<'a> {
         let spec = SignalSpec {
             start_bit: sig.start_bit,
             bit_len: sig.size,
+            byte_order: crate::can::signal::ByteOrder::Intel,
             signed: sig.value_type == ValueType::Signed,
             factor: sig.factor,
             offset: sig.offset,
@@ -822,7 +822,7 @@ impl<'a> Resolver<'a> {
         if let Some((other, _, _)) = self
             .taken
             .iter()
-            .find(|(_, p, bits)| shares_frame(*p) && bits & layout.bit_mask() != 0)
+            .find(|(_, p, other)| shares_frame(*p) && other.overlaps(&layout))
         {
             let (message, signal) = names();
             return Err(DbcLoadError::Overlap {
@@ -831,8 +831,7 @@ impl<'a> Resolver<'a> {
                 other: (*other).to_owned(),
             });
         }
-        self.taken
-            .push((sig.name.as_str(), page, layout.bit_mask()));
+        self.taken.push((sig.name.as_str(), page, layout));
         Ok(layout)
     }
 

@@ -59,6 +59,7 @@ pub mod dbc;
 pub mod e2e;
 pub mod frame;
 pub mod messages;
+pub mod signal;
 pub mod socket;
 
 pub use bus::{Bus, BusCounters, InProcessBus, TxError};
