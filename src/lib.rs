@@ -28,6 +28,7 @@ pub mod logfile;
 pub mod node;
 pub mod offline;
 pub mod plant;
+pub mod quantity;
 pub mod rt;
 pub mod telemetry;
 pub mod tools;

@@ -459,23 +459,12 @@ impl Codec {
     /// Reads a DBC file (UTF-8, or Windows-1252 as many DBC editors write)
     /// and compiles it.
     pub fn from_dbc_file(path: &Path, names: &DbcNames) -> Result<Self, DbcLoadError> {
-        let bytes = std::fs::read(path).map_err(|source| DbcLoadError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let text = match std::str::from_utf8(&bytes) {
-            Ok(text) => Cow::Borrowed(text),
-            Err(_) => can_dbc::decode_cp1252(&bytes).ok_or_else(|| DbcLoadError::Encoding {
-                path: path.to_path_buf(),
-            })?,
-        };
-        Self::from_dbc_str(&text, names)
+        Self::from_dbc(&read_dbc(path)?, names)
     }
 
     /// Parses DBC text and compiles it.
     pub fn from_dbc_str(text: &str, names: &DbcNames) -> Result<Self, DbcLoadError> {
-        let dbc = Dbc::try_from(text).map_err(|e| DbcLoadError::Parse(Box::new(e)))?;
-        Self::from_dbc(&dbc, names)
+        Self::from_dbc(&parse_dbc(text)?, names)
     }
 
     /// Compiles a parsed DBC.
@@ -559,6 +548,27 @@ impl Codec {
             node_status,
         })
     }
+}
+
+/// Reads and parses a DBC file: UTF-8, or Windows-1252 as many DBC editors
+/// write.
+pub fn read_dbc(path: &Path) -> Result<Dbc, DbcLoadError> {
+    let bytes = std::fs::read(path).map_err(|source| DbcLoadError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let text = match std::str::from_utf8(&bytes) {
+        Ok(text) => Cow::Borrowed(text),
+        Err(_) => can_dbc::decode_cp1252(&bytes).ok_or_else(|| DbcLoadError::Encoding {
+            path: path.to_path_buf(),
+        })?,
+    };
+    parse_dbc(&text)
+}
+
+/// Parses DBC text.
+pub fn parse_dbc(text: &str) -> Result<Dbc, DbcLoadError> {
+    Dbc::try_from(text).map_err(|e| DbcLoadError::Parse(Box::new(e)))
 }
 
 /// A multiplexor value: the page a multiplexed signal is on.

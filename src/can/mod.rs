@@ -58,6 +58,7 @@ pub mod codec;
 pub mod dbc;
 pub mod e2e;
 pub mod frame;
+pub mod map;
 pub mod messages;
 pub mod signal;
 pub mod socket;
