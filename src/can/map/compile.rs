@@ -228,6 +228,8 @@ struct Ctx<'a> {
     warnings: Vec<MapWarning>,
     /// Every id used, with the message name, for duplicates.
     ids: Vec<(MessageId, String)>,
+    /// Unmapped signals without a start value send physical 0 (`unmapped = "zero"`).
+    unmapped_zero: bool,
 }
 
 impl Ctx<'_> {
@@ -661,7 +663,22 @@ fn compile_parsed(
         errors: Vec::new(),
         warnings: Vec::new(),
         ids: Vec::new(),
+        unmapped_zero: false,
     };
+    if let Some(u) = &spec.unmapped {
+        match u.get_ref().as_str() {
+            "error" => {}
+            "zero" => ctx.unmapped_zero = true,
+            other => {
+                let line = ctx.line(u);
+                ctx.error(
+                    line,
+                    "unmapped",
+                    format!("{other:?}: expected \"error\" or \"zero\""),
+                );
+            }
+        }
+    }
     if let Some(b) = &spec.bus {
         match b.get_ref().as_str() {
             "classic" => {}
@@ -1114,7 +1131,8 @@ fn compile_tx(
         };
         match dbc.resolved_signal_attribute(msg.id, &sig.name, ATTR_START_VALUE).and_then(attr_f64) {
             Some(raw) => rest.push((l, raw as i128, page)),
-            None => ctx.error(line, format!("{}.{}", msg.name, sig.name), format!("is sent, but the map gives it no quantity or value and the DBC no {ATTR_START_VALUE}")),
+            None if ctx.unmapped_zero => rest.push((l, l.raw_from_physical(0.0), page)),
+            None => ctx.error(line, format!("{}.{}", msg.name, sig.name), format!("is sent, but the map gives it no quantity or value and the DBC no {ATTR_START_VALUE} (`unmapped = \"zero\"` sends 0)")),
         }
     }
     // Pages: the map's, else those of the mapped signals.

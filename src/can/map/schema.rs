@@ -22,6 +22,12 @@ pub struct MapFile {
     /// must have one of them as its sender, and no received one may.
     #[serde(default)]
     pub stand_in_for: Vec<Spanned<String>>,
+    /// What a sent signal that the map does not bind and the DBC gives no
+    /// `GenSigStartValue` carries: `error` (the default: say so) or `zero`
+    /// (physical 0, or the nearest value its range holds), for DBCs without
+    /// start values, as opendbc's are.
+    #[serde(default)]
+    pub unmapped: Option<Spanned<String>>,
     /// What a torque request does to the driver's demand.
     #[serde(default)]
     pub torque: TorqueSpec,
