@@ -51,6 +51,11 @@ enum Command {
     Sweep(cli::sweep::Args),
     /// Find the highest tip-in rate (or other `--param`) whose clunk events stay within a limit.
     Calibrate(cli::calibrate::Args),
+    /// Signal maps: check a map against its DBC, or write a starter map for an ECU.
+    Map {
+        #[command(subcommand)]
+        command: cli::map::Args,
+    },
     /// Model utilities.
     Model {
         #[command(subcommand)]
@@ -75,6 +80,7 @@ fn main() -> ExitCode {
         Command::Tcu(a) => cli::tcu::run(a),
         Command::Sweep(a) => cli::sweep::run(a),
         Command::Calibrate(a) => cli::calibrate::run(a),
+        Command::Map { command } => cli::map::run(command),
         Command::Model { command } => cli::model::run(command),
     };
     match result {

@@ -7,6 +7,7 @@
 
 pub mod calibrate;
 pub mod log;
+pub mod map;
 pub mod model;
 pub mod modes;
 pub mod replay;

@@ -19,9 +19,13 @@ use crate::{Outcome, Report};
 /// controller's end: seen failing with the last status `command_timeout`):
 /// the first controller stops after the faults, the case waits until the
 /// node's own status frames say `command_timeout`, and a second controller
-/// then brings it back to running. Timing-dependent, and allowed for in the
-/// check: whether the node's start, before the first controller's first
-/// command, timed out as well (0 or 1 of the timeouts).
+/// then brings it back to running. Timing-dependent, reported and not
+/// checked beyond "at least the silence's": how many more timeouts there
+/// are. The node's start, before the first controller's first command, may
+/// time out; so may a controller frozen in the TCG guest for longer than
+/// the 100 ms command timeout, and the frames a node running behind still
+/// computes after the second controller's last command (seen: 4 timeouts
+/// with 4 558 overruns in 5 826 frames, on a clean-clone CI run).
 pub fn node_counts_and_survives_injected_faults(r: &mut Report) -> Outcome {
     let dir = scratch("faults");
     let node = start_node(&dir)?;
@@ -60,9 +64,11 @@ pub fn node_counts_and_survives_injected_faults(r: &mut Report) -> Outcome {
             return Err(format!("{k} not counted"));
         }
     }
-    // The silence, and the node's start before the controller, each end in one timeout.
+    // The silence ends in a timeout (its wait saw it in the node's own
+    // status frames); more are timing-dependent (see above).
     let timeouts = n(&stats, &["node", "command_timeouts"]);
-    if !(1.0..=2.0).contains(&timeouts) {
+    r.say(format!("command timeouts: {timeouts} (the silence's, plus any of the start, guest freezes and the run's end)"));
+    if timeouts < 1.0 {
         return Err(format!("expected the silence's timeout, got {timeouts}"));
     }
     if t["last_status"]["state"] != "running" {

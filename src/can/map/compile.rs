@@ -550,6 +550,10 @@ fn checksum(
     };
     let sig = find_signal(ctx, msg, &s.signal, line)?;
     let l = layout(ctx, msg, sig, line)?;
+    if algorithm == ChecksumAlgorithm::None {
+        ctx.error(line, object, "algorithm \"none\": set the checksum algorithm the OEM uses (docs/can-matrix.md), or drop the `checksum` line if the frame has none");
+        return None;
+    }
     if !l.is_raw_unsigned() || l.bit_len() != algorithm.width_bits() {
         ctx.error(
             line,
@@ -915,6 +919,7 @@ fn compile_rx(
             continue;
         }
         signals.push(RxSignal {
+            name: sig.name.clone(),
             command,
             layout: l,
             mux: page.map(i128::from),
@@ -985,6 +990,7 @@ fn compile_rx(
         timeout_ms,
         on_timeout,
         cycle_ms: cycle.unwrap_or(0.0),
+        sender: msg.transmitter.clone(),
     })
 }
 
@@ -1054,6 +1060,7 @@ fn compile_tx(
     // Bind the mapped signals.
     let mut bound: Vec<(TxSignal, Option<u64>)> = Vec::new();
     let mut constants: Vec<(SignalLayout, i128, Option<u64>)> = Vec::new();
+    let mut constant_names: Vec<(String, f64)> = Vec::new();
     for (name, s) in &spec.signals {
         let sline = ctx.line(s);
         let Some(sig) = find_signal(ctx, msg, name, sline) else {
@@ -1103,6 +1110,7 @@ fn compile_tx(
                 }
                 bound.push((
                     TxSignal {
+                        name: sig.name.clone(),
                         quantity: q,
                         layout: l,
                         from_si,
@@ -1110,7 +1118,10 @@ fn compile_tx(
                     page,
                 ));
             }
-            (None, Some(v)) => constants.push((l, l.raw_from_physical(v), page)),
+            (None, Some(v)) => {
+                constants.push((l, l.raw_from_physical(v), page));
+                constant_names.push((sig.name.clone(), v));
+            }
             _ => ctx.error(sline, object, "give `quantity` or `value`, one of them"),
         }
     }
@@ -1190,7 +1201,7 @@ fn compile_tx(
             signals: bound
                 .iter()
                 .filter(|(_, p)| on(p))
-                .map(|(s, _)| *s)
+                .map(|(s, _)| s.clone())
                 .collect(),
         });
     }
@@ -1205,5 +1216,7 @@ fn compile_tx(
         counter: counter.map(|(c, _)| c),
         checksum,
         restbus: false,
+        sender: msg.transmitter.clone(),
+        constants: constant_names,
     })
 }

@@ -25,6 +25,7 @@
 
 pub mod compile;
 pub mod schema;
+pub mod template;
 
 pub use compile::{MapError, MapErrors, MapWarning};
 
@@ -182,8 +183,10 @@ impl Checksum {
 }
 
 /// One sent signal bound to a quantity.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TxSignal {
+    /// DBC name (for reports).
+    pub name: String,
     /// The quantity.
     pub quantity: Quantity,
     /// The field.
@@ -233,6 +236,10 @@ pub struct TxMessage {
     pub checksum: Option<Checksum>,
     /// Part of the restbus (start values only) rather than mapped.
     pub restbus: bool,
+    /// The DBC's sender (`BO_ … SENDER`).
+    pub sender: Option<String>,
+    /// Constants by DBC name and physical value (for reports).
+    pub constants: Vec<(String, f64)>,
 }
 
 impl TxMessage {
@@ -269,6 +276,8 @@ impl TxMessage {
 /// One received command's signal.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RxSignal {
+    /// DBC name (for reports).
+    pub name: String,
     /// The command.
     pub command: Command,
     /// The field.
@@ -306,6 +315,8 @@ pub struct RxMessage {
     pub on_timeout: TimeoutReaction,
     /// Cycle time, ms (0: event message), for reports.
     pub cycle_ms: f64,
+    /// The DBC's sender.
+    pub sender: Option<String>,
 }
 
 /// The receiver's state of one received message: its last counter.
@@ -386,6 +397,53 @@ impl RxMessage {
             out.set(c, v);
         }
         Ok(())
+    }
+}
+
+impl RxMessage {
+    /// The controller's side: encodes `values` (SI; a command left out sends
+    /// 0, `request_active` its first active value) with `counter` into
+    /// `data`, for the controller stand-in, tests and `map check`'s sample
+    /// frames; returns the payload length. Allocation-free.
+    pub fn encode(
+        &self,
+        values: &CommandValues,
+        counter: u32,
+        data: &mut [u8; MAX_PAYLOAD_LEN],
+    ) -> u8 {
+        *data = [0; MAX_PAYLOAD_LEN];
+        let page = self
+            .signals
+            .iter()
+            .find(|s| values.get(s.command).is_some() && s.mux.is_some())
+            .and_then(|s| s.mux);
+        if let (Some(m), Some(p)) = (&self.mux, page) {
+            m.write_raw(data, p);
+        }
+        for s in &self.signals {
+            if s.mux.is_some() && s.mux != page {
+                continue;
+            }
+            let v = values.get(s.command).unwrap_or(0.0);
+            if s.command == Command::RequestActive {
+                let raw = match (v != 0.0, s.active.first()) {
+                    (true, Some(&a)) => a,
+                    (true, None) => 1,
+                    (false, _) => 0,
+                };
+                s.layout.write_raw(data, raw);
+            } else {
+                s.layout.encode(data, v / s.to_si);
+            }
+        }
+        let modulus = self.counter.map_or(1, |c| c.modulus);
+        if let Some(c) = &self.counter {
+            c.write(data, counter % modulus);
+        }
+        if let Some(k) = &self.checksum {
+            k.seal(self.id.id, data, usize::from(self.len), counter % modulus);
+        }
+        self.len
     }
 }
 
