@@ -215,7 +215,22 @@ impl SignalLayout {
             let hi = snap(hi, f64::floor).min(type_max as f64);
             // `as` saturates, and both ends were clamped to the type's range
             // (whose ends, 2^n, are exact in an f64).
-            ((lo as i128).max(type_min), (hi as i128).min(type_max))
+            let (lo, hi) = ((lo as i128).max(type_min), (hi as i128).min(type_max));
+            // The division above is only an estimate for wide signals: with
+            // physical values some 2^40 steps from 0 its f64 error passes
+            // snap's 1e-6 and it lands a step inside a bound that a raw
+            // value's own physical value meets exactly (a 43-bit signal
+            // whose DBC max is raw max · factor lost its raw max: found by
+            // tests/can_signal.rs against cantools). So each end is settled
+            // by the test cantools makes, on physical values as `decode`
+            // computes them, with its tolerance of a millionth of a step.
+            let tol = spec.factor.abs() * 1e-6;
+            let valid = |raw: i128| {
+                let p = raw as f64 * spec.factor + spec.offset;
+                p >= spec.min - tol && p <= spec.max + tol
+            };
+            let types = (type_min, type_max);
+            (settle(lo, -1, types, valid), settle(hi, 1, types, valid))
         };
         if raw_min > raw_max {
             return Err(LayoutError::EmptyRange {
@@ -413,6 +428,32 @@ impl SignalLayout {
     pub fn decode(&self, data: &[u8]) -> Result<f64, RejectKind> {
         self.decode_raw(data).map(|raw| self.physical_from_raw(raw))
     }
+}
+
+/// How far [`settle`] moves an estimated end of the raw range. The estimate is
+/// off by well under a step wherever physical values resolve single steps;
+/// beyond that (past 2^52 steps) many raw values share one physical value
+/// and no end is exact anyway.
+const SETTLE_STEPS: usize = 4;
+
+/// Moves `raw`, an estimated end of the valid raw range (`outward` -1 for
+/// the lower end, +1 for the upper), to the last raw value `valid` takes,
+/// within the type's range and at most [`SETTLE_STEPS`] steps away.
+fn settle(mut raw: i128, outward: i128, types: (i128, i128), valid: impl Fn(i128) -> bool) -> i128 {
+    let in_type = |r: i128| (types.0..=types.1).contains(&r);
+    if !in_type(raw) {
+        return raw;
+    }
+    for _ in 0..SETTLE_STEPS {
+        if in_type(raw + outward) && valid(raw + outward) {
+            raw += outward;
+        } else if !valid(raw) {
+            raw -= outward;
+        } else {
+            break;
+        }
+    }
+    raw
 }
 
 /// Rounds `x` to the nearest integer when it is within 1e-6 of one (the DBC's
