@@ -240,7 +240,7 @@ fn codec_matches_cantools_and_an_independent_python_crc() {
 
     for (case, r) in cases.iter().zip(&reference) {
         let what = format!("{} {:?}", case.message, case.signals);
-        let layout = codec.message(codec.kind_of(case.rust.id()).unwrap());
+        let layout = codec.message(codec.kind_of_frame(&case.rust).unwrap());
         let e2e = layout.e2e();
 
         // Signal bytes: cantools' with CRC and counter 0, against ours with
@@ -250,8 +250,12 @@ fn codec_matches_cantools_and_an_independent_python_crc() {
         ours[usize::from(e2e.crc_byte)] = 0;
         let nibble = e2e.counter_start_bit;
         let word = u64::from_le_bytes(ours) & !(0xF_u64 << nibble);
-        let ours =
-            CanFrame::from_parts(case.rust.id(), case.rust.dlc(), word.to_le_bytes()).unwrap();
+        let ours = CanFrame::from_parts(
+            case.rust.standard_id().unwrap(),
+            case.rust.dlc(),
+            word.to_le_bytes(),
+        )
+        .unwrap();
         assert_eq!(ours, cantools_signals, "signal bytes, {what}");
 
         // Whole frame: counter by cantools, CRC by Python's own CRC-8.
@@ -260,7 +264,7 @@ fn codec_matches_cantools_and_an_independent_python_crc() {
 
         // And our decoder takes Python's frame.
         let mut rx = E2eReceiver::new();
-        let ok = match codec.kind_of(python_frame.id()).unwrap() {
+        let ok = match codec.kind_of_frame(&python_frame).unwrap() {
             MessageKind::ThrottleCmd => codec.decode_throttle(&python_frame, &mut rx).is_ok(),
             MessageKind::ShaftSpeeds => {
                 let got = codec.decode_speeds(&python_frame, &mut rx);

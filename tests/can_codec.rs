@@ -99,7 +99,7 @@ fn speed_pages_share_one_counter_sequence_and_one_receiver() {
         let f0 = codec.encode_shaft_speeds(&shaft, c);
         let f1 = codec.encode_wheel_speeds(&wheel, c.next());
         assert_eq!(f0.id(), f1.id());
-        assert_eq!(codec.kind_of(f1.id()), Some(MessageKind::ShaftSpeeds));
+        assert_eq!(codec.kind_of_frame(&f1), Some(MessageKind::ShaftSpeeds));
         assert_eq!(codec.speeds_page_kind(&f0), Some(SpeedsPageKind::Shaft));
         assert_eq!(
             codec.decode_speeds(&f0, &mut rx),
@@ -169,7 +169,7 @@ fn a_speed_page_outside_its_value_table_is_out_of_range() {
     );
     assert!(codec.decode_speeds(&f, &mut rx).is_ok());
     // A page frame one byte short is the wrong length, not another page.
-    let short = CanFrame::new(f.id(), &f.data()[..6]).unwrap();
+    let short = CanFrame::new(f.standard_id().unwrap(), &f.data()[..6]).unwrap();
     assert_eq!(codec.speeds_page_kind(&short), None);
     assert_eq!(
         codec.decode_speeds(&short, &mut rx),
@@ -518,7 +518,7 @@ fn encode_and_decode_allocate_nothing() {
             for f in &frames {
                 sink += u64::from(f.data()[0]);
                 sink += f.candump().as_str().len() as u64;
-                sink += u64::from(codec.kind_of(f.id()).is_some());
+                sink += u64::from(codec.kind_of_frame(f).is_some());
             }
             // A rejected frame costs nothing either.
             let _ = codec.decode_throttle(&frames[0], &mut rx);

@@ -136,12 +136,12 @@ fn every_reject_kind_is_classified_and_counted() {
 
     // Wrong length: the right id, one byte short and padded to 8.
     let f = good(10.0, 8);
-    let short = CanFrame::new(f.id(), &f.data()[..3]).unwrap();
+    let short = CanFrame::new(f.standard_id().unwrap(), &f.data()[..3]).unwrap();
     assert_eq!(
         codec.decode_throttle(&short, &mut rx),
         Err(RejectKind::WrongLength)
     );
-    let long = CanFrame::from_parts(f.id(), 8, *f.padded_data()).unwrap();
+    let long = CanFrame::from_parts(f.standard_id().unwrap(), 8, *f.padded_data()).unwrap();
     assert_eq!(
         codec.decode_throttle(&long, &mut rx),
         Err(RejectKind::WrongLength)
@@ -150,14 +150,14 @@ fn every_reject_kind_is_classified_and_counted() {
     // Bad CRC: one flipped payload bit, and a wrong CRC byte.
     let mut bytes = f.data().to_vec();
     bytes[2] ^= 0x01;
-    let flipped = CanFrame::new(f.id(), &bytes).unwrap();
+    let flipped = CanFrame::new(f.standard_id().unwrap(), &bytes).unwrap();
     assert_eq!(
         codec.decode_throttle(&flipped, &mut rx),
         Err(RejectKind::BadCrc)
     );
     let mut bytes = f.data().to_vec();
     bytes[0] = bytes[0].wrapping_add(1);
-    let bad_crc = CanFrame::new(f.id(), &bytes).unwrap();
+    let bad_crc = CanFrame::new(f.standard_id().unwrap(), &bytes).unwrap();
     assert_eq!(
         codec.decode_throttle(&bad_crc, &mut rx),
         Err(RejectKind::BadCrc)
@@ -166,7 +166,7 @@ fn every_reject_kind_is_classified_and_counted() {
     let m = codec.message(MessageKind::ThrottleCmd);
     let mut bytes = f.data().to_vec();
     bytes[0] = e2e_crc(m.e2e().data_id ^ 0x0100, &bytes, 0);
-    let other_id = CanFrame::new(f.id(), &bytes).unwrap();
+    let other_id = CanFrame::new(f.standard_id().unwrap(), &bytes).unwrap();
     assert_eq!(
         codec.decode_throttle(&other_id, &mut rx),
         Err(RejectKind::BadCrc)

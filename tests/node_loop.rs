@@ -179,7 +179,7 @@ fn speed_pages_go_out_shaft_then_wheel_on_one_counter_sequence() {
         .sent
         .iter()
         .copied()
-        .filter(|f| f.id() == speeds_id)
+        .filter(|f| f.standard_id() == Some(speeds_id))
         .collect();
     // One controller-side receiver for the id takes every frame of both pages.
     let mut rx = E2eReceiver::new();
@@ -442,7 +442,7 @@ fn a_run_away_state_enters_fault_and_never_sends_a_nan() {
     let mut rx = driveline_hil::can::E2eReceiver::new();
     let status: Vec<_> =
         s.0.iter()
-            .filter(|f| f.id() == status_id(&codec))
+            .filter(|f| f.standard_id() == Some(status_id(&codec)))
             .map(|f| codec.decode_node_status(f, &mut rx).unwrap())
             .collect();
     assert_eq!(status.last().unwrap().state, NodeState::Fault);

@@ -134,7 +134,7 @@ fn decode_as(codec: &Codec, k: usize, frame: &CanFrame, rx: &mut E2eReceiver) {
         Ok(()) => {
             assert_eq!(frame.id(), layout.id());
             assert_eq!(frame.dlc(), layout.dlc());
-            assert_eq!(codec.kind_of(frame.id()), Some(kind));
+            assert_eq!(codec.kind_of_frame(frame), Some(kind));
         }
         Err(RejectKind::WrongId) => assert_ne!(frame.id(), layout.id()),
         Err(RejectKind::WrongLength) => assert_ne!(frame.dlc(), layout.dlc()),

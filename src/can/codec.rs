@@ -337,6 +337,12 @@ impl MessageLayout {
         &self.e2e
     }
 
+    /// Whether `frame` carries this message's id: a standard id, the same
+    /// number (an extended id with that number is another message).
+    pub const fn is_frame_of(&self, frame: &CanFrame) -> bool {
+        matches!(frame.standard_id(), Some(id) if id == self.id)
+    }
+
     /// Writes counter and CRC into `data` and makes the frame.
     fn seal(&self, mut data: [u8; 8], counter: AliveCounter) -> CanFrame {
         self.e2e.protect(&mut data, self.len, counter);
@@ -344,15 +350,21 @@ impl MessageLayout {
     }
 
     /// Id, length, CRC and counter checks; the payload if they pass.
+    ///
+    /// The node's messages are classic frames with standard ids: an extended
+    /// id is another message whatever its number ([`RejectKind::WrongId`]),
+    /// and an FD frame under the message's id is not the frame the DBC
+    /// describes — its length field means another thing, and its payload
+    /// may run past the message's ([`RejectKind::WrongLength`]).
     fn open<'f>(
         &self,
         frame: &'f CanFrame,
         rx: &mut E2eReceiver,
     ) -> Result<&'f [u8; 8], RejectKind> {
-        if frame.id() != self.id {
+        if !self.is_frame_of(frame) {
             return Err(RejectKind::WrongId);
         }
-        if frame.dlc() != self.len {
+        if frame.is_fd() || frame.data_len() != self.len {
             return Err(RejectKind::WrongLength);
         }
         let counter = self.e2e.verify(frame.padded_data(), self.len)?;
@@ -476,6 +488,14 @@ impl Codec {
             .find(|&k| self.message(k).id == id)
     }
 
+    /// The message `frame` carries by its id, if it is one of ours (a
+    /// standard id: an extended id with our number is another message).
+    pub fn kind_of_frame(&self, frame: &CanFrame) -> Option<MessageKind> {
+        MessageKind::ALL
+            .into_iter()
+            .find(|&k| self.message(k).is_frame_of(frame))
+    }
+
     /// The throttle command's `GenSigTimeoutTime`, ms: how long the node
     /// holds the last command before it enters command timeout.
     pub const fn throttle_timeout_ms(&self) -> u32 {
@@ -586,7 +606,7 @@ impl Codec {
     /// recorded frames (a log, a bench), not for accepting them.
     pub fn speeds_page_kind(&self, frame: &CanFrame) -> Option<SpeedsPageKind> {
         let l = &self.shaft_speeds;
-        if frame.id() != l.msg.id || frame.dlc() != l.msg.len {
+        if !l.msg.is_frame_of(frame) || frame.is_fd() || frame.data_len() != l.msg.len {
             return None;
         }
         l.page_kind(l.page.read_raw(frame.padded_data()))

@@ -170,7 +170,12 @@ impl Bus for SocketCanBus {
             self.counters.tx_errors += 1;
             return Err(TxError::Down);
         };
-        let Some(id) = StandardId::new(frame.id()) else {
+        // Classic standard-id frames only, as before (FD and extended ids: next).
+        let Some(id) = frame
+            .standard_id()
+            .filter(|_| !frame.is_fd())
+            .and_then(StandardId::new)
+        else {
             self.counters.tx_errors += 1;
             return Err(TxError::Other(libc::EINVAL));
         };

@@ -273,11 +273,14 @@ impl NodeCore {
 
     /// Takes one received frame; a valid command is in force from the next frame computed.
     pub fn receive(&mut self, frame: &CanFrame, sink: &mut impl NodeSink) -> RxOutcome {
-        if frame.id()
-            != self
-                .codec
-                .message(crate::can::MessageKind::ThrottleCmd)
-                .id()
+        // An extended id with the command's number is another message; an
+        // FD frame under the command's id goes on to be rejected as
+        // `WrongLength` (counted as an E2E error: a controller that sends its
+        // command as FD is misconfigured, and should see it counted).
+        if !self
+            .codec
+            .message(crate::can::MessageKind::ThrottleCmd)
+            .is_frame_of(frame)
         {
             self.counters.ignored_unknown_id += 1;
             return RxOutcome::Ignored;

@@ -257,7 +257,7 @@ pub fn command_to_response_frames(
 ) -> Vec<u64> {
     let speed_frames: Vec<u64> = tx
         .iter()
-        .filter(|t| t.2.id() == speed_id)
+        .filter(|t| t.2.standard_id() == Some(speed_id))
         .map(|t| ((t.0 / frame_period_s).round() as u64).saturating_sub(1))
         .collect();
     let mut last: Option<&[u8]> = None;

@@ -159,7 +159,7 @@ pub fn compare(
     let keep = |v: &[(f64, CanFrame)]| -> Vec<(f64, CanFrame)> {
         v.iter()
             .copied()
-            .filter(|(_, f)| f.id() != status_id)
+            .filter(|(_, f)| f.standard_id() != Some(status_id))
             .collect()
     };
     let (a, b) = (keep(live), keep(replayed));

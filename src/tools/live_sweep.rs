@@ -584,8 +584,8 @@ impl RateSweep {
 
     /// Takes one frame received at `t_s`.
     pub fn receive(&mut self, t_s: f64, f: &CanFrame) {
-        let id = f.id();
-        if id == self.codec.message(MessageKind::ClunkEvent).id() {
+        let c = &self.codec;
+        if c.message(MessageKind::ClunkEvent).is_frame_of(f) {
             match self.codec.decode_clunk_event(f, &mut self.clunk_rx) {
                 Ok(v) if usize::from(v.mesh.raw_value()) < self.plan.meshes.len() => {
                     self.node_frames += 1;
@@ -624,7 +624,7 @@ impl RateSweep {
                 // A mesh this config does not have: not a frame of this node's model.
                 Ok(_) | Err(_) => self.rejected += 1,
             }
-        } else if id == self.codec.message(MessageKind::NodeStatus).id() {
+        } else if c.message(MessageKind::NodeStatus).is_frame_of(f) {
             match self.codec.decode_node_status(f, &mut self.status_rx) {
                 Ok(v) => {
                     self.node_frames += 1;
@@ -657,7 +657,7 @@ impl RateSweep {
                 }
                 Err(_) => self.rejected += 1,
             }
-        } else if id == self.codec.message(MessageKind::ShaftSpeeds).id() {
+        } else if c.message(MessageKind::ShaftSpeeds).is_frame_of(f) {
             match self.codec.decode_speeds(f, &mut self.speeds_rx) {
                 Ok(_) => self.node_frames += 1,
                 Err(_) => self.rejected += 1,

@@ -279,7 +279,7 @@ pub fn wait_for_two_timeouts(iface: &str) -> Outcome {
             std::thread::sleep(Duration::from_millis(5));
             continue;
         };
-        if f.id() != status_id {
+        if f.standard_id() != Some(status_id) {
             continue;
         }
         if let Ok(st) = codec.decode_node_status(&f, &mut rx) {

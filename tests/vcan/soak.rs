@@ -67,11 +67,17 @@ impl BusWitness {
                 let mut any = false;
                 while let Some(f) = bus.recv() {
                     any = true;
-                    let (node, ok) = match f.id() {
-                        i if i == cmd => (false, codec.decode_throttle(&f, &mut rx[0]).is_ok()),
-                        i if i == speeds => (true, codec.decode_speeds(&f, &mut rx[1]).is_ok()),
-                        i if i == clunk => (true, codec.decode_clunk_event(&f, &mut rx[2]).is_ok()),
-                        i if i == status => {
+                    let (node, ok) = match f.standard_id() {
+                        Some(i) if i == cmd => {
+                            (false, codec.decode_throttle(&f, &mut rx[0]).is_ok())
+                        }
+                        Some(i) if i == speeds => {
+                            (true, codec.decode_speeds(&f, &mut rx[1]).is_ok())
+                        }
+                        Some(i) if i == clunk => {
+                            (true, codec.decode_clunk_event(&f, &mut rx[2]).is_ok())
+                        }
+                        Some(i) if i == status => {
                             (true, codec.decode_node_status(&f, &mut rx[3]).is_ok())
                         }
                         _ => continue,

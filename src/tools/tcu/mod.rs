@@ -115,18 +115,20 @@ impl TcuStandIn {
         if !any(&self.faults.frozen_counter, t_s) {
             self.counter = self.counter.next();
         }
+        // The codec's command frames are classic with a standard id.
+        let id = self
+            .codec
+            .message(crate::can::MessageKind::ThrottleCmd)
+            .id();
         if any(&self.faults.bad_crc, t_s) {
             let mut data = *frame.padded_data();
             data[0] ^= 0x5A;
-            frame = CanFrame::from_parts(frame.id(), frame.dlc(), data).unwrap_or(frame);
+            frame = CanFrame::from_parts(id, frame.data_len(), data).unwrap_or(frame);
         }
         if any(&self.faults.wrong_length, t_s) {
-            frame = CanFrame::from_parts(
-                frame.id(),
-                frame.dlc().saturating_sub(1),
-                *frame.padded_data(),
-            )
-            .unwrap_or(frame);
+            frame =
+                CanFrame::from_parts(id, frame.data_len().saturating_sub(1), *frame.padded_data())
+                    .unwrap_or(frame);
         }
         self.sent += 1;
         Some(frame)
@@ -279,7 +281,8 @@ impl NodeFrames {
         let mut read = 0;
         while let Some(f) = bus.recv() {
             read += 1;
-            let ok = if f.id() == speeds_id {
+            let id = f.standard_id();
+            let ok = if id == Some(speeds_id) {
                 let speeds = &mut self.speeds;
                 self.codec.decode_speeds(&f, &mut self.rx[0]).map(|page| {
                     match page {
@@ -296,7 +299,7 @@ impl NodeFrames {
                     }
                     s.last_speeds = Some(*speeds);
                 })
-            } else if f.id() == clunk {
+            } else if id == Some(clunk) {
                 self.codec.decode_clunk_event(&f, &mut self.rx[1]).map(|v| {
                     let c = ClunkSeen {
                         t_s: t_rx,
@@ -310,7 +313,7 @@ impl NodeFrames {
                     on_clunk(&c);
                     s.clunks.push(c);
                 })
-            } else if f.id() == status {
+            } else if id == Some(status) {
                 self.codec.decode_node_status(&f, &mut self.rx[2]).map(|v| {
                     s.last_status = Some(StatusSeen {
                         state: v.state.label().to_owned(),
