@@ -1,6 +1,9 @@
-//! The bus the executive talks to: non-blocking receive and send of classic
-//! frames, with counted failures. Implemented by SocketCAN ([`super::socket`])
-//! and by an in-process pair of lock-free queues (the embedded default, tests).
+//! The bus the executive talks to: non-blocking receive and send of
+//! [`CanFrame`]s (classic or CAN FD, standard or extended ids, carried as
+//! they are), with counted failures. Implemented by SocketCAN
+//! ([`super::socket`]: a classic or an FD socket) and by an in-process pair
+//! of lock-free queues (the embedded default, tests), which carries every
+//! kind of frame.
 
 use std::sync::Arc;
 
