@@ -66,7 +66,9 @@ pub use checksum::{ChecksumAlgorithm, ChecksumParseError};
 pub use codec::{Codec, MessageKind, MessageLayout, SignalLayout};
 pub use dbc::{DbcLoadError, DbcNames, BUILTIN_DBC};
 pub use e2e::{AliveCounter, E2eReceiver, RejectCounts, RejectKind};
-pub use frame::{CanFrame, CandumpLine, CandumpParseError, FrameError};
+pub use frame::{
+    fd_len_for, is_fd_len, CanFrame, CanId, CandumpLine, CandumpParseError, FrameError,
+};
 pub use messages::{
     ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, NodeState, NodeStatus, ShaftSpeeds,
     SpeedsPage, SpeedsPageKind, ThrottleCmd, WheelSpeeds,
