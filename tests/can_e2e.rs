@@ -263,3 +263,56 @@ fn receiver_reset_and_max_delta() {
     assert_eq!(E2eReceiver::with_max_delta(0).max_delta(), 1);
     assert_eq!(E2eReceiver::with_max_delta(200).max_delta(), 14);
 }
+
+/// The node's messages are classic frames with standard ids. An extended id
+/// with a message's number is another message (`WrongId`, and no message of
+/// ours by `kind_of_frame`); an FD frame under a message's id is not the
+/// DBC's frame (`WrongLength`, whatever its payload). Neither moves the
+/// alive counter.
+#[test]
+fn extended_and_fd_frames_with_a_message_id_are_not_that_message() {
+    let codec = codec();
+    let mut rx = E2eReceiver::new();
+    let cmd = ThrottleCmd {
+        throttle_req_pct: 42.0,
+    };
+    let good = codec.encode_throttle(&cmd, counter(3));
+    let id = good.standard_id().unwrap();
+
+    let extended = CanFrame::new_extended(u32::from(id), good.data()).unwrap();
+    assert_eq!(codec.kind_of_frame(&extended), None);
+    assert_eq!(
+        codec.decode_throttle(&extended, &mut rx),
+        Err(RejectKind::WrongId)
+    );
+    // FD frames with the same bytes, and padded to 8, with and without BRS.
+    let fd_same = CanFrame::new_fd(CanId::Standard(id), good.data(), false).unwrap();
+    let fd_padded = CanFrame::new_fd(CanId::Standard(id), good.padded_data(), true).unwrap();
+    for fd in [fd_same, fd_padded] {
+        assert_eq!(codec.kind_of_frame(&fd), Some(MessageKind::ThrottleCmd));
+        assert_eq!(
+            codec.decode_throttle(&fd, &mut rx),
+            Err(RejectKind::WrongLength),
+            "{fd}"
+        );
+    }
+    // Not a speeds page either, in sorting.
+    let speeds = codec.encode_shaft_speeds(
+        &ShaftSpeeds {
+            turbine_speed_rpm: 0.0,
+            output_shaft_speed_rpm: 0.0,
+            prop_shaft_speed_rpm: 0.0,
+        },
+        counter(0),
+    );
+    let speeds_id = speeds.standard_id().unwrap();
+    assert!(codec.speeds_page_kind(&speeds).is_some());
+    let as_fd = CanFrame::new_fd(CanId::Standard(speeds_id), speeds.data(), false).unwrap();
+    let as_ext = CanFrame::new_extended(u32::from(speeds_id), speeds.data()).unwrap();
+    assert_eq!(codec.speeds_page_kind(&as_fd), None);
+    assert_eq!(codec.speeds_page_kind(&as_ext), None);
+
+    // The counter did not move: the genuine frame is still accepted.
+    assert!(codec.decode_throttle(&good, &mut rx).is_ok());
+    assert_eq!(rx.rejects().total(), 3);
+}

@@ -401,6 +401,48 @@ fn every_bad_frame_is_rejected_by_kind_and_unknown_ids_are_ignored() {
     assert_eq!(c.commands_accepted, 5);
 }
 
+/// The command's id as an extended id is another message: ignored as an
+/// unknown id. An FD frame under the command's id (a controller configured
+/// for FD) is rejected as the wrong length, counted as an E2E error, so it
+/// shows. Neither takes effect, nor uses up the command's alive counter.
+#[test]
+fn extended_or_fd_frames_with_the_command_id_are_not_commands() {
+    use driveline_hil::can::{CanId, RejectKind};
+    let cfg = load_embedded(&[]).unwrap();
+    let codec = Codec::for_config(&cfg).unwrap();
+    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut s = Nothing;
+    let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
+    let mut tcu = TcuStandIn::new(codec.clone(), thr, FaultPlan::default());
+    let good = tcu.frame_at(0.0).unwrap();
+    let id = codec.message(MessageKind::ThrottleCmd).id();
+    assert_eq!(good.standard_id(), Some(id));
+
+    let extended = CanFrame::new_extended(u32::from(id), good.data()).unwrap();
+    assert_eq!(core.receive(&extended, &mut s), RxOutcome::Ignored);
+    for brs in [false, true] {
+        let fd = CanFrame::new_fd(CanId::Standard(id), good.data(), brs).unwrap();
+        assert_eq!(
+            core.receive(&fd, &mut s),
+            RxOutcome::Rejected(RejectKind::WrongLength)
+        );
+    }
+    let c = core.counters();
+    assert_eq!(
+        (
+            c.ignored_unknown_id,
+            c.rejected_wrong_length,
+            c.commands_accepted
+        ),
+        (1, 2, 0)
+    );
+    assert_eq!(core.state(), NodeState::Starting);
+    assert!(matches!(
+        core.receive(&good, &mut s),
+        RxOutcome::Accepted(_)
+    ));
+}
+
 /// Recomputes the E2E CRC over changed data (a frame with a valid CRC but a bad value).
 fn reseal(codec: &Codec, mut data: [u8; 8], len: u8) -> CanFrame {
     let m = codec.message(MessageKind::ThrottleCmd);
