@@ -3,13 +3,18 @@
 //! A record directory holds two text files, written by a recorder thread from
 //! a queue the loop fills without blocking:
 //! - `commands.log`: a header, then every accepted command frame with the frame
-//!   index at which it took effect: `<frame> <id>#<hex data>`; a trailer
+//!   index at which it took effect: `<frame> <frame text>`, the frame in
+//!   candump text (`100#9D00C800`; an extended id or a CAN FD frame in
+//!   can-utils' forms, `18DAF110#…`, `123##1…`, see [`crate::can::frame`]); a trailer
 //!   `# end frames <N>` says how many frames the run computed; `<frame> quiet`
 //!   marks a frame computed in a catch-up burst without its periodic frames.
 //!   This is what `driveline replay` re-runs.
 //! - `tx.log`: every frame the node sent, in candump log format with the
 //!   *simulated* time as the timestamp (`(0.010000) vcan0 210#…`), so a replay's
 //!   output compares with it line for line, and candump tools can read it.
+//!
+//! Both formats only grew when frames did: a record written while frames were
+//! classic-only reads unchanged (a test reads such a recorded run's files).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -401,5 +406,76 @@ mod tests {
             }
         }
         assert!(parse_command_log("", p).is_err());
+    }
+
+    /// A real run's record from before frames grew extended ids and CAN FD
+    /// (the fuzz seed corpus keeps one): every line reads as the classic
+    /// standard-id frame it was, and prints back byte for byte.
+    #[test]
+    fn a_classic_only_record_reads_unchanged() {
+        let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus");
+        let commands = corpus.join("command_log/recorded-run.commands.log");
+        let log = read_command_log(&commands).unwrap();
+        let text = std::fs::read_to_string(&commands).unwrap();
+        let lines: Vec<&str> = text
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.ends_with(" quiet"))
+            .collect();
+        assert!(!log.quiet.is_empty());
+        assert_eq!(log.commands.len(), lines.len());
+        for ((k, f), line) in log.commands.iter().zip(&lines) {
+            assert!(!f.is_extended() && !f.is_fd(), "{line}");
+            assert_eq!(format!("{k} {}", f.candump()), *line);
+        }
+
+        let tx = corpus.join("candump_parse/recorded-run.tx.log");
+        let frames = read_candump_log(&tx).unwrap();
+        let text = std::fs::read_to_string(&tx).unwrap();
+        assert_eq!(frames.len(), text.lines().count());
+        for ((t, iface, f), line) in frames.iter().zip(text.lines()) {
+            assert!(!f.is_extended() && !f.is_fd(), "{line}");
+            assert_eq!(candump_log_line(*t, iface, f), line);
+        }
+    }
+
+    /// Extended ids and FD frames go into both files and come back equal,
+    /// beside classic ones, written as can-utils writes them.
+    #[test]
+    fn a_record_holds_extended_and_fd_frames() {
+        use crate::can::CanId;
+        let dir = tempfile::tempdir().unwrap();
+        let frames = [
+            CanFrame::parse_candump("100#AB01C800").unwrap(),
+            CanFrame::new_extended(0x18DA_F110, &[1, 2, 3]).unwrap(),
+            CanFrame::new_fd(CanId::Standard(0x123), &[0xAA; 12], true).unwrap(),
+            CanFrame::new_fd(CanId::Extended(0x1234_ABCD), &[0x55; 64], false)
+                .unwrap()
+                .with_esi(true),
+        ];
+        let mut w = RecordWriter::create(dir.path(), &header(), "vcan0").unwrap();
+        for (k, f) in frames.iter().enumerate() {
+            w.command(k as u64, f).unwrap();
+            w.sent(k as u64, f).unwrap();
+        }
+        w.finish(10).unwrap();
+
+        let log = read_command_log(dir.path()).unwrap();
+        let want: Vec<(u64, CanFrame)> = (0..).zip(frames).collect();
+        assert_eq!(log.commands, want);
+        let tx = read_candump_log(&dir.path().join("tx.log")).unwrap();
+        let got: Vec<CanFrame> = tx.iter().map(|t| t.2).collect();
+        assert_eq!(got, frames);
+
+        let commands = std::fs::read_to_string(dir.path().join("commands.log")).unwrap();
+        assert_eq!(commands.lines().nth(2), Some("1 18DAF110#010203"));
+        assert_eq!(
+            commands.lines().nth(3),
+            Some(&*format!("2 123##1{}", "AA".repeat(12)))
+        );
+        let tx = std::fs::read_to_string(dir.path().join("tx.log")).unwrap();
+        assert_eq!(
+            tx.lines().nth(3),
+            Some(&*format!("(0.004000) vcan0 1234ABCD##2{}", "55".repeat(64)))
+        );
     }
 }
