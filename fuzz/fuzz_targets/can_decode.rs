@@ -39,6 +39,7 @@ fn in_range(value: f64, min: f64, max: f64) -> bool {
 fn check_frame(frame: &CanFrame) {
     let dlc = usize::from(frame.dlc());
     assert!(dlc <= 8 && frame.id() <= 0x7FF, "{frame:?}");
+    assert!(!frame.is_extended() && !frame.is_fd(), "{frame:?}");
     assert_eq!(frame.data().len(), dlc);
     assert!(
         frame.padded_data()[dlc..].iter().all(|&b| b == 0),
@@ -132,11 +133,11 @@ fn decode_as(codec: &Codec, k: usize, frame: &CanFrame, rx: &mut E2eReceiver) {
     };
     match accepted {
         Ok(()) => {
-            assert_eq!(frame.id(), layout.id());
+            assert_eq!(frame.standard_id(), Some(layout.id()));
             assert_eq!(frame.dlc(), layout.dlc());
             assert_eq!(codec.kind_of_frame(frame), Some(kind));
         }
-        Err(RejectKind::WrongId) => assert_ne!(frame.id(), layout.id()),
+        Err(RejectKind::WrongId) => assert_ne!(frame.standard_id(), Some(layout.id())),
         Err(RejectKind::WrongLength) => assert_ne!(frame.dlc(), layout.dlc()),
         Err(_) => {}
     }

@@ -16,10 +16,12 @@ fn offset(e: &CandumpParseError) -> usize {
         MissingSeparator { at }
         | NotHex { at, .. }
         | IdDigits { at, .. }
-        | ExtendedId { at }
         | IdOutOfRange { at, .. }
+        | ErrorFrame { at }
         | RemoteFrame { at }
-        | FdFrame { at }
+        | MissingFdFlags { at }
+        | UnknownFdFlags { at, .. }
+        | FdLength { at, .. }
         | HalfByte { at }
         | TooManyBytes { at }
         | MissingTimestamp { at }
