@@ -39,6 +39,8 @@ use std::time::{Duration, Instant};
 mod controllers;
 #[path = "vcan/faults.rs"]
 mod faults;
+#[path = "vcan/fd.rs"]
+mod fd;
 #[path = "vcan/floods.rs"]
 mod floods;
 #[path = "vcan/harness.rs"]
@@ -166,6 +168,14 @@ const CASES: &[Case] = &[
                budget (hits counted), keeps computing, is running again after the flood, replay \
                identical",
         run: floods::node_keeps_its_frames_under_a_flood_beyond_any_bus,
+    },
+    Case {
+        name: "socket_can_bus_carries_fd_and_extended_frames",
+        what: "SocketCanBus::open_fd on vcan3: classic and FD frames, standard and extended \
+               ids, arrive unchanged on another FD socket; a classic socket receives the classic \
+               ones only, sends extended ids and refuses FD frames (EINVAL, counted); an MTU-16 \
+               interface is refused by open_fd",
+        run: fd::bus_carries_fd_and_extended_frames,
     },
     Case {
         name: "removed_interface_needs_new_sockets",
