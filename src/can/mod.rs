@@ -1,6 +1,7 @@
-//! CAN interface to the transmission controller: frames, the DBC-driven
-//! codec, end-to-end protection, and the buses that carry them (SocketCAN
-//! and an in-process pair).
+//! CAN interface to the transmission controller: frames (classic and CAN FD,
+//! 11-bit and 29-bit ids), the DBC-driven codec, end-to-end protection, and
+//! the buses that carry them (SocketCAN, classic or FD, and an in-process
+//! pair).
 //!
 //! What enters: a DBC (the config's, or the built-in one) at start, then
 //! frames from a [`Bus`] and message values from the node. What leaves:
@@ -31,7 +32,9 @@
 //!
 //! ## Messages (`dbc/driveline-hil.dbc`)
 //!
-//! Classic CAN, 11-bit ids, Intel byte order. Every message starts with the
+//! Classic CAN, 11-bit ids, Intel byte order (the codec's layouts are classic
+//! and standard-id; an extended-id or FD frame is never one of these
+//! messages). Every message starts with the
 //! E2E header: byte 0 CRC, bits 8…11 alive counter (see [`e2e`]).
 //!
 //! | id | message | dir | cycle | DLC | signals (start bit \| length, scaling) |
