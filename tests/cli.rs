@@ -236,3 +236,117 @@ fn model_export_has_the_equations_data() {
         10
     );
 }
+
+#[test]
+fn map_check_prints_the_builtin_map_with_sample_frames() {
+    let out = ok(&["map", "check"]);
+    for want in [
+        "receive TCU_ThrottleCmd 100  4 bytes, from TCU, timeout 100 ms",
+        "send HIL_ShaftSpeeds 210  8 bytes, every 10 ms, as HIL",
+        "send HIL_ClunkEvent 220  8 bytes, on each clunk event",
+        "TurbineSpeed",
+        "sample (counter 1): 100#",
+        "sample (counter 2): 210#",
+        "ok: 1 received and 3 sent messages",
+    ] {
+        assert!(out.contains(want), "no {want:?} in:\n{out}");
+    }
+}
+
+#[test]
+fn map_check_lists_every_mistake_and_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/driveline-hil.dbc"),
+        dir.path().join("driveline-hil.dbc"),
+    )
+    .unwrap();
+    let map = dir.path().join("bad.toml");
+    std::fs::write(
+        &map,
+        "dbc = \"driveline-hil.dbc\"\n\
+         [[receive]]\n\
+         message = \"TCU_ThrottleCmd\"\n\
+         commands.throttle = { signal = \"ThrottleRequest\" }\n\
+         [[send]]\n\
+         message = \"HIL_NodeStatus\"\n\
+         signals.State = \"node_sate\"\n",
+    )
+    .unwrap();
+    let out = driveline(&["map", "check", "--map", map.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let file = map.display().to_string();
+    for want in [
+        format!("error: {file}:4: TCU_ThrottleCmd.ThrottleRequest: no such signal in message TCU_ThrottleCmd (nearest: \"ThrottleReq\""),
+        format!("error: {file}:7: HIL_NodeStatus.State: no such quantity \"node_sate\" (nearest: \"node_state\""),
+        format!("error: {file}:6: HIL_NodeStatus.CRC: is sent, but the map gives it no quantity or value"),
+    ] {
+        assert!(err.contains(&want), "no {want:?} in:\n{err}");
+    }
+    assert!(
+        String::from_utf8_lossy(&out.stdout).is_empty(),
+        "nothing printed as if it were fine"
+    );
+}
+
+#[test]
+fn map_template_writes_a_map_that_check_takes_once_its_checksum_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let dbc = dir.path().join("driveline-hil.dbc");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/driveline-hil.dbc"),
+        &dbc,
+    )
+    .unwrap();
+    let map = dir.path().join("hil.toml");
+    ok(&[
+        "map",
+        "template",
+        "--dbc",
+        dbc.to_str().unwrap(),
+        "--ecu",
+        "HIL",
+        "--out",
+        map.to_str().unwrap(),
+    ]);
+    let text = std::fs::read_to_string(&map).unwrap();
+    assert!(
+        text.contains("commands.throttle = { signal = \"ThrottleReq\" }  # confirm"),
+        "{text}"
+    );
+    assert!(
+        text.contains("signals.TurbineSpeed = \"turbine_speed\"  # confirm"),
+        "{text}"
+    );
+    assert!(text.contains("pages = [0, 1]"), "{text}");
+    assert!(text.contains("trigger = \"clunk\""), "{text}");
+    // As written, the checksum algorithm is the user's to set: check says so.
+    let out = driveline(&["map", "check", "--map", map.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("set the checksum algorithm the OEM uses")
+    );
+    std::fs::write(
+        &map,
+        text.replace(
+            "algorithm = \"none\"",
+            "algorithm = \"driveline_e2e(crc_byte=0)\"",
+        ),
+    )
+    .unwrap();
+    let out = ok(&["map", "check", "--map", map.to_str().unwrap()]);
+    assert!(out.contains("ok: 1 received and 3 sent messages"), "{out}");
+
+    let out = driveline(&[
+        "map",
+        "template",
+        "--dbc",
+        dbc.to_str().unwrap(),
+        "--ecu",
+        "ECM",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr)
+        .contains("no ECU \"ECM\" in the DBC's BU_ list; it has: TCU, HIL"));
+}
