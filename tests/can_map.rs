@@ -4,6 +4,8 @@
 
 #[path = "support/can_fixtures.rs"]
 mod can_fixtures;
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 use can_fixtures::{codec, counter};
 use driveline_hil::can::dbc::parse_dbc;
@@ -496,4 +498,65 @@ signals.ENGINE_SPEED = "turbine_speed"
         (Some(9), "ENGINE_1.LOW_RANGE_SPEED")
     );
     assert!(w.reason.contains("saturate"), "{w}");
+}
+
+#[test]
+fn compiled_maps_encode_and_decode_without_allocating() {
+    // Our map, and the OEM-like one: Motorola, Toyota checksum, extended id.
+    let builtin = builtin();
+    let oem_text = r#"
+dbc = "oem.dbc"
+stand_in_for = ["ENGINE", "BRAKE"]
+[torque]
+driver = "profile"
+[[receive]]
+message = "TCU_REQ"
+timeout_ms = 60
+counter = "COUNTER"
+checksum = { signal = "CHECKSUM", algorithm = "toyota" }
+commands.torque_request = { signal = "TORQUE_REQ" }
+commands.request_active = { signal = "REQ_ACTIVE" }
+[[send]]
+message = "ENGINE_1"
+counter = "COUNTER"
+checksum = { signal = "CHECKSUM", algorithm = "toyota" }
+signals.ENGINE_SPEED = "engine_speed"
+signals.ENGINE_TORQUE = { quantity = "engine_torque", unit = "Nm" }
+[[send]]
+message = "BRAKE_WHEELS"
+cycle_ms = 20
+signals.WHEEL_FL = "wheel_speed_fl"
+"#;
+    let oem = compile_text(oem_text, "m.toml", &oem(), "oem.dbc", VEHICLE)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .map;
+    let mut values = QuantityValues::default();
+    values.set(Quantity::EngineSpeed, 300.0);
+    values.set(Quantity::TurbineSpeed, 290.0);
+    let mut commands = CommandValues::default();
+    commands.set(Command::ThrottlePct, 40.0);
+    commands.set(Command::TorqueRequestNm, 80.0);
+    commands.set(Command::RequestActive, 1.0);
+    let mut states = [RxState::default(); 2];
+    let mut sum = 0u64;
+    let ((), allocations) = counting_alloc::allocations_in(|| {
+        for c in 0..200u32 {
+            for (map, state) in [&builtin, &oem].into_iter().zip(states.iter_mut()) {
+                let mut data = [0u8; MAX_PAYLOAD_LEN];
+                for m in &map.tx {
+                    for page in 0..m.pages.len() {
+                        let len = m.encode(page, &values, c, &mut data);
+                        sum += u64::from(data[usize::from(len) - 1]);
+                    }
+                }
+                // One received message in each map.
+                let m = &map.rx[0];
+                let len = usize::from(m.encode(&commands, c, &mut data));
+                let mut out = CommandValues::default();
+                assert_eq!(m.decode(&data[..len], state, &mut out), Ok(()));
+            }
+        }
+    });
+    assert_eq!(allocations, 0, "allocations in map encode/decode");
+    std::hint::black_box(sum);
 }

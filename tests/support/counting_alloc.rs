@@ -1,6 +1,6 @@
 //! A counting global allocator, for the tests that a loop allocates nothing
 //! (`tests/node_loop.rs`, `tests/no_alloc_step.rs`, `tests/telemetry_ipc.rs`,
-//! `tests/can_codec.rs`).
+//! `tests/can_codec.rs`, `tests/can_map.rs`).
 //!
 //! Included with `#[path = "support/counting_alloc.rs"] mod counting_alloc;`,
 //! which makes it the test binary's global allocator: the system allocator,
