@@ -17,12 +17,14 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 /// The targets, as named in `fuzz/Cargo.toml`.
-const TARGETS: [&str; 5] = [
+const TARGETS: [&str; 7] = [
     "can_decode",
     "dbc_load",
     "config_load",
     "candump_parse",
     "command_log",
+    "map_compile",
+    "map_decode",
 ];
 
 fn in_ci() -> bool {
