@@ -1,11 +1,20 @@
-//! Every file under `hil-configs/` loads into a checked, assembled config.
+//! Every run config under `hil-configs/` loads into a checked, assembled
+//! config, and every signal map under `hil-configs/maps/` compiles.
 
 use std::path::{Path, PathBuf};
+
+use driveline_hil::can::map::compile::VehicleContext;
+use driveline_hil::can::map::CompiledMap;
+
+/// Where the signal maps live; everything else under `hil-configs/` is a run config.
+const MAPS: &str = "maps";
 
 fn toml_files(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).expect("hil-configs is readable") {
         let path = entry.expect("directory entry").path();
-        if path.is_dir() {
+        if path.is_dir() && path.file_name().is_some_and(|n| n == MAPS) {
+            continue;
+        } else if path.is_dir() {
             toml_files(&path, out);
         } else if path.extension().is_some_and(|e| e == "toml") {
             out.push(path);
@@ -76,4 +85,50 @@ fn variations_change_only_what_the_paper_changed() {
         assert_eq!(b.1, t.1, "same torque levels");
         assert!((t.0 - (0.1 + 2.0 * (b.0 - 0.1).max(0.0))).abs() < 1e-12 || b.0 <= 0.1);
     }
+}
+
+#[test]
+fn every_map_under_hil_configs_maps_compiles_or_names_a_dbc_from_outside() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("hil-configs")
+        .join(MAPS);
+    let mut compiled = 0;
+    let mut outside = Vec::new();
+    for entry in std::fs::read_dir(&dir).expect("hil-configs/maps is readable") {
+        let path = entry.expect("directory entry").path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        match CompiledMap::load(
+            &path,
+            VehicleContext {
+                tyre_radius_m: 0.31,
+            },
+        ) {
+            Ok(c) => {
+                assert!(
+                    c.warnings.is_empty(),
+                    "{}: {:?}",
+                    path.display(),
+                    c.warnings
+                );
+                compiled += 1;
+            }
+            // An OEM DBC is not copied into the repository (tests/can_map_opendbc.rs
+            // compiles the VW MQB map against opendbc's); everything else must compile.
+            Err(e)
+                if e.errors.len() == 1
+                    && e.errors[0].object == "dbc"
+                    && e.errors[0].reason.contains("is neither next to the map") =>
+            {
+                outside.push(path.display().to_string());
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert!(compiled >= 1, "our own map compiles");
+    assert!(
+        outside.len() <= 1,
+        "maps whose DBC is not here: {outside:?}"
+    );
 }
