@@ -2,8 +2,6 @@
 //! values from the same DBC file, Python's own CRC-8 seals the frames, and
 //! our decoder takes what Python sent.
 
-use std::path::Path;
-use std::process::{Command, Stdio};
 
 #[path = "support/can_fixtures.rs"]
 mod can_fixtures;
@@ -216,26 +214,13 @@ fn codec_matches_cantools_and_an_independent_python_crc() {
             "signals": c.signals,
         })).collect::<Vec<_>>(),
     });
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cantools/encode.py");
-    let mut child = Command::new(&python)
-        .arg(&script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        stdin.write_all(request.to_string().as_bytes()).unwrap();
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "encode.py failed: {}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = python_venv::run_script(
+        &python,
+        "cantools/encode.py",
+        &[],
+        request.to_string().as_bytes(),
     );
-    let reference: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let reference: Vec<serde_json::Value> = serde_json::from_slice(&out).unwrap();
     assert_eq!(reference.len(), cases.len());
 
     for (case, r) in cases.iter().zip(&reference) {

@@ -6,9 +6,8 @@
 //! controller's `Getriebe_11` packed by opendbc's CANPacker decodes to the
 //! torque request it carries.
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command as Process, Stdio};
+use std::process::Command as Process;
 
 #[path = "support/python_venv.rs"]
 mod python_venv;
@@ -42,28 +41,8 @@ fn opendbc_dir(python: &Path) -> PathBuf {
 }
 
 fn script(python: &Path, args: &[&str], input: &str) -> String {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/opendbc/decode.py");
-    let mut child = Process::new(python)
-        .arg(path)
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("decode.py");
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(input.as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "decode.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
+    let out = python_venv::run_script(python, "opendbc/decode.py", args, input.as_bytes());
+    String::from_utf8(out).expect("utf-8")
 }
 
 fn hex(bytes: &[u8]) -> String {

@@ -11,8 +11,6 @@
 //! the physical value and the raw value for a physical one.
 
 use std::fmt::Write as _;
-use std::path::Path;
-use std::process::{Command, Stdio};
 
 #[path = "support/python_venv.rs"]
 mod python_venv;
@@ -958,26 +956,13 @@ fn random_signals_match_cantools_both_ways() {
         "dbc": dbc,
         "signals": signals.iter().map(request).collect::<Vec<_>>(),
     });
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cantools/signals.py");
-    let mut child = Command::new(&python)
-        .arg(&script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        stdin.write_all(request.to_string().as_bytes()).unwrap();
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "signals.py failed: {}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = python_venv::run_script(
+        &python,
+        "cantools/signals.py",
+        &[],
+        request.to_string().as_bytes(),
     );
-    let reference: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let reference: Vec<serde_json::Value> = serde_json::from_slice(&out).unwrap();
     assert_eq!(reference.len(), signals.len());
 
     let mut t = Tally::default();

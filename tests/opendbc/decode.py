@@ -24,19 +24,8 @@ import sys
 from opendbc.can.dbc import DBC
 from opendbc.can.packer import set_value
 
-
-def get_value(dat, sig):
-    value, shift = 0, 0
-    i = sig.lsb // 8
-    bits = sig.size
-    while 0 <= i < len(dat) and bits > 0:
-        lsb = sig.lsb % 8 if (sig.lsb // 8) == i else 0
-        size = min(bits, 8 - lsb)
-        value |= ((dat[i] >> lsb) & ((1 << size) - 1)) << shift
-        shift += size
-        bits -= size
-        i = i + 1 if sig.is_little_endian else i - 1
-    return value
+# The raw-field reader the checksum comparison uses (same directory).
+from checksums import get_value
 
 
 def pack(name):

@@ -2,6 +2,8 @@
 //! (`tests/mf4_asammdf.rs`, `tests/telemetry_log.rs`), cantools
 //! (`tests/can_cantools.rs`) and opendbc (`tests/can_checksum.rs`).
 
+#![allow(dead_code)] // each test that includes this uses a part of it
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
@@ -40,4 +42,37 @@ pub fn venv_python(tool: &str) -> Option<PathBuf> {
     }
     eprintln!("SKIPPED {tool} comparison (CI is not set): {why}");
     None
+}
+
+/// Runs `tests/<script>` with `python` and `args`, feeds it `input` on
+/// stdin, and returns its stdout; panics with its stderr if it fails.
+pub fn run_script(python: &Path, script: &str, args: &[&str], input: &[u8]) -> Vec<u8> {
+    use std::io::Write as _;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join(script);
+    let mut child = Command::new(python)
+        .arg(&path)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
+    // Written from a thread, so that a script answering as it reads cannot
+    // fill its stdout pipe while we are still writing.
+    let mut stdin = child.stdin.take().expect("stdin is piped");
+    let input = input.to_vec();
+    let writer = std::thread::spawn(move || stdin.write_all(&input));
+    let out = child.wait_with_output().expect("wait for the script");
+    writer
+        .join()
+        .expect("stdin writer")
+        .expect("write the script's stdin");
+    assert!(
+        out.status.success(),
+        "{script} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
 }

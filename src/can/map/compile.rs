@@ -247,6 +247,16 @@ impl Ctx<'_> {
         });
     }
 
+    /// The value, or `None` with its error reported.
+    fn or_report<T, E: fmt::Display>(
+        &mut self,
+        r: Result<T, E>,
+        line: Option<usize>,
+        object: impl Into<String>,
+    ) -> Option<T> {
+        r.map_err(|e| self.error(line, object, e.to_string())).ok()
+    }
+
     fn warn(&mut self, line: Option<usize>, object: impl Into<String>, reason: impl Into<String>) {
         self.warnings.push(MapError {
             file: self.file.to_owned(),
@@ -375,13 +385,7 @@ fn layout(
         max: numeric(sig.max),
     };
     let len = u8::try_from(msg.size).unwrap_or(u8::MAX);
-    match SignalLayout::new(&spec, len) {
-        Ok(l) => Some(l),
-        Err(e) => {
-            ctx.error(line, object, e.to_string());
-            None
-        }
-    }
+    ctx.or_report(SignalLayout::new(&spec, len), line, object)
 }
 
 /// The page (multiplexor value) of a signal: `Ok(None)` for a plain signal.
@@ -432,14 +436,7 @@ fn unit_of(
     map_unit: Option<&str>,
     line: Option<usize>,
 ) -> Option<Unit> {
-    let text = map_unit.unwrap_or(dbc_unit);
-    match Unit::parse(text) {
-        Ok(u) => Some(u),
-        Err(e) => {
-            ctx.error(line, object, e.to_string());
-            None
-        }
-    }
+    ctx.or_report(Unit::parse(map_unit.unwrap_or(dbc_unit)), line, object)
 }
 
 /// A counter spec → a [`Counter`] (modulus from the map, else the algorithm, else the width).
@@ -535,18 +532,9 @@ fn checksum(
                 Some(head) => format!("{head}, data_id={})", id as u64),
                 None => format!("{}(data_id={})", s.algorithm.trim(), id as u64),
             };
-            match with.parse::<ChecksumAlgorithm>() {
-                Ok(a) => a,
-                Err(e) => {
-                    ctx.error(line, object, e.to_string());
-                    return None;
-                }
-            }
+            ctx.or_report(with.parse::<ChecksumAlgorithm>(), line, object.clone())?
         }
-        Err(e) => {
-            ctx.error(line, object, e.to_string());
-            return None;
-        }
+        Err(e) => return ctx.or_report(Err(e), line, object),
     };
     let sig = find_signal(ctx, msg, &s.signal, line)?;
     let l = layout(ctx, msg, sig, line)?;
