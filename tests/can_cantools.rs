@@ -2,7 +2,6 @@
 //! values from the same DBC file, Python's own CRC-8 seals the frames, and
 //! our decoder takes what Python sent.
 
-
 #[path = "support/can_fixtures.rs"]
 mod can_fixtures;
 #[path = "support/python_venv.rs"]

@@ -631,6 +631,29 @@ fn register(ctx: &mut Ctx<'_>, msg: &Message, line: Option<usize>) -> Option<(Me
     Some((id, len))
 }
 
+/// A map's time in ms: `Some(Some(t))` if given and positive, `Some(None)`
+/// if not given, `None` (reported) if given and not positive.
+fn positive_ms(
+    ctx: &mut Ctx<'_>,
+    value: &Option<Spanned<f64>>,
+    key: &str,
+    object: &str,
+) -> Option<Option<f64>> {
+    match value {
+        None => Some(None),
+        Some(t) if t.get_ref().is_finite() && *t.get_ref() > 0.0 => Some(Some(*t.get_ref())),
+        Some(t) => {
+            let line = ctx.line(t);
+            ctx.error(
+                line,
+                object,
+                format!("{key} = {}: must be positive", t.get_ref()),
+            );
+            None
+        }
+    }
+}
+
 fn cycle_ms(ctx: &Ctx<'_>, msg: &Message) -> Option<f64> {
     ctx.dbc
         .resolved_message_attribute(msg.id, ATTR_CYCLE_TIME)
@@ -926,17 +949,8 @@ fn compile_rx(
         None
     };
     let cycle = cycle_ms(ctx, msg);
-    let timeout_ms = match &spec.timeout_ms {
-        Some(t) if t.get_ref().is_finite() && *t.get_ref() > 0.0 => Some(*t.get_ref()),
-        Some(t) => {
-            let tl = ctx.line(t);
-            ctx.error(
-                tl,
-                msg.name.clone(),
-                format!("timeout_ms = {}: must be positive", t.get_ref()),
-            );
-            return None;
-        }
+    let timeout_ms = match positive_ms(ctx, &spec.timeout_ms, "timeout_ms", &msg.name)? {
+        Some(t) => Some(t),
         None => first_signal
             .as_ref()
             .and_then(|s| dbc.resolved_signal_attribute(msg.id, s, ATTR_SIGNAL_TIMEOUT))
@@ -1015,17 +1029,8 @@ fn compile_tx(
             return None;
         }
     };
-    let cycle = match &spec.cycle_ms {
-        Some(c) if c.get_ref().is_finite() && *c.get_ref() > 0.0 => Some(*c.get_ref()),
-        Some(c) => {
-            let cl = ctx.line(c);
-            ctx.error(
-                cl,
-                msg.name.clone(),
-                format!("cycle_ms = {}: must be positive", c.get_ref()),
-            );
-            return None;
-        }
+    let cycle = match positive_ms(ctx, &spec.cycle_ms, "cycle_ms", &msg.name)? {
+        Some(c) => Some(c),
         None => cycle_ms(ctx, msg),
     };
     if trigger == TxTrigger::Cycle && cycle.is_none() {
