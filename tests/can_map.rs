@@ -560,3 +560,34 @@ signals.WHEEL_FL = "wheel_speed_fl"
     assert_eq!(allocations, 0, "allocations in map encode/decode");
     std::hint::black_box(sum);
 }
+
+#[test]
+fn a_multiplexed_signal_without_a_multiplexor_is_an_error_not_a_silent_drop() {
+    let dbc =
+        parse_dbc(&OEM_DBC.replace(" SG_ WHEEL_FR : 16|16@1+", " SG_ WHEEL_FR m0 : 16|16@1+"))
+            .unwrap();
+    let text = r#"dbc = "oem.dbc"
+[torque]
+driver = "profile"
+[[receive]]
+message = "BRAKE_WHEELS"
+timeout_ms = 50
+commands.gear_request = { signal = "WHEEL_FR" }
+[[send]]
+message = "BRAKE_WHEELS"
+cycle_ms = 20
+signals.WHEEL_FR = "wheel_speed_fr"
+"#;
+    let e = compile_text(text, "m.toml", &dbc, "oem.dbc", VEHICLE).expect_err("no multiplexor");
+    let no_mux: Vec<_> = e
+        .errors
+        .iter()
+        .filter(|x| x.reason.contains("no multiplexor"))
+        .map(|x| (x.line, x.object.as_str()))
+        .collect();
+    assert_eq!(
+        no_mux,
+        [(Some(5), "BRAKE_WHEELS"), (Some(9), "BRAKE_WHEELS")],
+        "{e}"
+    );
+}

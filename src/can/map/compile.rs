@@ -940,10 +940,18 @@ fn compile_rx(
         });
     }
     let mux = if mux_needed {
-        let sw = msg
+        let Some(sw) = msg
             .signals
             .iter()
-            .find(|s| s.multiplexer_indicator == MultiplexIndicator::Multiplexor)?;
+            .find(|s| s.multiplexer_indicator == MultiplexIndicator::Multiplexor)
+        else {
+            ctx.error(
+                line,
+                msg.name.clone(),
+                "has multiplexed signals but no multiplexor (M)",
+            );
+            return None;
+        };
         layout(ctx, msg, sw, line)
     } else {
         None
@@ -1144,6 +1152,14 @@ fn compile_tx(
         .signals
         .iter()
         .find(|s| s.multiplexer_indicator == MultiplexIndicator::Multiplexor);
+    if mux.is_none() && bound.iter().any(|(_, p)| p.is_some()) {
+        ctx.error(
+            line,
+            msg.name.clone(),
+            "has multiplexed signals but no multiplexor (M)",
+        );
+        return None;
+    }
     let mut pages: Vec<Option<u64>> = if mux.is_some() {
         let mut p: Vec<u64> = if spec.pages.is_empty() {
             let mut p: Vec<u64> = bound.iter().filter_map(|(_, p)| *p).collect();
