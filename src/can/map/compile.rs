@@ -326,7 +326,7 @@ fn find_signal<'d>(
     found
 }
 
-fn message_id(msg: &Message) -> MessageId {
+pub(super) fn message_id(msg: &Message) -> MessageId {
     match msg.id {
         DbcMessageId::Standard(id) => MessageId {
             id: u32::from(id),
@@ -344,7 +344,7 @@ fn numeric(v: NumericValue) -> f64 {
     }
 }
 
-fn attr_f64(v: &AttributeValue) -> Option<f64> {
+pub(super) fn attr_f64(v: &AttributeValue) -> Option<f64> {
     match v {
         AttributeValue::Uint(u) => Some(*u as f64),
         AttributeValue::Int(i) => Some(*i as f64),

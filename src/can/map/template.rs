@@ -13,6 +13,7 @@ use std::fmt::Write as _;
 
 use can_dbc::{Dbc, Message, MultiplexIndicator, Signal};
 
+use super::compile::{attr_f64, message_id};
 use crate::quantity::{Dimension, Unit};
 
 /// Why no template could be written.
@@ -95,12 +96,8 @@ fn guess(sig: &Signal, received: bool) -> Option<Guess> {
 }
 
 fn cycle_ms(dbc: &Dbc, m: &Message) -> Option<f64> {
-    match dbc.resolved_message_attribute(m.id, crate::can::dbc::ATTR_CYCLE_TIME)? {
-        can_dbc::AttributeValue::Uint(u) => Some(*u as f64),
-        can_dbc::AttributeValue::Int(i) => Some(*i as f64),
-        can_dbc::AttributeValue::Double(d) => Some(*d),
-        can_dbc::AttributeValue::String(_) => None,
-    }
+    dbc.resolved_message_attribute(m.id, crate::can::dbc::ATTR_CYCLE_TIME)
+        .and_then(attr_f64)
 }
 
 /// The starter map of `ecu` in `dbc`, which the map will name `dbc_name`.
@@ -176,7 +173,7 @@ pub fn template(dbc: &Dbc, dbc_name: &str, ecu: &str) -> Result<String, Template
             t,
             "[[receive]]\nmessage = {:?}  # id {:#X}, from {}",
             m.name,
-            id_of(m),
+            message_id(m).id,
             m.transmitter.as_deref().unwrap_or("?")
         );
         protocol_lines(&mut t, m);
@@ -193,7 +190,12 @@ pub fn template(dbc: &Dbc, dbc_name: &str, ecu: &str) -> Result<String, Template
         t.push('\n');
     }
     for m in sent {
-        let _ = writeln!(t, "[[send]]\nmessage = {:?}  # id {:#X}", m.name, id_of(m));
+        let _ = writeln!(
+            t,
+            "[[send]]\nmessage = {:?}  # id {:#X}",
+            m.name,
+            message_id(m).id
+        );
         match cycle_ms(dbc, m) {
             Some(c) if c > 0.0 => {
                 let _ = writeln!(t, "# cycle: the DBC's GenMsgCycleTime, {c} ms");
@@ -265,13 +267,6 @@ fn protocol_lines(t: &mut String, m: &Message) {
             "checksum = {{ signal = {:?}, algorithm = \"none\" }}  # set the OEM's algorithm (docs/can-matrix.md)",
             c.name
         );
-    }
-}
-
-fn id_of(m: &Message) -> u32 {
-    match m.id {
-        can_dbc::MessageId::Standard(id) => u32::from(id),
-        can_dbc::MessageId::Extended(id) => id,
     }
 }
 
