@@ -72,7 +72,13 @@ fn time_frames<O: FrameObserver>(
     observer: &mut O,
     mut pump: impl FnMut(),
 ) -> f64 {
-    let mut core = NodeCore::new(cfg, driveline_hil::can::Codec::for_config(cfg).unwrap()).unwrap();
+    let mut core = NodeCore::new(
+        cfg,
+        driveline_hil::can::map::CompiledMap::for_config(cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut clock = MockClock::new(Nanos(1_000_000_000));
     let outbox = ArrayQueue::new(1 << 16);
     let stop = AtomicBool::new(false);

@@ -595,6 +595,15 @@ fn cases() -> Vec<Case> {
             "not a whole number",
         ),
         any_of_type("node.dbc", "node.dbc", "\"other.dbc\""),
+        // Both set: see `a_config_names_either_a_dbc_or_a_map`.
+        any_of_type("node.can_map", "node.can_map", "\"maps/x.toml\""),
+        case(
+            "node.driven_axle",
+            "node.driven_axle",
+            "\"middle\"",
+            "node.driven_axle",
+            "expected `rear` or `front`",
+        ),
         case(
             "node.command_timeout_s",
             "node.command_timeout_s",
@@ -831,4 +840,17 @@ fn step_level_telemetry_refuses_more_steps_than_a_block_holds() {
     assert!(err.contains("at most 128 steps per frame"), "{err}");
     // The same step without step-level telemetry is fine.
     driveline_hil::config::load_embedded(&[set("solver.step_s=1e-6")]).unwrap();
+}
+
+#[test]
+fn a_config_names_either_a_dbc_or_a_map() {
+    let set = |s: &str| s.parse::<driveline_hil::config::Override>().unwrap();
+    let err = driveline_hil::config::load_embedded(&[
+        set("node.dbc=other.dbc"),
+        set("node.can_map=maps/x.toml"),
+    ])
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("node.can_map"), "{err}");
+    assert!(err.contains("not both"), "{err}");
 }

@@ -125,7 +125,13 @@ fn status_id(codec: &Codec) -> u16 {
 fn a_live_run_with_overruns_replays_bit_for_bit() {
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     // Mostly on time, with a 4.6 ms and a 12.3 ms stall among them.
     let mut late = vec![Nanos(30_000); 400];
@@ -150,11 +156,19 @@ fn a_live_run_with_overruns_replays_bit_for_bit() {
     let (log, live_sent, live_events) = drain(&outbox, record_header(&cfg), core.frame_index());
     assert_eq!(log.quiet.len() as u64, stats.overruns);
     assert_eq!(live_sent.len(), bus.sent.len());
-    let out = replay::replay(&cfg, codec.clone(), &log, None).unwrap();
+    let map = driveline_hil::can::map::CompiledMap::for_config(&cfg)
+        .unwrap()
+        .map;
+    let out = replay::replay(&cfg, map.clone(), &log, None).unwrap();
     let t = |v: &[(u64, CanFrame)]| -> Vec<(f64, CanFrame)> {
         v.iter().map(|&(k, f)| ((k + 1) as f64 * 1e-3, f)).collect()
     };
-    let matched = replay::compare(&t(&live_sent), &t(&out.sent), status_id(&codec)).unwrap();
+    let wall_clock = map.wall_clock_ids();
+    assert_eq!(
+        wall_clock,
+        [driveline_hil::can::CanId::Standard(status_id(&codec))]
+    );
+    let matched = replay::compare(&t(&live_sent), &t(&out.sent), &wall_clock).unwrap();
     assert!(matched > 250, "{matched}");
     // And the clunk events are the same, to the bit.
     assert!(!live_events.is_empty());
@@ -166,7 +180,13 @@ fn speed_pages_go_out_shaft_then_wheel_on_one_counter_sequence() {
     use driveline_hil::can::{E2eReceiver, SpeedsPage, SpeedsPageKind};
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     let mut clock = MockClock::new(Nanos(1_000_000_000)).with_compute(Nanos(20_000));
     let outbox = ArrayQueue::new(1 << 16);
@@ -224,7 +244,13 @@ impl NodeSink for OutboxClunks<'_> {
 #[test]
 fn a_stall_beyond_the_catch_up_limit_skips_frames_and_counts_them() {
     let cfg = load_embedded(&[]).unwrap();
-    let mut core = NodeCore::new(&cfg, Codec::for_config(&cfg).unwrap()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     let mut late = vec![Nanos(0); 2000];
     late[10] = Nanos(500_000_000); // a half-second stall of the whole machine
@@ -245,7 +271,13 @@ fn a_stall_beyond_the_catch_up_limit_skips_frames_and_counts_them() {
 #[test]
 fn the_loop_allocates_nothing_over_many_frames_through_clunks() {
     let cfg = load_embedded(&[]).unwrap();
-    let mut core = NodeCore::new(&cfg, Codec::for_config(&cfg).unwrap()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     let mut late = vec![Nanos(10_000); 100];
     late[50] = Nanos(2_500_000);
@@ -271,7 +303,13 @@ impl NodeSink for Nothing {
 fn timeout_ramps_to_the_safe_state_and_valid_commands_recover() {
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut tcu = TcuStandIn::new(
         codec.clone(),
         driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 50.0)]),
@@ -321,7 +359,13 @@ fn timeout_ramps_to_the_safe_state_and_valid_commands_recover() {
 fn every_bad_frame_is_rejected_by_kind_and_unknown_ids_are_ignored() {
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut s = Nothing;
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
     let w = |a: f64, b: f64| vec![driveline_hil::tools::tcu::Window { from_s: a, to_s: b }];
@@ -410,7 +454,13 @@ fn extended_or_fd_frames_with_the_command_id_are_not_commands() {
     use driveline_hil::can::{CanId, RejectKind};
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut s = Nothing;
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
     let mut tcu = TcuStandIn::new(codec.clone(), thr, FaultPlan::default());
@@ -459,7 +509,13 @@ fn a_run_away_state_enters_fault_and_never_sends_a_nan() {
     }])
     .unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut tcu = TcuStandIn::new(
         codec.clone(),
         driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 100.0)]),

@@ -57,7 +57,13 @@ impl Bus for Flood {
 fn a_flood_beyond_any_bus_is_read_within_budget_and_the_loop_keeps_its_frames() {
     let cfg = load_embedded(&[]).unwrap();
     let codec = driveline_hil::can::Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(&cfg, codec.clone()).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
     let mut bus = Flood {
         tcu: TcuStandIn::new(codec, thr, FaultPlan::default()),

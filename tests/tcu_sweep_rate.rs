@@ -108,7 +108,13 @@ fn live(range: &str, settle: Option<f64>, drop_events: Vec<u8>) -> (RateSweepOut
         codec: codec.clone(),
         dropped: 0,
     };
-    let mut core = NodeCore::new(&cfg, codec).unwrap();
+    let mut core = NodeCore::new(
+        &cfg,
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap();
     let mut exec = Executive::new(ExecSettings {
         period: Nanos::from_secs_f64(period_s),
         duration_frames: Some(frames),

@@ -101,8 +101,13 @@ impl Bench {
     /// A bench whose config has `overrides`.
     fn with(name: &str, steps: bool, overrides: &[Override]) -> Self {
         let cfg = load_embedded(overrides).unwrap();
-        let core =
-            NodeCore::new(&cfg, driveline_hil::can::Codec::for_config(&cfg).unwrap()).unwrap();
+        let core = NodeCore::new(
+            &cfg,
+            driveline_hil::can::map::CompiledMap::for_config(&cfg)
+                .unwrap()
+                .map,
+        )
+        .unwrap();
         let queues = Arc::new(TelemetryQueues::new(steps));
         let tap = TelemetryTap::new(
             &cfg,

@@ -356,6 +356,21 @@ impl CanFrame {
         }
     }
 
+    /// A frame of a compiled message (its id and length checked when the map
+    /// was compiled): FD when `fd`, else classic; total, never failing in the
+    /// loop — an id out of range is masked, a payload too long cut.
+    pub(crate) fn from_compiled(id: CanId, data: &[u8], fd: bool) -> Self {
+        let id = match id {
+            CanId::Standard(v) => CanId::Standard(v & MAX_STANDARD_ID),
+            CanId::Extended(v) => CanId::Extended(v & MAX_EXTENDED_ID),
+        };
+        if fd {
+            Self::filled(id, data, FLAG_FD | FLAG_BRS)
+        } else {
+            Self::filled(id, &data[..data.len().min(MAX_DATA_LEN)], 0)
+        }
+    }
+
     /// A classic standard-id frame from an id, a length and a full 8-byte
     /// buffer; bytes at and past `len` are cleared to keep the invariant.
     pub fn from_parts(id: u16, len: u8, data: [u8; MAX_DATA_LEN]) -> Result<Self, FrameError> {

@@ -352,6 +352,18 @@ impl SignalLayout {
         (raw as i128).clamp(self.raw_min, self.raw_max)
     }
 
+    /// The raw value for a running count `physical`, wrapped into the
+    /// valid raw range (`raw_max` is followed by `raw_min`) instead of
+    /// saturated; NaN gives `raw_min`.
+    pub fn raw_wrapped(&self, physical: f64) -> i128 {
+        if physical.is_nan() {
+            return self.raw_min;
+        }
+        let raw = ((physical - self.offset) / self.factor).round_ties_even() as i128;
+        let span = self.raw_max - self.raw_min + 1;
+        self.raw_min + (raw - self.raw_min).rem_euclid(span)
+    }
+
     /// The physical value of `raw`.
     pub fn physical_from_raw(&self, raw: i128) -> f64 {
         raw as f64 * self.factor + self.offset

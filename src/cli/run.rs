@@ -118,6 +118,12 @@ fn say(n: Notice<'_>) {
                 if steps { ",steps" } else { "" }
             ),
         ),
+        Notice::Map { source, warnings } => {
+            journal(Level::Info, &format!("can map: {source}"));
+            for w in warnings {
+                journal(Level::Warning, &format!("warning: {w}"));
+            }
+        }
         // Say at start what real time the loop got.
         Notice::Realtime(rt) => match rt.warning() {
             Some(w) => journal(Level::Warning, &format!("warning: {w}")),

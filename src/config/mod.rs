@@ -119,7 +119,12 @@ pub struct NodeSettings {
     pub steps_per_frame: u32,
     /// DBC file, resolved against the config's directory; `None`: the built-in DBC.
     pub dbc: Option<PathBuf>,
-    /// Command timeout, s; `None`: the DBC's `GenSigTimeoutTime`.
+    /// Signal map, resolved against the config's directory; `None`: our own
+    /// map over [`NodeSettings::dbc`].
+    pub can_map: Option<PathBuf>,
+    /// The driven axle.
+    pub driven_axle: Axle,
+    /// Command timeout, s, for every received message; `None`: the map's.
     pub command_timeout_s: Option<f64>,
     /// Throttle ramp to zero in command timeout, %/s.
     pub timeout_ramp_pct_per_s: f64,
@@ -133,6 +138,15 @@ pub struct NodeSettings {
     pub telemetry: bool,
     /// Also publish every internal step.
     pub telemetry_steps: bool,
+}
+
+/// An axle of the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axle {
+    /// The front axle.
+    Front,
+    /// The rear axle.
+    Rear,
 }
 
 /// One `NAME=VALUE` override.

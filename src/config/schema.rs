@@ -53,9 +53,18 @@ pub struct NodeSpec {
     pub can: String,
     /// Frame period of the real-time loop, s.
     pub frame_period_s: f64,
-    /// DBC file (relative to the config file); empty means the built-in `dbc/driveline-hil.dbc`.
+    /// DBC file (relative to the config file) for our own interface under
+    /// other names or ids; empty means the built-in `dbc/driveline-hil.dbc`.
     pub dbc: String,
-    /// Command timeout, s; 0 takes `GenSigTimeoutTime` of the throttle signal from the DBC.
+    /// Signal map (relative to the config file) binding another vehicle's DBC
+    /// to the node (`hil-configs/maps/…`, docs/can-matrix.md); empty means
+    /// our own map over `dbc`.
+    pub can_map: String,
+    /// The driven axle, `rear` or `front`: its wheel speeds come from the
+    /// wheel coordinate, the other axle's from the vehicle speed.
+    pub driven_axle: String,
+    /// Command timeout, s, for every received message; 0 takes the map's
+    /// (its `timeout_ms`, else `GenSigTimeoutTime` of the DBC, else 5 cycles).
     pub command_timeout_s: f64,
     /// Throttle ramp towards zero in command timeout, %/s (the safe behaviour).
     pub timeout_ramp_pct_per_s: f64,
@@ -78,6 +87,8 @@ impl Default for NodeSpec {
             can: String::new(),
             frame_period_s: 1e-3,
             dbc: String::new(),
+            can_map: String::new(),
+            driven_axle: "rear".into(),
             command_timeout_s: 0.0,
             timeout_ramp_pct_per_s: 100.0,
             record_dir: String::new(),

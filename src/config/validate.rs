@@ -519,13 +519,31 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     let base_dir = file
         .parent()
         .filter(|p| !p.as_os_str().is_empty() && p.exists());
+    let resolve = |f: &str| base_dir.map_or_else(|| PathBuf::from(f), |d| d.join(f));
+    if !nd.dbc.is_empty() && !nd.can_map.is_empty() {
+        return ck.fail(
+            "node.can_map",
+            "set either node.dbc (our interface in another DBC) or node.can_map (whose map names its DBC), not both",
+        );
+    }
+    let driven_axle = match nd.driven_axle.as_str() {
+        "rear" => super::Axle::Rear,
+        "front" => super::Axle::Front,
+        other => {
+            return ck.fail(
+                "node.driven_axle",
+                format!("`{other}`: expected `rear` or `front`"),
+            )
+        }
+    };
     let node = NodeSettings {
         instance: nd.instance.clone(),
         can: (!nd.can.is_empty()).then(|| nd.can.clone()),
         frame_period_s,
         steps_per_frame,
-        dbc: (!nd.dbc.is_empty())
-            .then(|| base_dir.map_or_else(|| PathBuf::from(&nd.dbc), |d| d.join(&nd.dbc))),
+        dbc: (!nd.dbc.is_empty()).then(|| resolve(&nd.dbc)),
+        can_map: (!nd.can_map.is_empty()).then(|| resolve(&nd.can_map)),
+        driven_axle,
         command_timeout_s,
         timeout_ramp_pct_per_s: ck
             .positive("node.timeout_ramp_pct_per_s", nd.timeout_ramp_pct_per_s)?,

@@ -9,28 +9,36 @@
 //! for the same commands at the same frame indices.
 //!
 //! # Commands and the safe state
-//! - A `TCU_ThrottleCmd` is accepted only if its length, CRC, alive counter
-//!   (the next one) and range are right; every reject is counted by kind, and
-//!   frames with unknown ids are ignored (counted apart).
-//! - The throttle becomes the mean engine torque through the config's map and
-//!   a first-order lag (applied every solver step).
+//! - The node speaks a compiled signal map ([`CompiledMap`]; our own
+//!   interface is the built-in one). A frame of a received message is
+//!   accepted only if its length, checksum, counter (the next one) and
+//!   ranges are right; every reject is counted by kind, and frames with ids
+//!   the map does not receive are ignored (counted apart).
+//! - The torque asked of the engine is the driver's demand — the throttle
+//!   command through the config's throttle map, or the scenario's mean
+//!   torque over time (the map's `[torque] driver`) — limited or replaced
+//!   by an active torque request (`intervention`); it reaches the engine
+//!   through a first-order lag applied every solver step.
 //! - The node starts in **starting**, holding the cruise throttle of its
-//!   operating point. If no valid command arrives within the timeout (the DBC's
-//!   `GenSigTimeoutTime`, or the config's), it enters **command timeout**: the
-//!   throttle ramps to zero at `timeout_ramp_pct_per_s` (engine torque then
-//!   follows the map's zero-throttle torque through the lag), the E2E counter
-//!   check is reset, and the first valid command returns it to **running**.
+//!   operating point. A received message silent for its timeout (the
+//!   config's `node.command_timeout_s`, else the map's) puts the node in
+//!   **command timeout** and applies that message's reaction: by default
+//!   the safe state (a throttle ramps to zero at `timeout_ramp_pct_per_s`,
+//!   a torque request stops being active); its counter check restarts, and
+//!   its next valid frame returns the node to **running**.
 //! - A non-finite state enters **fault**: the simulation stops, the last finite
-//!   speeds keep being sent, status says fault; nothing non-finite is ever sent.
+//!   quantities keep being sent, status says fault; nothing non-finite is ever sent.
 
+use super::map_io::{MapIo, RxVerdict};
+use crate::can::map::{CompiledMap, DriverDemand, Intervention, TorqueSemantics};
 use crate::can::{
-    AliveCounter, CanFrame, ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, Codec, E2eReceiver,
-    NodeState, NodeStatus, RejectCounts, RejectKind, ShaftSpeeds, ThrottleCmd, WheelSpeeds,
+    CanFrame, ClunkEventMsg, ClunkFlank, ClunkMesh, ClunkSided, NodeState, RejectCounts, RejectKind,
 };
-use crate::config::RunConfig;
+use crate::config::{Axle, RunConfig};
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
-use crate::plant::model::ThrottleMap;
+use crate::plant::model::{MeanTorqueProfile, ThrottleMap};
 use crate::plant::solver::{Contact, SolverError, Stepper};
+use crate::quantity::{Command, CommandValues, Quantity};
 
 /// Errors while preparing the node.
 #[derive(Debug, thiserror::Error)]
@@ -44,12 +52,9 @@ pub enum NodeError {
     /// The throttle map cannot produce the cruise torque.
     #[error("the throttle map never gives the cruise torque of {0} N m")]
     NoCruiseThrottle(f64),
-    /// Neither the config nor the DBC gives a command timeout.
-    #[error("no command timeout: set node.command_timeout_s or GenSigTimeoutTime in the DBC")]
-    NoTimeout,
-    /// The model has more meshes than the clunk message can name.
-    #[error("mesh {0} has no value in the HIL_ClunkEvent `Mesh` table")]
-    MeshNotOnBus(usize),
+    /// The model has more meshes than the mesh-state quantities name.
+    #[error("the model has {0} meshes; the node can report at most {max}", max = crate::quantity::MAX_MESH_QUANTITIES)]
+    TooManyMeshes(usize),
 }
 
 /// Where a frame's outputs go.
@@ -73,9 +78,10 @@ pub trait NodeSink {
 /// What became of a received frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RxOutcome {
-    /// A valid throttle command, in force from the next frame computed.
-    Accepted(ThrottleCmd),
-    /// A throttle frame rejected, counted under its kind.
+    /// A valid frame of received message `index` (of the map's `rx`): its
+    /// commands are in force from the next frame computed.
+    Accepted(usize),
+    /// A frame of a received message rejected, counted under its kind.
     Rejected(RejectKind),
     /// Not one of the node's input messages.
     Ignored,
@@ -148,55 +154,52 @@ pub struct Speeds {
     pub vehicle_km_h: f64,
 }
 
+/// Where the driver's demand and the model's quantities come from.
+#[derive(Debug, Clone)]
+struct Sources {
+    /// The scenario's mean torque over time ([`DriverDemand::Profile`]).
+    profile: MeanTorqueProfile,
+    torque: TorqueSemantics,
+    engine_coordinate: usize,
+    /// Turbine, output shaft, propshaft, wheel, vehicle (times the radius).
+    speed_coordinates: [usize; 5],
+    tyre_radius_m: f64,
+    driven_axle: Axle,
+    meshes: usize,
+    frame_period_s: f64,
+}
+
 /// The deterministic core of the real-time node.
 #[derive(Debug, Clone)]
 pub struct NodeCore {
-    codec: Codec,
+    io: MapIo,
+    sources: Sources,
     stepper: Stepper,
     detector: ClunkDetector,
     throttle_map: ThrottleMap,
     steps_per_frame: u32,
     lag_alpha: f64,
     mean_torque_nm: f64,
+    /// Throttle behind the torque in force, %.
     throttle_pct: f64,
     state: NodeState,
     fault: Option<FaultReason>,
     frame: u64,
-    last_command_frame: u64,
-    timeout_frames: u64,
-    ramp_pct_per_frame: f64,
-    rx: E2eReceiver,
     counters: NodeCounters,
     speeds: Speeds,
-    speed_coordinates: [usize; 5],
-    tyre_radius_m: f64,
-    speeds_cycle_frames: u64,
-    status_cycle_frames: u64,
-    /// One alive counter per sent CAN id.
-    tx_counter: [AliveCounter; 3],
     max_compute_us: u32,
-    /// A speeds / status cycle boundary passed during a catch-up burst: send at its end.
-    speeds_due: bool,
-    status_due: bool,
     /// Frames the current wake-up computes after the next one (its catch-up).
     wake_extra_frames: u64,
 }
 
-/// `HIL_ShaftSpeeds`: both of its pages, one counter sequence.
-const TX_SPEEDS: usize = 0;
-const TX_CLUNK: usize = 1;
-const TX_STATUS: usize = 2;
-
-fn cycle_frames(cycle_ms: u32, frame_period_s: f64) -> u64 {
-    ((f64::from(cycle_ms) * 1e-3 / frame_period_s).round() as u64).max(1)
-}
-
 impl NodeCore {
-    /// The node at the config's cruise operating point, frame 0.
-    pub fn new(cfg: &RunConfig, codec: Codec) -> Result<Self, NodeError> {
+    /// The node at the config's cruise operating point, frame 0, speaking
+    /// `map` (see [`CompiledMap::for_config`]).
+    pub fn new(cfg: &RunConfig, map: CompiledMap) -> Result<Self, NodeError> {
         let model = &cfg.model;
-        if model.powertrain.meshes.len() > ClunkMesh::ALL.len() {
-            return Err(NodeError::MeshNotOnBus(ClunkMesh::ALL.len()));
+        let meshes = model.powertrain.meshes.len();
+        if meshes > crate::quantity::MAX_MESH_QUANTITIES {
+            return Err(NodeError::TooManyMeshes(meshes));
         }
         let cruise_nm = cfg.scenario.mean_torque.at(0.0);
         let throttle_pct = cfg
@@ -207,33 +210,35 @@ impl NodeCore {
         let (theta, omega) = model.steady_state(cruise_nm, cfg.initial_engine_speed_rad_s)?;
         stepper.set_state(&theta, &omega, cruise_nm, 0)?;
         let node = &cfg.node;
-        let timeout_s = match node.command_timeout_s {
-            Some(t) => t,
-            None if codec.throttle_timeout_ms() > 0 => {
-                f64::from(codec.throttle_timeout_ms()) * 1e-3
-            }
-            None => return Err(NodeError::NoTimeout),
-        };
         let h = cfg.solver.step_s;
         let lag_alpha = if cfg.throttle.lag_s > 0.0 {
             1.0 - (-h / cfg.throttle.lag_s).exp()
         } else {
             1.0
         };
+        // Before any command, the driver holds the cruise throttle.
+        let mut initial = CommandValues::default();
+        initial.set(Command::ThrottlePct, throttle_pct);
+        let sources = Sources {
+            profile: cfg.scenario.mean_torque.clone(),
+            torque: map.torque,
+            engine_coordinate: model.powertrain.engine_coordinate,
+            speed_coordinates: node.speed_coordinates,
+            tyre_radius_m: node.tyre_radius_m,
+            driven_axle: node.driven_axle,
+            meshes,
+            frame_period_s: node.frame_period_s,
+        };
+        let io = MapIo::new(
+            map,
+            node.frame_period_s,
+            node.command_timeout_s,
+            node.timeout_ramp_pct_per_s,
+            initial,
+        );
         let mut core = Self {
-            speeds_cycle_frames: cycle_frames(
-                codec
-                    .message(crate::can::MessageKind::ShaftSpeeds)
-                    .cycle_time_ms(),
-                node.frame_period_s,
-            ),
-            status_cycle_frames: cycle_frames(
-                codec
-                    .message(crate::can::MessageKind::NodeStatus)
-                    .cycle_time_ms(),
-                node.frame_period_s,
-            ),
-            codec,
+            io,
+            sources,
             stepper,
             detector: ClunkDetector::new(model, cfg.clunk),
             throttle_map: cfg.throttle.clone(),
@@ -244,21 +249,12 @@ impl NodeCore {
             state: NodeState::Starting,
             fault: None,
             frame: 0,
-            last_command_frame: 0,
-            timeout_frames: ((timeout_s / node.frame_period_s).round() as u64).max(1),
-            ramp_pct_per_frame: node.timeout_ramp_pct_per_s * node.frame_period_s,
-            rx: E2eReceiver::new(),
             counters: NodeCounters::default(),
             speeds: Speeds::default(),
-            speed_coordinates: node.speed_coordinates,
-            tyre_radius_m: node.tyre_radius_m,
-            tx_counter: [AliveCounter::ZERO; 3],
             max_compute_us: 0,
-            speeds_due: false,
-            status_due: false,
             wake_extra_frames: 0,
         };
-        core.speeds = core.measure_speeds();
+        core.measure();
         Ok(core)
     }
 
@@ -273,82 +269,125 @@ impl NodeCore {
 
     /// Takes one received frame; a valid command is in force from the next frame computed.
     pub fn receive(&mut self, frame: &CanFrame, sink: &mut impl NodeSink) -> RxOutcome {
-        // An extended id with the command's number is another message; an
-        // FD frame under the command's id goes on to be rejected as
-        // `WrongLength` (counted as an E2E error: a controller that sends its
-        // command as FD is misconfigured, and should see it counted).
-        if !self
-            .codec
-            .message(crate::can::MessageKind::ThrottleCmd)
-            .is_frame_of(frame)
+        match self
+            .io
+            .receive(frame, self.frame + self.wake_extra_frames, true)
         {
-            self.counters.ignored_unknown_id += 1;
-            return RxOutcome::Ignored;
-        }
-        match self.codec.decode_throttle(frame, &mut self.rx) {
-            Ok(cmd) => {
-                self.apply_command(cmd, self.wake_extra_frames);
+            RxVerdict::Accepted { index } => {
+                self.accepted();
                 sink.accepted(self.frame, frame);
-                RxOutcome::Accepted(cmd)
+                RxOutcome::Accepted(index)
             }
-            Err(kind) => RxOutcome::Rejected(kind),
+            RxVerdict::Rejected(kind) => RxOutcome::Rejected(kind),
+            RxVerdict::Unknown => {
+                // An extended id with a received message's number is another
+                // message, and so are the ids of other ECUs on a real bus.
+                self.counters.ignored_unknown_id += 1;
+                RxOutcome::Ignored
+            }
         }
     }
 
-    /// Replays a recorded, once-accepted command frame: its CRC is checked
+    /// Replays a recorded, once-accepted command frame: its checksum is checked
     /// again but not its counter (the live stream's rejected frames, which also
     /// moved the counter, are not in the record).
     /// `extra` is the catch-up of the wake-up it was read in (see [`NodeCore::begin_wake`]).
-    pub fn receive_recorded(
-        &mut self,
-        frame: &CanFrame,
-        extra: u64,
-    ) -> Result<ThrottleCmd, RejectKind> {
-        let mut rx = E2eReceiver::new();
-        let cmd = self.codec.decode_throttle(frame, &mut rx)?;
-        self.apply_command(cmd, extra);
-        Ok(cmd)
+    pub fn receive_recorded(&mut self, frame: &CanFrame, extra: u64) -> Result<(), RejectKind> {
+        match self.io.receive(frame, self.frame + extra, false) {
+            RxVerdict::Accepted { .. } => {
+                self.accepted();
+                Ok(())
+            }
+            RxVerdict::Rejected(kind) => Err(kind),
+            RxVerdict::Unknown => Err(RejectKind::WrongId),
+        }
     }
 
-    fn apply_command(&mut self, cmd: ThrottleCmd, extra: u64) {
+    fn accepted(&mut self) {
         self.counters.commands_accepted += 1;
-        self.throttle_pct = cmd.throttle_req_pct;
-        self.last_command_frame = self.frame + extra;
-        if matches!(self.state, NodeState::Starting | NodeState::CommandTimeout) {
-            self.state = NodeState::Running;
-        }
+        self.update_state();
+    }
+
+    fn update_state(&mut self) {
+        self.state = if self.fault.is_some() {
+            NodeState::Fault
+        } else if self.io.any_timed_out() {
+            NodeState::CommandTimeout
+        } else if self.io.any_seen() {
+            NodeState::Running
+        } else {
+            NodeState::Starting
+        };
+    }
+
+    /// The torque the engine is asked for now, N·m, and the throttle behind it.
+    fn torque_target(&self) -> (f64, f64) {
+        let c = self.io.commands();
+        let sem = self.sources.torque;
+        let driver_throttle = c.get(Command::ThrottlePct).unwrap_or(self.throttle_pct);
+        let driver = match sem.driver {
+            DriverDemand::Throttle => self.throttle_map.torque_nm(driver_throttle),
+            DriverDemand::Profile => self
+                .sources
+                .profile
+                .at(self.frame as f64 * self.sources.frame_period_s),
+        };
+        let request = c.get(Command::TorqueRequestNm).or_else(|| {
+            let pct = c.get(Command::TorqueRequestPct)?;
+            Some(pct * 0.01 * sem.reference_nm?)
+        });
+        // Without a qualifier signal, a request is active while its message
+        // is fresh.
+        let active = match c.get(Command::RequestActive) {
+            Some(a) => a != 0.0,
+            None => {
+                !self.io.is_stale(Command::TorqueRequestNm)
+                    || !self.io.is_stale(Command::TorqueRequestPct)
+            }
+        };
+        let target = match (request, active, sem.intervention) {
+            (Some(r), true, Intervention::Limit) => driver.min(r),
+            (Some(r), true, Intervention::Replace) => r,
+            _ => driver,
+        };
+        let throttle = if sem.driver == DriverDemand::Throttle && target == driver {
+            driver_throttle
+        } else {
+            // The pedal that gives this torque, clamped to the map's ends.
+            self.throttle_map
+                .throttle_for_torque(target)
+                .unwrap_or_else(|| {
+                    if target <= self.throttle_map.torque_nm(0.0) {
+                        0.0
+                    } else {
+                        100.0
+                    }
+                })
+        };
+        (target, throttle)
     }
 
     /// Simulates one frame; sends clunk frames at once and periodic frames on
     /// their cycle (when `periodic` is true: the executive suppresses them for
     /// all but the last of a catch-up burst, so the bus gets no stale speeds).
     pub fn run_frame(&mut self, periodic: bool, sink: &mut impl NodeSink) {
-        // Command timeout → safe state.
-        if matches!(self.state, NodeState::Running | NodeState::Starting)
-            && self.frame.saturating_sub(self.last_command_frame) >= self.timeout_frames
-        {
-            self.state = NodeState::CommandTimeout;
-            self.counters.command_timeouts += 1;
-            self.rx.reset();
-        }
-        if self.state == NodeState::CommandTimeout {
-            self.throttle_pct = (self.throttle_pct - self.ramp_pct_per_frame).max(0.0);
-        }
+        // Command timeouts → each message's reaction (the safe state by default).
+        self.counters.command_timeouts += self.io.check_timeouts(self.frame);
+        self.update_state();
         if self.state != NodeState::Fault {
-            let target = self.throttle_map.torque_nm(self.throttle_pct);
+            let (target, throttle) = self.torque_target();
+            self.throttle_pct = throttle;
             let steps = sink.wants_steps();
             for _ in 0..self.steps_per_frame {
                 self.mean_torque_nm += self.lag_alpha * (target - self.mean_torque_nm);
                 let report = self.stepper.step(self.mean_torque_nm);
                 let t = self.stepper.time_s();
-                let (codec, counters, tx) = (&self.codec, &mut self.counters, &mut self.tx_counter);
+                let (io, counters) = (&mut self.io, &mut self.counters);
                 self.detector.process(&report, t, |n| {
                     if let ClunkNotice::Opened(ev) = n {
-                        let frame = codec.encode_clunk_event(&clunk_msg(&ev), tx[TX_CLUNK]);
-                        tx[TX_CLUNK] = tx[TX_CLUNK].next();
                         counters.clunk_events += 1;
-                        counters.frames_sent += 1;
-                        sink.send(frame);
+                        set_clunk(io.quantities_mut(), &ev);
+                        counters.frames_sent += io.send_clunk(|f| sink.send(f));
                     }
                     sink.clunk(n);
                 });
@@ -357,82 +396,81 @@ impl NodeCore {
                 }
             }
             if self.stepper.is_finite() {
-                self.speeds = self.measure_speeds();
+                self.measure();
             } else {
-                self.state = NodeState::Fault;
                 self.fault = Some(FaultReason::NonFiniteState);
+                self.state = NodeState::Fault;
             }
         }
         self.counters.frames += 1;
-        self.speeds_due |= self.frame.is_multiple_of(self.speeds_cycle_frames);
-        self.status_due |= self.frame.is_multiple_of(self.status_cycle_frames);
+        self.io.mark_due(self.frame);
         if !periodic {
             sink.quiet(self.frame);
         } else {
             // At most one of each per wake-up, with the latest values.
-            if std::mem::take(&mut self.speeds_due) {
-                self.send_speeds(sink);
-            }
-            if std::mem::take(&mut self.status_due) {
-                self.send_status(sink);
+            self.fill_status();
+            let (sent, compute) = self.io.send_due(|f| sink.send(f));
+            self.counters.frames_sent += sent;
+            if compute {
                 self.max_compute_us = 0;
             }
         }
         self.frame += 1;
     }
 
-    fn send_speeds(&mut self, sink: &mut impl NodeSink) {
-        let s = self.speeds;
-        let shaft = ShaftSpeeds {
-            turbine_speed_rpm: s.shaft_rpm[0],
-            output_shaft_speed_rpm: s.shaft_rpm[1],
-            prop_shaft_speed_rpm: s.shaft_rpm[2],
+    /// The model's quantities after a finite frame (the last finite ones
+    /// stay in the table through a fault).
+    fn measure(&mut self) {
+        let src = &self.sources;
+        let st = &self.stepper;
+        let c = src.speed_coordinates;
+        let w = |i: usize| st.omega(i);
+        let vehicle = w(c[4]) * src.tyre_radius_m;
+        let wheel = w(c[3]);
+        let rolling = vehicle / src.tyre_radius_m;
+        let (front, rear) = match src.driven_axle {
+            Axle::Front => (wheel, rolling),
+            Axle::Rear => (rolling, wheel),
         };
-        let wheel = WheelSpeeds {
-            wheel_speed_rpm: s.shaft_rpm[3],
-            vehicle_speed_km_h: s.vehicle_km_h,
-        };
-        // The two pages of the multiplexed HIL_ShaftSpeeds: one id, so one
-        // counter sequence, page 0 first.
-        let c = self.tx_counter[TX_SPEEDS];
-        let f1 = self.codec.encode_shaft_speeds(&shaft, c);
-        let f2 = self.codec.encode_wheel_speeds(&wheel, c.next());
-        self.tx_counter[TX_SPEEDS] = c.next().next();
-        self.counters.frames_sent += 2;
-        sink.send(f1);
-        sink.send(f2);
-    }
-
-    fn send_status(&mut self, sink: &mut impl NodeSink) {
-        let c = self.counters();
-        let sat = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
-        let status = NodeStatus {
-            state: self.state,
-            overrun_count: sat(c.overruns),
-            e2e_error_count: sat(c.e2e_errors()),
-            cmd_timeout_count: sat(c.command_timeouts),
-            max_compute_time_us: self.max_compute_us,
-        };
-        let f = self
-            .codec
-            .encode_node_status(&status, self.tx_counter[TX_STATUS]);
-        self.tx_counter[TX_STATUS] = self.tx_counter[TX_STATUS].next();
-        self.counters.frames_sent += 1;
-        sink.send(f);
-    }
-
-    fn measure_speeds(&self) -> Speeds {
-        let rpm = 30.0 / std::f64::consts::PI;
-        let c = self.speed_coordinates;
-        Speeds {
-            shaft_rpm: [
-                self.stepper.omega(c[0]) * rpm,
-                self.stepper.omega(c[1]) * rpm,
-                self.stepper.omega(c[2]) * rpm,
-                self.stepper.omega(c[3]) * rpm,
-            ],
-            vehicle_km_h: self.stepper.omega(c[4]) * self.tyre_radius_m * 3.6,
+        let q = self.io.quantities_mut();
+        q.set(Quantity::EngineSpeed, w(src.engine_coordinate));
+        q.set(Quantity::EngineTorque, self.mean_torque_nm);
+        q.set(Quantity::TurbineSpeed, w(c[0]));
+        q.set(Quantity::OutputShaftSpeed, w(c[1]));
+        q.set(Quantity::PropShaftSpeed, w(c[2]));
+        q.set(Quantity::WheelSpeed, wheel);
+        q.set(Quantity::WheelSpeedFrontLeft, front);
+        q.set(Quantity::WheelSpeedFrontRight, front);
+        q.set(Quantity::WheelSpeedRearLeft, rear);
+        q.set(Quantity::WheelSpeedRearRight, rear);
+        q.set(Quantity::VehicleSpeed, vehicle);
+        q.set(Quantity::Throttle, self.throttle_pct);
+        for (m, contact) in st.contact().iter().enumerate().take(src.meshes) {
+            let v = match contact {
+                Contact::Free => 0.0,
+                Contact::Drive => 1.0,
+                Contact::Coast => 2.0,
+            };
+            q.set(Quantity::MeshState(m as u8), v);
         }
+        let rpm = 30.0 / std::f64::consts::PI;
+        self.speeds = Speeds {
+            shaft_rpm: [w(c[0]) * rpm, w(c[1]) * rpm, w(c[2]) * rpm, wheel * rpm],
+            vehicle_km_h: vehicle * 3.6,
+        };
+    }
+
+    /// The node's own quantities, before messages that carry them go out.
+    fn fill_status(&mut self) {
+        let c = self.counters();
+        let state = self.state;
+        let compute_s = f64::from(self.max_compute_us) * 1e-6;
+        let q = self.io.quantities_mut();
+        q.set(Quantity::NodeState, f64::from(state.raw_value()));
+        q.set(Quantity::OverrunCount, c.overruns as f64);
+        q.set(Quantity::E2eErrorCount, c.e2e_errors() as f64);
+        q.set(Quantity::CmdTimeoutCount, c.command_timeouts as f64);
+        q.set(Quantity::MaxComputeTime, compute_s);
     }
 
     /// The executive's timing figures for the next status frame.
@@ -458,7 +496,7 @@ impl NodeCore {
 
     /// Counters, with the rejects by kind.
     pub fn counters(&self) -> NodeCounters {
-        self.counters.with_rejects(self.rx.rejects())
+        self.counters.with_rejects(self.io.rejects())
     }
 
     /// The last finite speeds.
@@ -466,9 +504,23 @@ impl NodeCore {
         self.speeds
     }
 
-    /// Throttle in force, %.
+    /// Throttle in force, %: the controller's throttle command, or (with
+    /// the driver's profile or an active torque request) the throttle that
+    /// gives the torque asked for.
     pub fn throttle_pct(&self) -> f64 {
-        self.throttle_pct
+        match self.sources.torque.driver {
+            DriverDemand::Throttle if !self.intervening() => self
+                .io
+                .commands()
+                .get(Command::ThrottlePct)
+                .unwrap_or(self.throttle_pct),
+            _ => self.throttle_pct,
+        }
+    }
+
+    fn intervening(&self) -> bool {
+        self.io.map().receives(Command::TorqueRequestNm)
+            || self.io.map().receives(Command::TorqueRequestPct)
     }
 
     /// Mean engine torque after the lag, N·m.
@@ -486,15 +538,31 @@ impl NodeCore {
         &self.stepper
     }
 
-    /// The codec in use.
-    pub fn codec(&self) -> &Codec {
-        &self.codec
+    /// The map in use.
+    pub fn map(&self) -> &CompiledMap {
+        self.io.map()
+    }
+
+    /// The commands in force.
+    pub fn commands(&self) -> &CommandValues {
+        self.io.commands()
     }
 
     /// Closes the clunk events still open (end of a run).
     pub fn finish(&mut self, sink: &mut impl NodeSink) {
         self.detector.finish(|n| sink.clunk(n));
     }
+}
+
+/// The last clunk event's fields, as quantities.
+fn set_clunk(q: &mut crate::quantity::QuantityValues, ev: &ClunkEvent) {
+    let m = clunk_msg(ev);
+    q.set(Quantity::ClunkMesh, f64::from(ev.mesh as u32));
+    q.set(Quantity::ClunkFlank, f64::from(m.flank.raw_value()));
+    q.set(Quantity::ClunkSided, f64::from(m.sided.raw_value()));
+    q.set(Quantity::ClunkCounter, f64::from(ev.index));
+    q.set(Quantity::ClunkImpactVelocity, m.impact_velocity_m_s);
+    q.set(Quantity::ClunkSeverity, m.severity_j);
 }
 
 /// The bus form of a clunk event.

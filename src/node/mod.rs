@@ -10,7 +10,7 @@
 //! - [`session`]: the wiring of a config, a bus, the core, the executive, the
 //!   recorder and telemetry into one run.
 //!
-//! What enters: a [`crate::config::RunConfig`], a [`crate::can::Codec`],
+//! What enters: a [`crate::config::RunConfig`], a [`crate::can::map::CompiledMap`],
 //! frames from a [`crate::can::Bus`] and a clock. What leaves: frames on the
 //! bus, clunk events and counters (through [`NodeSink`] and the executive's
 //! outbox), telemetry samples and record files. Only the loop's thread is
@@ -18,6 +18,7 @@
 
 pub mod executive;
 pub mod frame_core;
+pub mod map_io;
 pub mod record;
 pub mod replay;
 pub mod session;

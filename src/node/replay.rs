@@ -6,7 +6,8 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::record::CommandLog;
-use crate::can::CanFrame;
+use crate::can::map::CompiledMap;
+use crate::can::{CanFrame, CanId};
 use crate::config::RunConfig;
 use crate::node::{NodeCore, NodeError, NodeSink};
 use crate::plant::clunk::{ClunkEvent, ClunkNotice};
@@ -70,18 +71,18 @@ impl NodeSink for Collect<'_> {
 /// Re-runs `log` with `cfg` (for `frames` frames, or the record's own length).
 pub fn replay(
     cfg: &RunConfig,
-    codec: crate::can::Codec,
+    map: CompiledMap,
     log: &CommandLog,
     frames: Option<u64>,
 ) -> Result<ReplayOutput, ReplayError> {
-    replay_observed(cfg, codec, log, frames, |_, _| {})
+    replay_observed(cfg, map, log, frames, |_, _| {})
 }
 
 /// [`replay`], calling `on_frame(k, core)` after every frame `k` (for a
 /// per-frame trace to compare with the live run's telemetry).
 pub fn replay_observed(
     cfg: &RunConfig,
-    codec: crate::can::Codec,
+    map: CompiledMap,
     log: &CommandLog,
     frames: Option<u64>,
     mut on_frame: impl FnMut(u64, &NodeCore),
@@ -114,7 +115,7 @@ pub fn replay_observed(
         }
     }
     let total = frames.or(log.frames).ok_or(ReplayError::NoLength)?;
-    let mut core = NodeCore::new(cfg, codec)?;
+    let mut core = NodeCore::new(cfg, map)?;
     let mut out = ReplayOutput::default();
     let mut next = 0;
     let quiet: std::collections::BTreeSet<u64> = log.quiet.iter().copied().collect();
@@ -149,17 +150,18 @@ pub fn replay_observed(
 }
 
 /// Compares a live run's sent frames with a replay's, `(time, frame)` each,
-/// leaving out `status_id` (its overrun count and compute time are wall-clock
-/// measurements no replay can reproduce). Returns how many frames matched.
+/// leaving out the messages in `wall_clock` (a status's overrun count and
+/// compute time are wall-clock measurements no replay can reproduce;
+/// [`CompiledMap::wall_clock_ids`]). Returns how many frames matched.
 pub fn compare(
     live: &[(f64, CanFrame)],
     replayed: &[(f64, CanFrame)],
-    status_id: u16,
+    wall_clock: &[CanId],
 ) -> Result<usize, String> {
     let keep = |v: &[(f64, CanFrame)]| -> Vec<(f64, CanFrame)> {
         v.iter()
             .copied()
-            .filter(|(_, f)| f.standard_id() != Some(status_id))
+            .filter(|(_, f)| !wall_clock.contains(&f.can_id()))
             .collect()
     };
     let (a, b) = (keep(live), keep(replayed));
@@ -191,9 +193,9 @@ pub enum ReplayFilesError {
     /// The record (or the live run's `tx.log`) could not be read.
     #[error(transparent)]
     Record(#[from] super::record::RecordError),
-    /// The config's DBC could not be loaded.
+    /// The config's signal map (or DBC) could not be compiled.
     #[error(transparent)]
-    Dbc(#[from] crate::can::DbcLoadError),
+    Map(#[from] crate::can::map::MapErrors),
     /// The replay itself failed.
     #[error(transparent)]
     Replay(#[from] ReplayError),
@@ -238,14 +240,14 @@ pub fn replay_record(
     files: ReplayFiles<'_>,
 ) -> Result<ReplayReport, ReplayFilesError> {
     let record = super::record::read_command_log(log)?;
-    let codec = crate::can::Codec::for_config(cfg)?;
-    let status_id = codec.message(crate::can::MessageKind::NodeStatus).id();
+    let map = CompiledMap::for_config(cfg)?.map;
+    let wall_clock = map.wall_clock_ids();
     let period_s = cfg.node.frame_period_s;
     let mut trace = match files.trace {
         Some(path) => Some(TraceWriter::create(path, cfg)?),
         None => None,
     };
-    let output = replay_observed(cfg, codec, &record, None, |k, core| {
+    let output = replay_observed(cfg, map, &record, None, |k, core| {
         if let Some(t) = trace.as_mut() {
             t.row(k, core);
         }
@@ -276,7 +278,7 @@ pub fn replay_record(
             .map(|(t, _, f)| (t, f))
             .collect();
         let replayed: Vec<(f64, CanFrame)> = output.sent.iter().map(|&(k, f)| (at(k), f)).collect();
-        let cmp = compare(&live, &replayed, status_id);
+        let cmp = compare(&live, &replayed, &wall_clock);
         Some((tx, cmp))
     } else {
         None

@@ -26,9 +26,10 @@ use std::sync::Arc;
 
 use crossbeam::queue::ArrayQueue;
 
+use crate::can::map::CompiledMap;
 use crate::can::socket::SocketCanBus;
 use crate::can::CanFrame;
-use crate::can::{Bus, Codec, DbcLoadError, InProcessBus};
+use crate::can::{Bus, DbcLoadError, InProcessBus};
 use crate::config::RunConfig;
 use crate::node::executive::{ExecSettings, Executive, Outgoing, RunStats};
 use crate::node::record::{RecordError, RecordHeader, RecordWriter};
@@ -43,6 +44,9 @@ pub enum SessionError {
     /// The DBC could not be loaded.
     #[error(transparent)]
     Dbc(#[from] DbcLoadError),
+    /// The signal map (or the DBC under it) could not be compiled.
+    #[error(transparent)]
+    Map(#[from] crate::can::map::MapErrors),
     /// The node could not be prepared.
     #[error(transparent)]
     Node(#[from] NodeError),
@@ -98,6 +102,13 @@ pub enum Notice<'a> {
         instance: &'a str,
         /// The `steps` service is open too.
         steps: bool,
+    },
+    /// The signal map in use and what looks wrong in it (before the loop starts).
+    Map {
+        /// Where it came from.
+        source: &'a str,
+        /// Its warnings.
+        warnings: &'a [crate::can::map::MapWarning],
     },
     /// The real-time settings the loop got (before the loop starts).
     Realtime(&'a RtReport),
@@ -160,8 +171,14 @@ pub fn run(
         controller,
         mut on_clunk,
     } = io;
-    let codec = Codec::for_config(cfg)?;
-    let mut core = NodeCore::new(cfg, codec.clone())?;
+    let compiled = CompiledMap::for_config(cfg)?;
+    notice(Notice::Map {
+        source: &compiled.map.source,
+        warnings: &compiled.warnings,
+    });
+    // The in-process controller sends on the cycle of the first command message.
+    let command_period_ms = compiled.map.rx.first().map_or(10.0, |m| m.cycle_ms);
+    let mut core = NodeCore::new(cfg, compiled.map)?;
     let outbox: Arc<ArrayQueue<Outgoing>> = Arc::new(ArrayQueue::new(1 << 16));
     let period = Nanos::from_secs_f64(cfg.node.frame_period_s);
     let settings = ExecSettings {
@@ -287,7 +304,7 @@ pub fn run(
             let (mut node_bus, tcu_bus) = InProcessBus::pair(4096);
             let tcu_stop = Arc::new(AtomicBool::new(false));
             let controller = controller.ok_or(SessionError::NoController)?;
-            let tcu = spawn_controller(&codec, controller, tcu_bus, tcu_stop.clone())?;
+            let tcu = spawn_controller(command_period_ms, controller, tcu_bus, tcu_stop.clone())?;
             let stats = run_loop(
                 &mut exec,
                 &mut node_bus,
@@ -376,21 +393,18 @@ impl crate::node::NodeSink for OutboxSink<'_> {
 
 /// The in-process controller, on the command message's cycle.
 fn spawn_controller(
-    codec: &Codec,
+    period_ms: f64,
     mut tcu: Box<dyn InProcessController>,
     mut bus: InProcessBus,
     stop: Arc<AtomicBool>,
 ) -> Result<std::thread::JoinHandle<()>, SessionError> {
-    let period_ms = codec
-        .message(crate::can::MessageKind::ThrottleCmd)
-        .cycle_time_ms()
-        .max(1);
+    let period_us = ((period_ms * 1000.0).round() as u64).max(1000);
     std::thread::Builder::new()
         .name("driveline-tcu".into())
         .spawn(move || {
             let mut clock = MonotonicClock;
             let start = clock.now();
-            let period = Nanos::from_micros(u64::from(period_ms) * 1000);
+            let period = Nanos::from_micros(period_us);
             let mut k = 0u64;
             while !stop.load(Ordering::Acquire) {
                 let t = k as f64 * period.as_secs_f64();

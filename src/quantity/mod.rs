@@ -195,6 +195,13 @@ impl Quantity {
         )
     }
 
+    /// Whether it is a running count that wraps in its signal's field (the
+    /// clunk event counter: 255 is followed by 0, as a receiver expects),
+    /// where every other quantity saturates.
+    pub const fn wraps(self) -> bool {
+        matches!(self, Self::ClunkCounter)
+    }
+
     /// The name a map uses (`engine_speed`, `mesh_state_1`).
     pub fn name(self) -> String {
         match self {

@@ -132,6 +132,38 @@ impl CompiledMap {
         )
     }
 
+    /// The map of a config: its `node.can_map`; else our own map over its
+    /// `node.dbc` (our interface under other ids or attributes); else the
+    /// built-in map. The tyre radius comes from `node.tyre_radius_m`.
+    pub fn for_config(cfg: &crate::config::RunConfig) -> Result<Compiled, MapErrors> {
+        let vehicle = VehicleContext {
+            tyre_radius_m: cfg.node.tyre_radius_m,
+        };
+        match (&cfg.node.can_map, &cfg.node.dbc) {
+            (Some(map), _) => Self::load(map, vehicle),
+            (None, Some(dbc_path)) => {
+                let name = dbc_path.display().to_string();
+                let dbc = read_dbc(dbc_path).map_err(|e| MapErrors {
+                    errors: vec![MapError {
+                        file: name.clone(),
+                        line: None,
+                        object: "dbc".into(),
+                        reason: e.to_string(),
+                    }],
+                    warnings: Vec::new(),
+                })?;
+                compile_text(
+                    super::BUILTIN_MAP,
+                    "<built-in hil-configs/maps/driveline-hil.toml>",
+                    &dbc,
+                    &name,
+                    vehicle,
+                )
+            }
+            (None, None) => Self::builtin(vehicle),
+        }
+    }
+
     /// Reads the map file at `path` and its DBC, and compiles them.
     pub fn load(path: &Path, vehicle: VehicleContext) -> Result<Compiled, MapErrors> {
         let file = path.display().to_string();
@@ -971,19 +1003,20 @@ fn compile_rx(
         return None;
     };
     let on_timeout = match &spec.on_timeout {
-        None => TimeoutReaction::Hold,
+        None => TimeoutReaction::SafeState,
         Some(t) => {
             let tl = ctx.line(t);
             let t = t.get_ref();
             match (t.reaction.as_str(), t.value, t.rate_per_s) {
                 ("hold", None, None) => TimeoutReaction::Hold,
+                ("safe_state", None, None) => TimeoutReaction::SafeState,
                 ("substitute", Some(value), None) => TimeoutReaction::Substitute { value },
                 ("ramp", Some(value), Some(rate)) if rate > 0.0 => TimeoutReaction::Ramp {
                     value,
                     rate_per_s: rate,
                 },
                 _ => {
-                    ctx.error(tl, msg.name.clone(), "on_timeout: `{ reaction = \"hold\" }`, `{ reaction = \"substitute\", value = V }` or `{ reaction = \"ramp\", value = V, rate_per_s = R > 0 }`");
+                    ctx.error(tl, msg.name.clone(), "on_timeout: `{ reaction = \"safe_state\" }`, `{ reaction = \"hold\" }`, `{ reaction = \"substitute\", value = V }` or `{ reaction = \"ramp\", value = V, rate_per_s = R > 0 }`");
                     return None;
                 }
             }

@@ -46,6 +46,25 @@ pub struct MessageId {
     pub extended: bool,
 }
 
+impl MessageId {
+    /// The frame id of this message.
+    pub const fn can_id(self) -> super::CanId {
+        if self.extended {
+            super::CanId::Extended(self.id)
+        } else {
+            super::CanId::Standard(self.id as u16)
+        }
+    }
+
+    /// The message id of a frame.
+    pub const fn of(frame: &super::CanFrame) -> Self {
+        Self {
+            id: frame.id(),
+            extended: frame.is_extended(),
+        }
+    }
+}
+
 /// Which frames the interface carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BusKind {
@@ -85,9 +104,14 @@ pub struct TorqueSemantics {
     pub reference_nm: Option<f64>,
 }
 
-/// What a received message's timeout does.
+/// What a received message's timeout does (to each command it carries).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeoutReaction {
+    /// The node's safe state, the default: a throttle ramps to 0 at the
+    /// config's `node.timeout_ramp_pct_per_s`, a request-active qualifier
+    /// falls to 0 at once (the driver's demand rules again), every other
+    /// command holds.
+    SafeState,
     /// Keep the last values.
     Hold,
     /// Ramp each command towards `value` at `rate_per_s` (SI units per second).
@@ -255,7 +279,13 @@ impl TxMessage {
         let p = &self.pages[page];
         *data = p.template;
         for s in &p.signals {
-            s.layout.encode(data, values.get(s.quantity) * s.from_si);
+            let v = values.get(s.quantity) * s.from_si;
+            if s.quantity.wraps() {
+                // A running count wraps in its field rather than stick at the top.
+                s.layout.write_raw(data, s.layout.raw_wrapped(v));
+            } else {
+                s.layout.encode(data, v);
+            }
         }
         let len = usize::from(self.len);
         if let Some(c) = &self.counter {
@@ -468,6 +498,28 @@ impl CompiledMap {
     /// The received message with this id, if any.
     pub fn rx_index(&self, id: MessageId) -> Option<usize> {
         self.rx.iter().position(|m| m.id == id)
+    }
+
+    /// The ids of sent messages that carry what no replay reproduces: the
+    /// wall-clock measurements (overrun count, compute time) and the
+    /// rejected frames (a record holds only the accepted ones).
+    pub fn wall_clock_ids(&self) -> Vec<super::CanId> {
+        self.tx
+            .iter()
+            .filter(|m| {
+                m.pages.iter().any(|p| {
+                    p.signals.iter().any(|s| {
+                        matches!(
+                            s.quantity,
+                            Quantity::OverrunCount
+                                | Quantity::MaxComputeTime
+                                | Quantity::E2eErrorCount
+                        )
+                    })
+                })
+            })
+            .map(|m| m.id.can_id())
+            .collect()
     }
 
     /// Whether any message carries `c`.

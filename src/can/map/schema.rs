@@ -153,8 +153,10 @@ pub struct RxSpec {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TimeoutSpec {
-    /// `hold` (keep the last values), `ramp` (towards `value` at `rate_per_s`),
-    /// or `substitute` (`value` at once).
+    /// `safe_state` (the default: throttle ramps to 0 at the config's
+    /// `node.timeout_ramp_pct_per_s`, `request_active` falls to 0, the rest
+    /// hold), `hold` (keep the last values), `ramp` (towards `value` at
+    /// `rate_per_s`), or `substitute` (`value` at once).
     pub reaction: String,
     /// The substitute or ramp target, in the command's SI unit.
     #[serde(default)]
