@@ -591,3 +591,175 @@ signals.WHEEL_FR = "wheel_speed_fr"
         "{e}"
     );
 }
+
+/// A bench without the body and gateway ECUs: their messages, for the restbus.
+const RESTBUS_DBC: &str = r#"VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: ENGINE BODY GATEWAY TCU
+
+BO_ 256 ENGINE_1: 8 ENGINE
+ SG_ ENGINE_SPEED : 0|16@1+ (0.25,0) [0|16383.75] "rpm" TCU
+
+BO_ 512 TCU_REQ: 8 TCU
+ SG_ THROTTLE : 0|8@1+ (0.5,0) [0|100] "%" ENGINE
+
+BO_ 768 BODY_1: 8 BODY
+ SG_ CHECKSUM : 0|8@1+ (1,0) [0|255] "" TCU
+ SG_ COUNTER : 8|4@1+ (1,0) [0|15] "" TCU
+ SG_ DOORS : 16|8@1+ (1,0) [0|255] "" TCU
+
+BO_ 769 BODY_2: 4 BODY
+ SG_ LIGHTS : 0|8@1+ (1,0) [0|255] "" TCU
+
+BO_ 770 BODY_MUX: 8 BODY
+ SG_ PAGE M : 0|8@1+ (1,0) [0|255] "" TCU
+ SG_ A m0 : 8|8@1+ (1,0) [0|255] "" TCU
+ SG_ B m1 : 8|8@1+ (1,0) [0|255] "" TCU
+
+BO_ 1024 GW_1: 8 GATEWAY
+ SG_ IGNITION : 0|2@1+ (1,0) [0|3] "" TCU
+
+BO_ 1025 GW_2: 8 GATEWAY
+ SG_ CLOCK : 0|8@1+ (1,0) [0|255] "" TCU
+
+BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;
+BA_DEF_ SG_ "GenSigStartValue" INT 0 65535;
+BA_DEF_DEF_ "GenMsgCycleTime" 0;
+BA_DEF_DEF_ "GenSigStartValue" 0;
+BA_ "GenMsgCycleTime" BO_ 256 10;
+BA_ "GenMsgCycleTime" BO_ 512 10;
+BA_ "GenMsgCycleTime" BO_ 768 100;
+BA_ "GenSigStartValue" SG_ 768 DOORS 3;
+BA_ "GenSigStartValue" SG_ 1024 IGNITION 2;
+"#;
+
+fn restbus_map(restbus: &str) -> Result<CompiledMap, map::MapErrors> {
+    let text = format!(
+        r#"
+dbc = "restbus.dbc"
+stand_in_for = ["ENGINE"]
+unmapped = "zero"
+
+[[receive]]
+message = "TCU_REQ"
+commands.throttle = {{ signal = "THROTTLE" }}
+
+[[send]]
+message = "ENGINE_1"
+signals.ENGINE_SPEED = "engine_speed"
+
+{restbus}
+"#
+    );
+    let dbc = parse_dbc(RESTBUS_DBC).unwrap();
+    compile_text(&text, "restbus.toml", &dbc, "restbus.dbc", VEHICLE).map(|c| c.map)
+}
+
+#[test]
+fn the_restbus_sends_the_absent_ecus_messages_with_start_values_counters_and_checksums() {
+    let map = restbus_map(
+        r#"
+[restbus]
+senders = ["BODY"]
+messages = ["GW_1"]
+cycle_ms = 50
+counter_signals = ["COUNTER"]
+checksum = { signal = "CHECKSUM", algorithm = "xor(checksum_byte=0)" }
+"#,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let names: Vec<(&str, bool, f64)> = map
+        .tx
+        .iter()
+        .map(|m| (m.name.as_str(), m.restbus, m.cycle_ms))
+        .collect();
+    // The mapped message first; the restbus after it, by sender then by
+    // list; the DBC's cycle where it has one, else the restbus's; the
+    // other gateway message is not asked for.
+    assert_eq!(
+        names,
+        [
+            ("ENGINE_1", false, 10.0),
+            ("BODY_1", true, 100.0),
+            ("BODY_2", true, 50.0),
+            ("BODY_MUX", true, 50.0),
+            ("GW_1", true, 50.0),
+        ]
+    );
+    let body1 = tx(&map, "BODY_1");
+    assert!(body1.counter.is_some() && body1.checksum.is_some());
+    assert!(tx(&map, "BODY_2").counter.is_none());
+    // Both pages of the multiplexed one, in turn.
+    assert_eq!(tx(&map, "BODY_MUX").pages.len(), 2);
+    let v = QuantityValues::default();
+    let mut data = [0u8; MAX_PAYLOAD_LEN];
+    for k in 0..20u32 {
+        let len = usize::from(body1.encode(0, &v, k, &mut data));
+        let f = &data[..len];
+        assert_eq!(u32::from(f[1] & 0x0F), k % 16, "counter at {k}");
+        assert_eq!(f[2], 3, "DOORS sends its GenSigStartValue");
+        let k_sum = body1.checksum.unwrap();
+        assert!(k_sum.verify(body1.id.id, f, len, k % 16), "checksum at {k}");
+    }
+    let gw = tx(&map, "GW_1");
+    gw.encode(0, &v, 0, &mut data);
+    assert_eq!(data[0] & 0x03, 2, "IGNITION sends its start value");
+    let mux = tx(&map, "BODY_MUX");
+    for page in 0..2 {
+        mux.encode(page, &v, 0, &mut data);
+        assert_eq!(data[0], page as u8, "page {page}'s multiplexor");
+    }
+    // Excluded messages stay off the bus.
+    let map = restbus_map(
+        r#"
+[restbus]
+senders = ["BODY"]
+exclude = ["BODY_2", "BODY_MUX"]
+"#,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let restbus: Vec<&str> = map
+        .tx
+        .iter()
+        .filter(|m| m.restbus)
+        .map(|m| m.name.as_str())
+        .collect();
+    assert_eq!(restbus, ["BODY_1"]);
+}
+
+#[test]
+fn a_restbus_with_mistakes_lists_every_one() {
+    let err = restbus_map(
+        r#"
+[restbus]
+senders = ["BODDY", "BODY"]
+messages = ["GW_3"]
+exclude = ["BODY_9"]
+"#,
+    )
+    .unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.contains("BODDY") && text.contains("no such node"),
+        "{text}"
+    );
+    assert!(text.contains("nearest: \"BODY\""), "{text}");
+    assert!(
+        text.contains("GW_3") && text.contains("no such message"),
+        "{text}"
+    );
+    assert!(text.contains("BODY_9"), "{text}");
+    // BODY_2 and BODY_MUX have no cycle time and the restbus gives none.
+    assert!(
+        text.contains("BODY_2") && text.contains("restbus message without a cycle time"),
+        "{text}"
+    );
+    assert!(
+        text.contains("restbus.toml:"),
+        "every error names the map line: {text}"
+    );
+}

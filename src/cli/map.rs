@@ -151,7 +151,8 @@ fn check(map: Option<PathBuf>, config: Option<PathBuf>) -> Result<()> {
             TxTrigger::Clunk => "on each clunk event".to_owned(),
         };
         println!(
-            "\nsend {} {}  {} bytes{}, {when}, as {}",
+            "\n{} {} {}  {} bytes{}, {when}, as {}",
+            if m.restbus { "restbus" } else { "send" },
             m.name,
             id(m.id.id, m.id.extended),
             m.len,
@@ -193,7 +194,13 @@ fn check(map: Option<PathBuf>, config: Option<PathBuf>) -> Result<()> {
     for w in &warnings {
         eprintln!("warning: {w}");
     }
-    println!("\nok: {} received and {} sent messages; samples encode the middle of each quantity's operating range", map.rx.len(), map.tx.len());
+    let restbus = map.tx.iter().filter(|m| m.restbus).count();
+    println!(
+        "\nok: {} received and {} sent messages ({} of them restbus); samples encode the middle of each quantity's operating range",
+        map.rx.len(),
+        map.tx.len(),
+        restbus
+    );
     Ok(())
 }
 

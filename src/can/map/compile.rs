@@ -770,6 +770,19 @@ fn compile_parsed(
             tx.push(msg);
         }
     }
+    if let Some(r) = &spec.restbus {
+        let mapped: Vec<&str> = spec
+            .send
+            .iter()
+            .map(|m| m.get_ref().message.get_ref().as_str())
+            .chain(
+                spec.receive
+                    .iter()
+                    .map(|m| m.get_ref().message.get_ref().as_str()),
+            )
+            .collect();
+        tx.extend(compile_restbus(&mut ctx, r, &mapped));
+    }
     let commands = spec
         .receive
         .iter()
@@ -822,6 +835,108 @@ fn compile_parsed(
             warnings: ctx.warnings,
         })
     }
+}
+
+/// The restbus: every cyclic message of the absent ECUs that the map does
+/// not send or receive itself, with its start values (or 0), a counter and a
+/// checksum where the message has the fields the restbus names.
+fn compile_restbus(
+    ctx: &mut Ctx<'_>,
+    r: &Spanned<schema::RestbusSpec>,
+    mapped: &[&str],
+) -> Vec<TxMessage> {
+    let dbc = ctx.dbc;
+    let spec = r.get_ref();
+    let span = r.span();
+    let rline = ctx.line(r);
+    let mut names: Vec<String> = Vec::new();
+    for s in &spec.senders {
+        if !dbc.nodes.iter().any(|n| &n.0 == s.get_ref()) {
+            let near = nearest(s.get_ref(), dbc.nodes.iter().map(|n| n.0.as_str()));
+            let line = ctx.line(s);
+            ctx.error(
+                line,
+                s.get_ref().clone(),
+                format!("restbus sender: no such node (BU_) in the DBC{near}"),
+            );
+            continue;
+        }
+        names.extend(
+            dbc.messages
+                .iter()
+                .filter(|m| m.transmitter.as_deref() == Some(s.get_ref().as_str()))
+                .map(|m| m.name.clone()),
+        );
+    }
+    for m in spec.messages.iter().chain(&spec.exclude) {
+        if !dbc.messages.iter().any(|d| &d.name == m.get_ref()) {
+            let near = nearest(m.get_ref(), dbc.messages.iter().map(|d| d.name.as_str()));
+            let line = ctx.line(m);
+            ctx.error(
+                line,
+                m.get_ref().clone(),
+                format!("restbus: no such message in the DBC{near}"),
+            );
+        }
+    }
+    names.extend(spec.messages.iter().map(|m| m.get_ref().clone()));
+    names.retain(|n| {
+        !mapped.contains(&n.as_str()) && !spec.exclude.iter().any(|e| e.get_ref() == n)
+    });
+    let mut seen = std::collections::HashSet::new();
+    names.retain(|n| seen.insert(n.clone()));
+    let mut out = Vec::new();
+    for name in names {
+        let Some(msg) = dbc.messages.iter().find(|m| m.name == name) else {
+            continue;
+        };
+        let has = |sig: &str| msg.signals.iter().any(|s| s.name == sig);
+        let counter = spec
+            .counter_signals
+            .iter()
+            .find(|c| has(c))
+            .map(|c| Spanned::new(span.clone(), CounterSpec::Signal(c.clone())));
+        let checksum = spec
+            .checksum
+            .as_ref()
+            .filter(|k| has(&k.signal))
+            .map(|k| Spanned::new(span.clone(), k.clone()));
+        let cycle_ms = match (cycle_ms(ctx, msg), spec.cycle_ms) {
+            (Some(_), _) => None,
+            (None, Some(c)) => Some(Spanned::new(span.clone(), c)),
+            (None, None) => {
+                ctx.error(rline, name.clone(), format!("restbus message without a cycle time: give the restbus a cycle_ms, or {ATTR_CYCLE_TIME} in the DBC"));
+                continue;
+            }
+        };
+        // Every page of a multiplexed message, in turn each cycle.
+        let mut pages: Vec<u64> = msg
+            .signals
+            .iter()
+            .filter_map(|s| match s.multiplexer_indicator {
+                MultiplexIndicator::MultiplexedSignal(v)
+                | MultiplexIndicator::MultiplexorAndMultiplexedSignal(v) => Some(v),
+                _ => None,
+            })
+            .collect();
+        pages.sort_unstable();
+        pages.dedup();
+        let tx_spec = schema::TxSpec {
+            message: Spanned::new(span.clone(), name.clone()),
+            cycle_ms,
+            trigger: None,
+            pages,
+            counter,
+            checksum,
+            signals: Default::default(),
+        };
+        let item = Spanned::new(span.clone(), tx_spec);
+        if let Some(mut m) = compile_tx(ctx, &item, &[]) {
+            m.restbus = true;
+            out.push(m);
+        }
+    }
+    out
 }
 
 fn torque(ctx: &mut Ctx<'_>, t: &schema::TorqueSpec) -> TorqueSemantics {

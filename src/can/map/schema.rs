@@ -80,6 +80,10 @@ pub struct RestbusSpec {
     /// But not these.
     #[serde(default)]
     pub exclude: Vec<Spanned<String>>,
+    /// Cycle time, ms, of a restbus message whose DBC gives no
+    /// `GenMsgCycleTime` (opendbc's DBCs give none).
+    #[serde(default)]
+    pub cycle_ms: Option<f64>,
     /// Counter signal names to look for in restbus messages (first match).
     #[serde(default)]
     pub counter_signals: Vec<String>,
