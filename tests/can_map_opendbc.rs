@@ -60,10 +60,31 @@ fn the_mqb_map_speaks_opendbcs_vw_mqb() {
     let compiled = CompiledMap::load(&path, VEHICLE).unwrap_or_else(|e| panic!("{e}"));
     assert!(compiled.warnings.is_empty(), "{:?}", compiled.warnings);
     let map = compiled.map;
-    let names: Vec<&str> = map.tx.iter().map(|m| m.name.as_str()).collect();
+    let names = |restbus: bool| -> Vec<&str> {
+        map.tx
+            .iter()
+            .filter(|m| m.restbus == restbus)
+            .map(|m| m.name.as_str())
+            .collect()
+    };
     assert_eq!(
-        names,
+        names(false),
         ["Motor_11", "Motor_12", "Motor_20", "ESP_19", "ESP_21"]
+    );
+    // The restbus: every message of the absent airbag ECU, then the list.
+    assert_eq!(
+        names(true),
+        [
+            "Airbag_01",
+            "Airbag_02",
+            "Airbag_03",
+            "KN_Airbag_01",
+            "NMH_Airbag_01",
+            "RGS_VL_01",
+            "Klemmen_Status_01",
+            "ESP_05",
+            "Kombi_01"
+        ]
     );
 
     // The node's frames, over 40 counter values and random quantities.
@@ -131,15 +152,18 @@ fn the_mqb_map_speaks_opendbcs_vw_mqb() {
                 );
                 checked_crc += 1;
             }
-            let counter_name = if m.name.starts_with("Motor_1") {
-                format!("{}_BZ", m.name)
-            } else {
-                "COUNTER".into()
-            };
+            let counter_name = ["COUNTER".to_owned(), format!("{}_BZ", m.name)]
+                .into_iter()
+                .find(|n| d["signals"].get(n).is_some())
+                .unwrap_or_else(|| panic!("{}: no counter in opendbc's decode", m.name));
             assert_eq!(sig(&counter_name), f64::from(c % 16), "{}", m.name);
         }
     }
-    assert_eq!(checked_crc, 80, "Motor_20 and ESP_21 over 40 counters");
+    assert_eq!(
+        checked_crc,
+        5 * 40,
+        "Motor_20, ESP_21 and the restbus's Airbag_01, Klemmen_Status_01 and ESP_05 over 40 counters"
+    );
 
     // The controller's torque request, packed by opendbc's CANPacker.
     let rx = &map.rx[0];

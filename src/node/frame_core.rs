@@ -543,6 +543,11 @@ impl NodeCore {
         self.io.map()
     }
 
+    /// The quantities the last frame sent from (SI units).
+    pub fn quantities(&self) -> &crate::quantity::QuantityValues {
+        self.io.quantities()
+    }
+
     /// The commands in force.
     pub fn commands(&self) -> &CommandValues {
         self.io.commands()

@@ -47,7 +47,9 @@ def main():
         if not line.strip():
             continue
         addr, payload = line.split()
-        msg = dbc.msgs[int(addr, 16)]
+        # opendbc keys an extended id as the DBC writes it, with bit 31 set.
+        a = int(addr, 16)
+        msg = dbc.msgs[a] if a in dbc.msgs else dbc.msgs[a | 0x80000000]
         dat = bytes.fromhex(payload)
         signals = {}
         checksum_ok = None
