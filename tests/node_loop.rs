@@ -31,9 +31,14 @@ struct ScriptedBus {
 
 impl ScriptedBus {
     fn new(cfg: &RunConfig, faults: FaultPlan) -> Self {
-        let codec = Codec::for_config(cfg).unwrap();
         Self {
-            tcu: TcuStandIn::new(codec, scenario_throttle(cfg), faults),
+            tcu: TcuStandIn::new(
+                driveline_hil::can::map::CompiledMap::for_config(cfg)
+                    .unwrap()
+                    .map,
+                scenario_throttle(cfg),
+                faults,
+            ),
             wake: 0,
             pending: None,
             delivered_this_wake: false,
@@ -302,7 +307,6 @@ impl NodeSink for Nothing {
 #[test]
 fn timeout_ramps_to_the_safe_state_and_valid_commands_recover() {
     let cfg = load_embedded(&[]).unwrap();
-    let codec = Codec::for_config(&cfg).unwrap();
     let mut core = NodeCore::new(
         &cfg,
         driveline_hil::can::map::CompiledMap::for_config(&cfg)
@@ -311,7 +315,9 @@ fn timeout_ramps_to_the_safe_state_and_valid_commands_recover() {
     )
     .unwrap();
     let mut tcu = TcuStandIn::new(
-        codec.clone(),
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
         driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 50.0)]),
         FaultPlan::default(),
     );
@@ -377,7 +383,13 @@ fn every_bad_frame_is_rejected_by_kind_and_unknown_ids_are_ignored() {
         silence: vec![],
         out_of_range: vec![],
     };
-    let mut tcu = TcuStandIn::new(codec.clone(), thr, faults);
+    let mut tcu = TcuStandIn::new(
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+        thr,
+        faults,
+    );
     let mut outcomes = Vec::new();
     for t in [0.0, 1.0, 1.5, 1.6, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 4.6] {
         outcomes.push(core.receive(&tcu.frame_at(t).unwrap(), &mut s));
@@ -463,7 +475,13 @@ fn extended_or_fd_frames_with_the_command_id_are_not_commands() {
     .unwrap();
     let mut s = Nothing;
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
-    let mut tcu = TcuStandIn::new(codec.clone(), thr, FaultPlan::default());
+    let mut tcu = TcuStandIn::new(
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+        thr,
+        FaultPlan::default(),
+    );
     let good = tcu.frame_at(0.0).unwrap();
     let id = codec.message(MessageKind::ThrottleCmd).id();
     assert_eq!(good.standard_id(), Some(id));
@@ -517,7 +535,9 @@ fn a_run_away_state_enters_fault_and_never_sends_a_nan() {
     )
     .unwrap();
     let mut tcu = TcuStandIn::new(
-        codec.clone(),
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
         driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 100.0)]),
         FaultPlan::default(),
     );

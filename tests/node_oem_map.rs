@@ -322,4 +322,48 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
     let again = replay::replay(&cfg, map, &log, None).unwrap();
     assert_eq!(again.sent.len(), sink.sent.len());
     assert!(again.sent == sink.sent, "the replay sends other frames");
+
+    // And as a user runs it: `driveline run` on the bench config (the
+    // in-process controller speaks the map too), recorded, then replayed.
+    let bin = env!("CARGO_BIN_EXE_driveline");
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let config = root.join("hil-configs/bench/vw_mqb.toml");
+    let run = |args: &[&str]| {
+        let out = Process::new(bin)
+            .args(args)
+            .env(DBC_PATH_ENV, &dbc_dir)
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(out.status.success(), "driveline {args:?}: {text}");
+        text
+    };
+    let config = config.to_str().unwrap();
+    let text = run(&[
+        "run",
+        "--config",
+        config,
+        "--priority",
+        "0",
+        "--no-telemetry",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(text.contains("vw_mqb.toml"), "says which map: {text}");
+    assert!(
+        text.contains("crc 0 repeated 0 skipped 0 range 0"),
+        "{text}"
+    );
+    assert!(text.contains("timeouts 0"), "{text}");
+    let replay = run(&["replay", "--config", config, rec.to_str().unwrap()]);
+    assert!(replay.contains("identical to the live run"), "{replay}");
+    // `map check` on the config lists the restbus with the rest.
+    let check = run(&["map", "check", "--config", config]);
+    assert!(check.contains("restbus Airbag_01 040"), "{check}");
+    assert!(check.contains("receive Getriebe_11"), "{check}");
 }

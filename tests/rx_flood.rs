@@ -56,7 +56,6 @@ impl Bus for Flood {
 #[test]
 fn a_flood_beyond_any_bus_is_read_within_budget_and_the_loop_keeps_its_frames() {
     let cfg = load_embedded(&[]).unwrap();
-    let codec = driveline_hil::can::Codec::for_config(&cfg).unwrap();
     let mut core = NodeCore::new(
         &cfg,
         driveline_hil::can::map::CompiledMap::for_config(&cfg)
@@ -66,7 +65,13 @@ fn a_flood_beyond_any_bus_is_read_within_budget_and_the_loop_keeps_its_frames() 
     .unwrap();
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
     let mut bus = Flood {
-        tcu: TcuStandIn::new(codec, thr, FaultPlan::default()),
+        tcu: TcuStandIn::new(
+            driveline_hil::can::map::CompiledMap::for_config(&cfg)
+                .unwrap()
+                .map,
+            thr,
+            FaultPlan::default(),
+        ),
         t_s: 0.0,
         command_due: true,
         counters: BusCounters::default(),

@@ -74,7 +74,13 @@ fn out_of_range_requests_are_well_protected_and_rejected_by_range() {
         ..FaultPlan::default()
     };
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 40.0)]);
-    let mut tcu = TcuStandIn::new(codec.clone(), thr, faults);
+    let mut tcu = TcuStandIn::new(
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map,
+        thr,
+        faults,
+    );
     let mut rx = E2eReceiver::new();
     let kinds: Vec<_> = [0.0, 1.0, 2.0]
         .iter()

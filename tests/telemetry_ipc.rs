@@ -39,7 +39,9 @@ impl TcuBus {
     fn new(cfg: &RunConfig) -> Self {
         Self {
             tcu: TcuStandIn::new(
-                driveline_hil::can::Codec::for_config(cfg).unwrap(),
+                driveline_hil::can::map::CompiledMap::for_config(cfg)
+                    .unwrap()
+                    .map,
                 scenario_throttle(cfg),
                 FaultPlan::default(),
             ),
@@ -415,7 +417,9 @@ fn a_run_away_state_is_published_as_a_fault_and_never_as_a_nan() {
     let mut bench = Bench::with("runaway", true, &runaway);
     // Full throttle from the start: the absurd end of the map.
     bench.bus.tcu = TcuStandIn::new(
-        driveline_hil::can::Codec::for_config(&bench.cfg).unwrap(),
+        driveline_hil::can::map::CompiledMap::for_config(&bench.cfg)
+            .unwrap()
+            .map,
         driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 100.0)]),
         FaultPlan::default(),
     );

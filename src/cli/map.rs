@@ -20,10 +20,12 @@ pub enum Args {
     /// sender, each signal with its quantity or command, its conversion and one
     /// encoded sample frame. Exits non-zero, listing every mistake, if the map is wrong.
     Check {
-        /// The map file (default: the built-in map of dbc/driveline-hil.dbc).
+        /// The map file (default: the config's `node.can_map`, else the built-in map
+        /// of dbc/driveline-hil.dbc).
         #[arg(long)]
         map: Option<PathBuf>,
-        /// The vehicle's run config, for its tyre radius (default: the embedded baseline).
+        /// The vehicle's run config: its map (unless `--map` names one) and its tyre
+        /// radius (default: the embedded baseline).
         #[arg(long)]
         config: Option<PathBuf>,
     },
@@ -78,7 +80,7 @@ fn check(map: Option<PathBuf>, config: Option<PathBuf>) -> Result<()> {
     };
     let compiled = match &map {
         Some(path) => CompiledMap::load(path, vehicle),
-        None => CompiledMap::builtin(vehicle),
+        None => CompiledMap::for_config(&cfg),
     };
     let Compiled { map, warnings } = match compiled {
         Ok(c) => c,

@@ -48,8 +48,16 @@ pub fn run(a: Args) -> Result<()> {
     }
     match r.live {
         Some((tx, Ok(n))) => println!(
-            "identical to the live run: {n} speed and clunk frames in {} (status frames carry wall-clock timing and are not compared)",
-            tx.display()
+            "identical to the live run: {n} frames in {}{}",
+            tx.display(),
+            if r.not_compared.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " ({} not compared: they carry wall-clock timing or reject counts)",
+                    r.not_compared.join(", ")
+                )
+            }
         ),
         Some((tx, Err(e))) => anyhow::bail!("replay differs from {}: {e}", tx.display()),
         None => {}

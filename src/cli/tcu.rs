@@ -6,9 +6,11 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result};
 
+use driveline_hil::can::map::CompiledMap;
 use driveline_hil::can::socket::SocketCanBus;
-use driveline_hil::can::{Bus, Codec, MessageKind};
+use driveline_hil::can::Bus;
 use driveline_hil::config::{self, Override};
+use driveline_hil::quantity::Command;
 use driveline_hil::tools::live_sweep::{self, RateSweep};
 use driveline_hil::tools::tcu::{self, Window};
 
@@ -49,9 +51,13 @@ pub struct Args {
     /// Send nothing during FROM:TO.
     #[arg(long, value_name = "FROM:TO")]
     silence: Vec<Window>,
-    /// Send throttle requests beyond the DBC range (valid counter and CRC) during FROM:TO.
+    /// Send a command beyond its DBC range (valid counter and checksum) during FROM:TO.
     #[arg(long, value_name = "FROM:TO")]
     out_of_range: Vec<Window>,
+    /// Ask for NM N·m of engine torque during FROM:TO (the controller's intervention,
+    /// request active); repeatable. Needs a map whose command messages carry a torque request.
+    #[arg(long, value_name = "FROM:TO:NM")]
+    torque_request: Vec<tcu::TorqueRequest>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -61,7 +67,7 @@ pub struct Args {
         long,
         value_name = "START:STOP:STEPS",
         requires = "out",
-        conflicts_with_all = ["profile", "duration", "linger", "bad_crc", "frozen_counter", "skip_counter", "wrong_length", "silence", "out_of_range"]
+        conflicts_with_all = ["profile", "duration", "linger", "bad_crc", "frozen_counter", "skip_counter", "wrong_length", "silence", "out_of_range", "torque_request"]
     )]
     sweep_rate: Option<String>,
     /// Output directory of `--sweep-rate`: sweep.csv, sweep.json, tcu-sweep.json.
@@ -85,8 +91,29 @@ pub fn run(a: Args) -> Result<()> {
         return sweep_rate(sweep, &mut bus, &stop, out, a.json);
     }
     let cfg = config::load_or_embedded(a.config.as_deref(), &a.set)?;
-    let codec = Codec::for_config(&cfg)?;
+    // The node's own map: its command messages are ours to send, its
+    // messages ours to check.
+    let compiled = CompiledMap::for_config(&cfg)?;
+    for w in &compiled.warnings {
+        eprintln!("warning: {w}");
+    }
+    let map = compiled.map;
     let profile = tcu::parse_profile(&a.profile, &cfg)?;
+    if !a.torque_request.is_empty()
+        && !map.receives(Command::TorqueRequestNm)
+        && !map.receives(Command::TorqueRequestPct)
+    {
+        anyhow::bail!(
+            "--torque-request: the command messages of {} carry no torque request",
+            map.source
+        );
+    }
+    if !a.bad_crc.is_empty() && map.rx.iter().all(|m| m.checksum.is_none()) {
+        eprintln!(
+            "warning: --bad-crc: no command message of {} has a checksum; a payload bit is flipped, which the node cannot catch",
+            map.source
+        );
+    }
     let faults = tcu::FaultPlan {
         bad_crc: a.bad_crc,
         frozen_counter: a.frozen_counter,
@@ -95,13 +122,8 @@ pub fn run(a: Args) -> Result<()> {
         silence: a.silence,
         out_of_range: a.out_of_range,
     };
-    let period_s = f64::from(
-        codec
-            .message(MessageKind::ThrottleCmd)
-            .cycle_time_ms()
-            .max(1),
-    ) * 1e-3;
-    let mut stand_in = tcu::TcuStandIn::new(codec, profile, faults);
+    let period_s = tcu::command_period_s(&map);
+    let mut stand_in = tcu::TcuStandIn::new(map, profile, faults).with_requests(a.torque_request);
     let mut bus = open(&a.can)?;
     let stop = super::stop_on_signal()?;
     let schedule = tcu::Schedule {

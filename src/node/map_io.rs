@@ -15,7 +15,6 @@
 //! vehicle.
 
 use crate::can::map::{BusKind, CompiledMap, MessageId, RxState, TimeoutReaction, TxTrigger};
-use crate::can::signal::MAX_PAYLOAD_LEN;
 use crate::can::{CanFrame, RejectCounts, RejectKind};
 use crate::quantity::{Command, CommandValues, Quantity, QuantityValues};
 
@@ -307,15 +306,9 @@ impl MapIo {
     fn send_message(&mut self, i: usize, send: &mut impl FnMut(CanFrame)) -> u64 {
         let m = &self.map.tx[i];
         let slot = &mut self.tx[i];
-        let mut data = [0u8; MAX_PAYLOAD_LEN];
         for page in 0..m.pages.len() {
-            let len = m.encode(page, &self.quantities, slot.counter, &mut data);
+            send(m.frame(page, &self.quantities, slot.counter));
             slot.counter = (slot.counter + 1) % m.modulus();
-            send(CanFrame::from_compiled(
-                m.id.can_id(),
-                &data[..usize::from(len)],
-                m.fd,
-            ));
         }
         m.pages.len() as u64
     }

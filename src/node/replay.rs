@@ -229,6 +229,9 @@ pub struct ReplayReport {
     /// The live run's `tx.log` beside the record, and how the replay compares
     /// with it ([`compare`]); `None` without one.
     pub live: Option<(PathBuf, Result<usize, String>)>,
+    /// The sent messages left out of the comparison (they carry wall-clock
+    /// timing or reject counts: [`CompiledMap::wall_clock_ids`]).
+    pub not_compared: Vec<String>,
 }
 
 /// Re-runs the record at `log` (its directory or its `commands.log`) with
@@ -242,6 +245,12 @@ pub fn replay_record(
     let record = super::record::read_command_log(log)?;
     let map = CompiledMap::for_config(cfg)?.map;
     let wall_clock = map.wall_clock_ids();
+    let not_compared = map
+        .tx
+        .iter()
+        .filter(|m| wall_clock.contains(&m.id.can_id()))
+        .map(|m| m.name.clone())
+        .collect();
     let period_s = cfg.node.frame_period_s;
     let mut trace = match files.trace {
         Some(path) => Some(TraceWriter::create(path, cfg)?),
@@ -287,6 +296,7 @@ pub fn replay_record(
         output,
         commands: record.commands.len(),
         live,
+        not_compared,
     })
 }
 

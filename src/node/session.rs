@@ -76,8 +76,10 @@ pub enum SessionError {
 /// the time since the session started (the stand-in of `driveline run`
 /// without CAN). Its frames are sent on its message's cycle.
 pub trait InProcessController: Send {
-    /// The frame to send at `t_s` (s since start), if any.
-    fn frame_at(&mut self, t_s: f64) -> Option<CanFrame>;
+    /// Sends the frames due at `t_s` (s since start), if any.
+    fn frames_at(&mut self, t_s: f64, send: &mut dyn FnMut(CanFrame));
+    /// How often it is asked, s.
+    fn period_s(&self) -> f64;
 }
 
 /// Called on the logging thread for every clunk event as it opens.
@@ -176,8 +178,6 @@ pub fn run(
         source: &compiled.map.source,
         warnings: &compiled.warnings,
     });
-    // The in-process controller sends on the cycle of the first command message.
-    let command_period_ms = compiled.map.rx.first().map_or(10.0, |m| m.cycle_ms);
     let mut core = NodeCore::new(cfg, compiled.map)?;
     let outbox: Arc<ArrayQueue<Outgoing>> = Arc::new(ArrayQueue::new(1 << 16));
     let period = Nanos::from_secs_f64(cfg.node.frame_period_s);
@@ -304,7 +304,7 @@ pub fn run(
             let (mut node_bus, tcu_bus) = InProcessBus::pair(4096);
             let tcu_stop = Arc::new(AtomicBool::new(false));
             let controller = controller.ok_or(SessionError::NoController)?;
-            let tcu = spawn_controller(command_period_ms, controller, tcu_bus, tcu_stop.clone())?;
+            let tcu = spawn_controller(controller, tcu_bus, tcu_stop.clone())?;
             let stats = run_loop(
                 &mut exec,
                 &mut node_bus,
@@ -393,12 +393,11 @@ impl crate::node::NodeSink for OutboxSink<'_> {
 
 /// The in-process controller, on the command message's cycle.
 fn spawn_controller(
-    period_ms: f64,
     mut tcu: Box<dyn InProcessController>,
     mut bus: InProcessBus,
     stop: Arc<AtomicBool>,
 ) -> Result<std::thread::JoinHandle<()>, SessionError> {
-    let period_us = ((period_ms * 1000.0).round() as u64).max(1000);
+    let period_us = ((tcu.period_s() * 1e6).round() as u64).max(1000);
     std::thread::Builder::new()
         .name("driveline-tcu".into())
         .spawn(move || {
@@ -408,9 +407,9 @@ fn spawn_controller(
             let mut k = 0u64;
             while !stop.load(Ordering::Acquire) {
                 let t = k as f64 * period.as_secs_f64();
-                if let Some(f) = tcu.frame_at(t) {
+                tcu.frames_at(t, &mut |f| {
                     let _ = bus.send(&f);
-                }
+                });
                 // The controller does not read the node's frames here; drain them.
                 while bus.recv().is_some() {}
                 k += 1;

@@ -1141,6 +1141,7 @@ fn compile_rx(
         name: msg.name.clone(),
         id,
         len,
+        fd: ctx.bus == BusKind::Fd && len > 8,
         mux,
         signals,
         counter: counter.map(|(c, _)| c),
@@ -1354,6 +1355,7 @@ fn compile_tx(
             m.write_raw(&mut template, i128::from(v));
         }
         frames.push(TxPage {
+            mux_value: page.map(i128::from),
             template,
             signals: bound
                 .iter()
@@ -1367,6 +1369,7 @@ fn compile_tx(
         id,
         len,
         fd: ctx.bus == BusKind::Fd && len > 8,
+        mux: mux_layout,
         trigger,
         cycle_ms: cycle.unwrap_or(0.0),
         pages: frames,

@@ -222,6 +222,8 @@ pub struct TxSignal {
 /// One frame of a sent message: a page of a multiplexed one, or the whole.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TxPage {
+    /// The multiplexor's value on this page (a multiplexed message).
+    pub mux_value: Option<i128>,
     /// Constants, start values and the multiplexor, encoded.
     pub template: [u8; MAX_PAYLOAD_LEN],
     /// The signals on this page (and the plain ones).
@@ -248,6 +250,8 @@ pub struct TxMessage {
     pub len: u8,
     /// Whether it goes out as a CAN FD frame.
     pub fd: bool,
+    /// The multiplexor, for a multiplexed message.
+    pub mux: Option<SignalLayout>,
     /// When it goes out.
     pub trigger: TxTrigger,
     /// Cycle time, ms (for [`TxTrigger::Cycle`]).
@@ -301,6 +305,57 @@ impl TxMessage {
     pub fn modulus(&self) -> u32 {
         self.counter.map_or(1, |c| c.modulus)
     }
+
+    /// Page `page` as a frame, from `values` with counter `counter`.
+    /// Allocation-free.
+    pub fn frame(&self, page: usize, values: &QuantityValues, counter: u32) -> super::CanFrame {
+        let mut data = [0u8; MAX_PAYLOAD_LEN];
+        let len = self.encode(page, values, counter, &mut data);
+        super::CanFrame::from_compiled(self.id.can_id(), &data[..usize::from(len)], self.fd)
+    }
+
+    /// The receiver's side, for the controller stand-in and tests: checks a
+    /// frame of this message (length, checksum, counter) and writes the
+    /// quantities of its page into `out` (SI); returns the page's index.
+    /// Allocation-free; `out` is untouched on a reject.
+    pub fn decode(
+        &self,
+        data: &[u8],
+        state: &mut RxState,
+        out: &mut QuantityValues,
+    ) -> Result<usize, RejectKind> {
+        if data.len() != usize::from(self.len) {
+            return Err(RejectKind::WrongLength);
+        }
+        let counter = self.counter.as_ref().map(|c| c.read(data));
+        if let Some(k) = &self.checksum {
+            if !k.verify(self.id.id, data, data.len(), counter.unwrap_or(0)) {
+                return Err(RejectKind::BadCrc);
+            }
+        }
+        let raw_page = self.mux.as_ref().map(|m| m.read_raw(data));
+        let page = self
+            .pages
+            .iter()
+            .position(|p| p.mux_value == raw_page)
+            .ok_or(RejectKind::OutOfRange)?;
+        if let (Some(c), Some(value)) = (&self.counter, counter) {
+            state.check(value, c.modulus)?;
+        }
+        let signals = &self.pages[page].signals;
+        for s in signals {
+            s.layout.decode_raw(data)?;
+        }
+        for s in signals {
+            let v = if s.quantity.wraps() {
+                s.layout.physical_from_raw(s.layout.read_raw(data))
+            } else {
+                s.layout.decode(data)?
+            };
+            out.set(s.quantity, v / s.from_si);
+        }
+        Ok(page)
+    }
 }
 
 /// One received command's signal.
@@ -331,6 +386,8 @@ pub struct RxMessage {
     pub id: MessageId,
     /// Payload length, bytes.
     pub len: u8,
+    /// Whether the controller sends it as a CAN FD frame.
+    pub fd: bool,
     /// The multiplexor, for a multiplexed message.
     pub mux: Option<SignalLayout>,
     /// Its commands.
@@ -360,6 +417,28 @@ impl RxState {
     pub fn reset(&mut self) {
         self.last = None;
     }
+
+    /// Takes counter `value` of a sequence modulo `modulus`: the next one
+    /// (or any, after a reset) passes; a value the counter never takes, a
+    /// repeat or a jump is refused. A jump still moves the state on, so the
+    /// frame after a lost one is the next again.
+    pub fn check(&mut self, value: u32, modulus: u32) -> Result<(), RejectKind> {
+        if value >= modulus {
+            return Err(RejectKind::InvalidCounter);
+        }
+        if let Some(last) = self.last {
+            let delta = (value + modulus - last) % modulus;
+            if delta == 0 {
+                return Err(RejectKind::RepeatedCounter);
+            }
+            self.last = Some(value);
+            if delta > 1 {
+                return Err(RejectKind::SkippedCounter);
+            }
+        }
+        self.last = Some(value);
+        Ok(())
+    }
 }
 
 impl RxMessage {
@@ -381,20 +460,7 @@ impl RxMessage {
             }
         }
         if let (Some(c), Some(value)) = (&self.counter, counter) {
-            if value >= c.modulus {
-                return Err(RejectKind::InvalidCounter);
-            }
-            if let Some(last) = state.last {
-                let delta = (value + c.modulus - last) % c.modulus;
-                if delta == 0 {
-                    return Err(RejectKind::RepeatedCounter);
-                }
-                state.last = Some(value);
-                if delta > 1 {
-                    return Err(RejectKind::SkippedCounter);
-                }
-            }
-            state.last = Some(value);
+            state.check(value, c.modulus)?;
         }
         let page = self.mux.as_ref().map(|m| m.read_raw(data));
         // Check every signal before writing any: a frame is used whole or not at all.
@@ -431,6 +497,14 @@ impl RxMessage {
 }
 
 impl RxMessage {
+    /// The controller's side as a frame: [`RxMessage::encode`] with the
+    /// message's id and kind. Allocation-free.
+    pub fn frame(&self, values: &CommandValues, counter: u32) -> super::CanFrame {
+        let mut data = [0u8; MAX_PAYLOAD_LEN];
+        let len = self.encode(values, counter, &mut data);
+        super::CanFrame::from_compiled(self.id.can_id(), &data[..usize::from(len)], self.fd)
+    }
+
     /// The controller's side: encodes `values` (SI; a command left out sends
     /// 0, `request_active` its first active value) with `counter` into
     /// `data`, for the controller stand-in, tests and `map check`'s sample

@@ -1,14 +1,19 @@
-//! A transmission-controller stand-in: `TCU_ThrottleCmd` frames with valid E2E
-//! along a throttle profile, with switches to inject faults.
+//! A transmission-controller stand-in on any signal map: the map's command
+//! messages (`TCU_ThrottleCmd` on our own) with valid counters and
+//! checksums along a throttle profile and torque requests, with switches to
+//! inject faults; and a check of every frame the node sends, by the same map.
 //!
 //! The embedded default (`driveline run` without CAN) and `driveline tcu` both
 //! use it; it is pure (time in, frame out), so tests drive it directly.
 //! [`crate::tools::live_sweep`] plays the offline tip-in-rate sweep against a live node
 //! (`driveline tcu --sweep-rate`).
 
-use crate::can::{AliveCounter, CanFrame, Codec, ThrottleCmd};
+use crate::can::map::{CompiledMap, MessageId, RxState, TxTrigger};
+use crate::can::signal::MAX_PAYLOAD_LEN;
+use crate::can::{CanFrame, ClunkFlank, ClunkMesh, ClunkSided, NodeState};
 use crate::config::RunConfig;
 use crate::plant::model::forcing::PiecewiseLinear;
+use crate::quantity::{Command, CommandValues, Quantity, QuantityValues};
 
 /// A closed time window `[from_s, to_s]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,26 +70,90 @@ fn any(ws: &[Window], t: f64) -> bool {
     ws.iter().any(|w| w.contains(t))
 }
 
-/// The stand-in.
+/// A torque request the stand-in makes over a time window: the
+/// controller's intervention (a limit during a shift, say).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TorqueRequest {
+    /// When.
+    pub window: Window,
+    /// The torque asked for, N·m.
+    pub torque_nm: f64,
+}
+
+impl std::str::FromStr for TorqueRequest {
+    type Err = String;
+    /// `FROM:TO:NM`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (w, nm) = s
+            .rsplit_once(':')
+            .ok_or_else(|| format!("`{s}` is not FROM:TO:NM (seconds, seconds, N·m)"))?;
+        let torque_nm: f64 = nm.trim().parse().map_err(|e| format!("`{nm}`: {e}"))?;
+        if !torque_nm.is_finite() {
+            return Err(format!("`{s}`: NM must be finite"));
+        }
+        Ok(Self {
+            window: w.parse()?,
+            torque_nm,
+        })
+    }
+}
+
+/// The stand-in: the command messages of a signal map along a throttle
+/// profile and torque requests, with their counters and checksums, and
+/// faults injected the way a broken sender of that matrix would show them.
 #[derive(Debug, Clone)]
 pub struct TcuStandIn {
-    codec: Codec,
-    counter: AliveCounter,
+    map: CompiledMap,
+    /// Per command message: the next counter value and when it is due, s.
+    counters: Vec<u32>,
+    due_s: Vec<f64>,
     profile: PiecewiseLinear,
+    requests: Vec<TorqueRequest>,
     faults: FaultPlan,
     sent: u64,
 }
 
+/// The stand-in's send period: the shortest cycle of the map's command
+/// messages (10 ms for one without a cycle).
+pub fn command_period_s(map: &CompiledMap) -> f64 {
+    let shortest = map
+        .rx
+        .iter()
+        .map(|m| m.cycle_ms)
+        .filter(|c| *c > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    if shortest.is_finite() {
+        shortest * 1e-3
+    } else {
+        0.01
+    }
+}
+
 impl TcuStandIn {
-    /// A controller playing `profile` (throttle % over time, s).
-    pub fn new(codec: Codec, profile: PiecewiseLinear, faults: FaultPlan) -> Self {
+    /// A controller sending `map`'s command messages: the throttle along
+    /// `profile` (throttle % over time, s), no torque request.
+    pub fn new(map: CompiledMap, profile: PiecewiseLinear, faults: FaultPlan) -> Self {
+        let n = map.rx.len();
         Self {
-            codec,
-            counter: AliveCounter::ZERO,
+            map,
+            counters: vec![0; n],
+            due_s: vec![0.0; n],
             profile,
+            requests: Vec::new(),
             faults,
             sent: 0,
         }
+    }
+
+    /// The same, asking for `requests` as well (a map with a torque request).
+    pub fn with_requests(mut self, requests: Vec<TorqueRequest>) -> Self {
+        self.requests = requests;
+        self
+    }
+
+    /// The map it speaks.
+    pub fn map(&self) -> &CompiledMap {
+        &self.map
     }
 
     /// The throttle asked for at `t_s`, %.
@@ -92,46 +161,119 @@ impl TcuStandIn {
         self.profile.at(t_s).clamp(0.0, 100.0)
     }
 
-    /// The frame to send at `t_s`, or `None` when silenced.
+    /// The commands at `t_s`: the throttle, and a torque request if one is
+    /// active then (else a request of 0 N·m, not active).
+    pub fn commands_at(&self, t_s: f64) -> CommandValues {
+        let mut v = CommandValues::default();
+        v.set(Command::ThrottlePct, self.throttle_at(t_s));
+        let request = self.requests.iter().find(|r| r.window.contains(t_s));
+        let nm = request.map_or(0.0, |r| r.torque_nm);
+        v.set(Command::TorqueRequestNm, nm);
+        if let Some(reference) = self.map.torque.reference_nm {
+            v.set(Command::TorqueRequestPct, nm / reference * 100.0);
+        }
+        v.set(
+            Command::RequestActive,
+            f64::from(u8::from(request.is_some())),
+        );
+        v
+    }
+
+    /// The first command message's frame at `t_s`, or `None` when silenced
+    /// (the whole interface of a map with one command message; see
+    /// [`TcuStandIn::frames_at`] for every message on its own cycle).
     pub fn frame_at(&mut self, t_s: f64) -> Option<CanFrame> {
+        if self.map.rx.is_empty() {
+            return None;
+        }
+        self.message_frame(0, t_s)
+    }
+
+    /// Every command message due at `t_s` (each on its own cycle), in map order.
+    pub fn frames_at(&mut self, t_s: f64, send: &mut dyn FnMut(CanFrame)) {
+        for i in 0..self.map.rx.len() {
+            // Half a millisecond early counts as due: the caller's clock ticks
+            // on the shortest cycle, and float sums drift.
+            if t_s + 5e-4 < self.due_s[i] {
+                continue;
+            }
+            let cycle_s = match self.map.rx[i].cycle_ms {
+                c if c > 0.0 => c * 1e-3,
+                _ => command_period_s(&self.map),
+            };
+            self.due_s[i] +=
+                cycle_s * ((t_s + 5e-4 - self.due_s[i]) / cycle_s).floor().max(0.0) + cycle_s;
+            if let Some(f) = self.message_frame(i, t_s) {
+                send(f);
+            }
+        }
+    }
+
+    fn message_frame(&mut self, i: usize, t_s: f64) -> Option<CanFrame> {
         if any(&self.faults.silence, t_s) {
             return None;
         }
+        let m = &self.map.rx[i];
+        let modulus = m.counter.map_or(1, |c| c.modulus);
         if any(&self.faults.skipped_counter, t_s) {
-            self.counter = self.counter.next();
+            self.counters[i] = (self.counters[i] + 1) % modulus;
         }
-        let cmd = ThrottleCmd {
-            throttle_req_pct: self.throttle_at(t_s),
-        };
-        let mut frame = if any(&self.faults.out_of_range, t_s) {
-            // A DBC whose range fills the signal's bits has no out-of-range
-            // value: the request is then sent valid.
-            self.codec
-                .encode_throttle_out_of_range(self.counter)
-                .unwrap_or_else(|| self.codec.encode_throttle(&cmd, self.counter))
-        } else {
-            self.codec.encode_throttle(&cmd, self.counter)
-        };
+        let counter = self.counters[i];
+        let values = self.commands_at(t_s);
+        let mut data = [0u8; MAX_PAYLOAD_LEN];
+        let len = usize::from(m.encode(&values, counter, &mut data));
+        if any(&self.faults.out_of_range, t_s) {
+            // The first command signal whose DBC range leaves raw values
+            // unused gets one of them, under a valid counter and checksum;
+            // a message whose ranges fill their bits is sent valid.
+            let beyond = m.signals.iter().find_map(|s| {
+                let l = &s.layout;
+                let top = if l.is_signed() {
+                    (1i128 << (l.bit_len() - 1)) - 1
+                } else {
+                    (1i128 << l.bit_len()) - 1
+                };
+                (l.raw_max() < top).then_some((l, l.raw_max() + 1))
+            });
+            if let Some((l, raw)) = beyond {
+                l.write_bits(&mut data, raw as u64);
+                if let Some(k) = &m.checksum {
+                    k.seal(m.id.id, &mut data, len, counter);
+                }
+            }
+        }
         if !any(&self.faults.frozen_counter, t_s) {
-            self.counter = self.counter.next();
+            self.counters[i] = (counter + 1) % modulus;
         }
-        // The codec's command frames are classic with a standard id.
-        let id = self
-            .codec
-            .message(crate::can::MessageKind::ThrottleCmd)
-            .id();
         if any(&self.faults.bad_crc, t_s) {
-            let mut data = *frame.padded_data();
-            data[0] ^= 0x5A;
-            frame = CanFrame::from_parts(id, frame.data_len(), data).unwrap_or(frame);
+            // The checksum's lowest bit flipped: what a corrupted frame or a
+            // sender with the wrong data id shows. Without a checksum field,
+            // a payload bit (which nothing then catches: the CLI warns).
+            match &m.checksum {
+                Some(k) => {
+                    let c = k.layout.read_bits(&data);
+                    k.layout.write_bits(&mut data, c ^ 1);
+                }
+                None => data[len.saturating_sub(1)] ^= 0x01,
+            }
         }
-        if any(&self.faults.wrong_length, t_s) {
-            frame =
-                CanFrame::from_parts(id, frame.data_len().saturating_sub(1), *frame.padded_data())
-                    .unwrap_or(frame);
-        }
+        let len = if any(&self.faults.wrong_length, t_s) {
+            len.saturating_sub(1)
+        } else {
+            len
+        };
         self.sent += 1;
-        Some(frame)
+        let id = m.id.can_id();
+        Some(if m.fd {
+            CanFrame::new_fd(
+                id,
+                &data[..crate::can::fd_len_for(len).map_or(len, usize::from)],
+                true,
+            )
+            .ok()?
+        } else {
+            CanFrame::new_classic(id, &data[..len]).ok()?
+        })
     }
 
     /// Frames sent so far.
@@ -172,7 +314,7 @@ pub struct TcuSummary {
     pub commands_sent: u64,
     /// Node frames received, valid.
     pub frames_received: u64,
-    /// Node frames rejected by our E2E checks (CRC, counter, length, range).
+    /// Node frames rejected by the map's checks (checksum, counter, length, range).
     pub frames_rejected: u64,
     /// Clunk events received, in order.
     pub clunks: Vec<ClunkSeen>,
@@ -193,6 +335,29 @@ pub struct TcuSummary {
     /// alive counter, so the node sees a gap) and frames the kernel dropped
     /// before we read them.
     pub bus: crate::can::BusCounters,
+    /// Per message the node sends (in map order): frames accepted and
+    /// rejected, and the gaps between its cycles as received.
+    pub messages: Vec<MessageSeen>,
+    /// The last value of every quantity the node's frames carry, by its
+    /// map name, SI units.
+    pub last_values: std::collections::BTreeMap<String, f64>,
+}
+
+/// What arrived of one message of the node's.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct MessageSeen {
+    /// DBC name.
+    pub name: String,
+    /// Its cycle, ms (`None`: sent on events).
+    pub cycle_ms: Option<f64>,
+    /// Frames accepted.
+    pub frames: u64,
+    /// Frames refused (length, checksum, counter, range).
+    pub rejected: u64,
+    /// Shortest gap between two cycles (first pages), ms, as received.
+    pub min_gap_ms: Option<f64>,
+    /// Longest gap, ms.
+    pub max_gap_ms: Option<f64>,
 }
 
 /// One clunk frame as received.
@@ -242,29 +407,72 @@ pub struct Schedule {
     pub linger_s: f64,
 }
 
-/// Decodes what the node sends into a [`TcuSummary`].
+/// Checks what the node sends, by the map: per message its counter
+/// sequence and checksum, and the quantities its frames carry.
 struct NodeFrames {
-    codec: Codec,
-    // One receiver per node id: both speed pages share one counter sequence.
-    rx: [crate::can::E2eReceiver; 3],
-    ids: [u16; 3],
-    speeds: [f64; 5],
+    map: CompiledMap,
+    /// One receiver per sent message: the pages of one share its sequence.
+    rx: Vec<RxState>,
+    /// The latest value of every quantity the node's frames carried.
+    seen: QuantityValues,
+    carried: Vec<Quantity>,
+    /// The first cyclic message carrying a speed: its page-0 frames count
+    /// as speed cycles.
+    speeds_message: Option<usize>,
+    /// Controller time of each message's last frame, s.
+    last_t: Vec<Option<f64>>,
 }
 
+/// The quantities of `HIL_ShaftSpeeds` in [`TcuSummary::last_speeds`]'s order.
+const SPEEDS: [Quantity; 5] = [
+    Quantity::TurbineSpeed,
+    Quantity::OutputShaftSpeed,
+    Quantity::PropShaftSpeed,
+    Quantity::WheelSpeed,
+    Quantity::VehicleSpeed,
+];
+
 impl NodeFrames {
-    fn new(codec: Codec) -> Self {
-        use crate::can::MessageKind;
-        let ids = [
-            codec.message(MessageKind::ShaftSpeeds).id(),
-            codec.message(MessageKind::ClunkEvent).id(),
-            codec.message(MessageKind::NodeStatus).id(),
-        ];
+    fn new(map: CompiledMap, s: &mut TcuSummary) -> Self {
+        let carries = |m: &crate::can::map::TxMessage, q: Quantity| {
+            m.pages
+                .iter()
+                .any(|p| p.signals.iter().any(|x| x.quantity == q))
+        };
+        let mut carried: Vec<Quantity> = Quantity::ALL
+            .iter()
+            .copied()
+            .filter(|q| map.tx.iter().any(|m| carries(m, *q)))
+            .collect();
+        carried.dedup();
+        let speeds_message = map.tx.iter().position(|m| {
+            m.trigger == TxTrigger::Cycle
+                && m.pages[0]
+                    .signals
+                    .iter()
+                    .any(|x| x.quantity.dimension() == crate::quantity::Dimension::AngularSpeed)
+        });
+        s.messages = map
+            .tx
+            .iter()
+            .map(|m| MessageSeen {
+                name: m.name.clone(),
+                cycle_ms: (m.trigger == TxTrigger::Cycle).then_some(m.cycle_ms),
+                ..MessageSeen::default()
+            })
+            .collect();
         Self {
-            codec,
-            rx: [crate::can::E2eReceiver::new(); 3],
-            ids,
-            speeds: [0.0; 5],
+            rx: vec![RxState::default(); map.tx.len()],
+            last_t: vec![None; map.tx.len()],
+            map,
+            seen: QuantityValues::default(),
+            carried,
+            speeds_message,
         }
+    }
+
+    fn carries(&self, q: Quantity) -> bool {
+        self.carried.contains(&q)
     }
 
     /// Reads every frame waiting on `bus`; `t_rx` is the controller's time, s.
@@ -276,62 +484,97 @@ impl NodeFrames {
         s: &mut TcuSummary,
         on_clunk: &mut impl FnMut(&ClunkSeen),
     ) -> usize {
-        use crate::can::SpeedsPage;
-        let [speeds_id, clunk, status] = self.ids;
         let mut read = 0;
         while let Some(f) = bus.recv() {
             read += 1;
-            let id = f.standard_id();
-            let ok = if id == Some(speeds_id) {
-                let speeds = &mut self.speeds;
-                self.codec.decode_speeds(&f, &mut self.rx[0]).map(|page| {
-                    match page {
-                        SpeedsPage::Shaft(v) => {
-                            speeds[0] = v.turbine_speed_rpm;
-                            speeds[1] = v.output_shaft_speed_rpm;
-                            speeds[2] = v.prop_shaft_speed_rpm;
-                            s.speed_frames += 1;
-                        }
-                        SpeedsPage::Wheel(v) => {
-                            speeds[3] = v.wheel_speed_rpm;
-                            speeds[4] = v.vehicle_speed_km_h;
-                        }
-                    }
-                    s.last_speeds = Some(*speeds);
-                })
-            } else if id == Some(clunk) {
-                self.codec.decode_clunk_event(&f, &mut self.rx[1]).map(|v| {
-                    let c = ClunkSeen {
-                        t_s: t_rx,
-                        mesh: v.mesh.label().to_owned(),
-                        flank: v.flank.label().to_owned(),
-                        sided: v.sided.label().to_owned(),
-                        impact_velocity_m_s: v.impact_velocity_m_s,
-                        severity_j: v.severity_j,
-                        event_counter: v.event_counter,
-                    };
-                    on_clunk(&c);
-                    s.clunks.push(c);
-                })
-            } else if id == Some(status) {
-                self.codec.decode_node_status(&f, &mut self.rx[2]).map(|v| {
-                    s.last_status = Some(StatusSeen {
-                        state: v.state.label().to_owned(),
-                        overrun_count: v.overrun_count,
-                        e2e_error_count: v.e2e_error_count,
-                        cmd_timeout_count: v.cmd_timeout_count,
-                        max_compute_time_us: v.max_compute_time_us,
-                    });
-                })
-            } else {
+            let Some(i) = self.map.tx.iter().position(|m| m.id == MessageId::of(&f)) else {
                 continue;
             };
-            match ok {
-                Ok(()) => s.frames_received += 1,
-                Err(_) => s.frames_rejected += 1,
+            let m = &self.map.tx[i];
+            let stats = &mut s.messages[i];
+            let page = if f.is_fd() != m.fd {
+                Err(crate::can::RejectKind::WrongLength)
+            } else {
+                m.decode(f.data(), &mut self.rx[i], &mut self.seen)
+            };
+            let Ok(page) = page else {
+                s.frames_rejected += 1;
+                stats.rejected += 1;
+                continue;
+            };
+            s.frames_received += 1;
+            stats.frames += 1;
+            // The gap between cycles: the first page of each.
+            if page == 0 {
+                if let Some(t0) = self.last_t[i] {
+                    let gap_ms = (t_rx - t0) * 1e3;
+                    stats.min_gap_ms = Some(stats.min_gap_ms.map_or(gap_ms, |g| g.min(gap_ms)));
+                    stats.max_gap_ms = Some(stats.max_gap_ms.map_or(gap_ms, |g| g.max(gap_ms)));
+                }
+                self.last_t[i] = Some(t_rx);
+            }
+            if Some(i) == self.speeds_message && page == 0 {
+                s.speed_frames += 1;
+            }
+            let v = &self.seen;
+            if m.trigger == TxTrigger::Clunk {
+                let raw = |q: Quantity| v.get(q).round().clamp(0.0, 255.0) as u8;
+                let c = ClunkSeen {
+                    t_s: t_rx,
+                    mesh: ClunkMesh::from_raw_value(raw(Quantity::ClunkMesh)).map_or_else(
+                        || format!("mesh {}", raw(Quantity::ClunkMesh)),
+                        |x| x.label().to_owned(),
+                    ),
+                    flank: ClunkFlank::from_raw_value(raw(Quantity::ClunkFlank))
+                        .map_or("?", |x| x.label())
+                        .to_owned(),
+                    sided: ClunkSided::from_raw_value(raw(Quantity::ClunkSided))
+                        .map_or("?", |x| x.label())
+                        .to_owned(),
+                    impact_velocity_m_s: v.get(Quantity::ClunkImpactVelocity),
+                    severity_j: v.get(Quantity::ClunkSeverity),
+                    event_counter: (v.get(Quantity::ClunkCounter).round() as i64).rem_euclid(256)
+                        as u8,
+                };
+                on_clunk(&c);
+                s.clunks.push(c);
+            }
+            let carried_here = |q: Quantity| m.pages[page].signals.iter().any(|x| x.quantity == q);
+            if carried_here(Quantity::NodeState) {
+                let count = |q: Quantity| v.get(q).round().clamp(0.0, f64::from(u32::MAX)) as u32;
+                s.last_status = Some(StatusSeen {
+                    state: NodeState::from_raw_value(v.get(Quantity::NodeState).round() as u8)
+                        .map_or("?", |x| x.label())
+                        .to_owned(),
+                    overrun_count: count(Quantity::OverrunCount),
+                    e2e_error_count: count(Quantity::E2eErrorCount),
+                    cmd_timeout_count: count(Quantity::CmdTimeoutCount),
+                    max_compute_time_us: (v.get(Quantity::MaxComputeTime) * 1e6)
+                        .round()
+                        .clamp(0.0, f64::from(u32::MAX))
+                        as u32,
+                });
+            }
+            if SPEEDS.iter().any(|q| self.carries(*q)) {
+                let rpm = 30.0 / std::f64::consts::PI;
+                s.last_speeds = Some([
+                    v.get(SPEEDS[0]) * rpm,
+                    v.get(SPEEDS[1]) * rpm,
+                    v.get(SPEEDS[2]) * rpm,
+                    v.get(SPEEDS[3]) * rpm,
+                    v.get(SPEEDS[4]) * 3.6,
+                ]);
             }
         }
         read
+    }
+
+    /// The last value of every carried quantity, by name (SI units).
+    fn values(&self) -> std::collections::BTreeMap<String, f64> {
+        self.carried
+            .iter()
+            .map(|q| (q.name(), self.seen.get(*q)))
+            .collect()
     }
 }
 
@@ -350,8 +593,8 @@ pub fn run_on_bus(
 ) -> TcuSummary {
     use crate::rt::{Clock, MonotonicClock, Nanos};
     use std::sync::atomic::Ordering;
-    let mut node = NodeFrames::new(tcu.codec.clone());
     let mut s = TcuSummary::default();
+    let mut node = NodeFrames::new(tcu.map.clone(), &mut s);
     let mut clock = MonotonicClock;
     let start = clock.now();
     let period = Nanos::from_secs_f64(schedule.period_s);
@@ -368,11 +611,11 @@ pub fn run_on_bus(
             .max_send_gap_ms
             .max(now.saturating_sub(last_send).as_secs_f64() * 1e3);
         last_send = now;
-        if let Some(f) = tcu.frame_at(t) {
+        tcu.frames_at(t, &mut |f| {
             if bus.send(&f).is_ok() {
                 s.commands_sent += 1;
             }
-        }
+        });
         node.drain(bus, elapsed(&mut clock), &mut s, &mut on_clunk);
         k += 1;
         clock.sleep_until(Nanos(start.0 + k * period.0));
@@ -404,6 +647,7 @@ pub fn run_on_bus(
         }
     }
     s.bus = bus.counters();
+    s.last_values = node.values();
     s
 }
 
@@ -609,6 +853,23 @@ pub fn describe(s: &TcuSummary) -> String {
             v[0], v[1], v[2], v[3], v[4]
         );
     }
+    if s.last_speeds.is_none() && !s.last_values.is_empty() {
+        let v: Vec<String> = s
+            .last_values
+            .iter()
+            .map(|(k, v)| format!("{k} {v:.4}"))
+            .collect();
+        out += &format!("\nlast values (SI): {}", v.join(", "));
+    }
+    for m in &s.messages {
+        out += &format!("\n  {:<20} {:>6} frames", m.name, m.frames);
+        if m.rejected > 0 {
+            out += &format!(", {} rejected", m.rejected);
+        }
+        if let (Some(c), Some(lo), Some(hi)) = (m.cycle_ms, m.min_gap_ms, m.max_gap_ms) {
+            out += &format!(", cycle {c} ms: gaps {lo:.1}–{hi:.1} ms");
+        }
+    }
     if let Some(st) = &s.last_status {
         out += &format!(
             "\nnode status: {} overruns {} e2e-errors {} timeouts {} max-compute {} µs",
@@ -623,24 +884,31 @@ pub fn describe(s: &TcuSummary) -> String {
 }
 
 impl crate::node::session::InProcessController for TcuStandIn {
-    fn frame_at(&mut self, t_s: f64) -> Option<CanFrame> {
-        TcuStandIn::frame_at(self, t_s)
+    fn frames_at(&mut self, t_s: f64, send: &mut dyn FnMut(CanFrame)) {
+        TcuStandIn::frames_at(self, t_s, send);
+    }
+
+    fn period_s(&self) -> f64 {
+        command_period_s(&self.map)
     }
 }
 
-/// The controller of `driveline run` without CAN: the config's tip-in and
-/// tip-out as throttle commands, with no faults.
-pub fn scenario_stand_in(cfg: &RunConfig, codec: Codec) -> TcuStandIn {
-    TcuStandIn::new(codec, scenario_throttle(cfg), FaultPlan::default())
+/// The controller of `driveline run` without CAN, on the config's map: the
+/// config's tip-in and tip-out as throttle commands (a map whose driver's
+/// demand is the node's own profile gets them too, and no torque request),
+/// with no faults.
+pub fn scenario_stand_in(cfg: &RunConfig, map: CompiledMap) -> TcuStandIn {
+    TcuStandIn::new(map, scenario_throttle(cfg), FaultPlan::default())
 }
 
 /// What a session needs to run on the in-process bus against
 /// [`scenario_stand_in`] (no clunk callback: add one to print events).
 pub fn scenario_session(
     cfg: &RunConfig,
-) -> Result<crate::node::session::SessionIo, crate::can::DbcLoadError> {
+) -> Result<crate::node::session::SessionIo, crate::can::map::MapErrors> {
+    let map = CompiledMap::for_config(cfg)?.map;
     Ok(crate::node::session::SessionIo {
-        controller: Some(Box::new(scenario_stand_in(cfg, Codec::for_config(cfg)?))),
+        controller: Some(Box::new(scenario_stand_in(cfg, map))),
         on_clunk: None,
     })
 }
