@@ -115,7 +115,8 @@ fn every_map_under_hil_configs_maps_compiles_or_names_a_dbc_from_outside() {
                 compiled += 1;
             }
             // An OEM DBC is not copied into the repository (tests/can_map_opendbc.rs
-            // compiles the VW MQB map against opendbc's); everything else must compile.
+            // and tests/node_oem_map.rs compile the VW MQB and Toyota maps against
+            // opendbc's); everything else must compile.
             Err(e)
                 if e.errors.len() == 1
                     && e.errors[0].object == "dbc"
@@ -127,8 +128,16 @@ fn every_map_under_hil_configs_maps_compiles_or_names_a_dbc_from_outside() {
         }
     }
     assert!(compiled >= 1, "our own map compiles");
+    outside.sort();
+    let names: Vec<&str> = outside
+        .iter()
+        .filter_map(|p| Path::new(p).file_name()?.to_str())
+        .collect();
+    // (They compile too where DRIVELINE_DBC_PATH names opendbc's DBCs.)
     assert!(
-        outside.len() <= 1,
-        "maps whose DBC is not here: {outside:?}"
+        names
+            .iter()
+            .all(|n| ["toyota_prius.toml", "vw_mqb.toml"].contains(n)),
+        "only the opendbc maps may name a DBC from outside: {names:?}"
     );
 }

@@ -1,18 +1,21 @@
-//! The node on an OEM matrix, end to end and offline: the real-time core
-//! runs the shipped bench config `hil-configs/bench/vw_mqb.toml` (the
-//! paper's vehicle, the node standing in for the engine and brake ECUs of
-//! opendbc's `vw_mqb.dbc`, with the restbus of the absent ones) against a
-//! DSG controller whose `Getriebe_11` frames opendbc's own CANPacker packs,
-//! with its Volkswagen CRC and counter: a torque limit, a frame with a
-//! corrupted CRC and a silence longer than the timeout.
+//! The node on OEM matrices, end to end and offline: the real-time core
+//! runs the shipped bench configs `hil-configs/bench/vw_mqb.toml` (the
+//! node standing in for the engine and brake ECUs of opendbc's
+//! `vw_mqb.dbc`, with the restbus of the absent ones) and
+//! `hil-configs/bench/toyota_prius.toml` (`toyota_prius_2010_pt.dbc`:
+//! Motorola signals, Toyota checksum), against a controller whose frames
+//! opendbc's own CANPacker packs, with the OEM's checksum and counter: on
+//! MQB a torque limit, a frame with a corrupted CRC and a silence longer
+//! than the timeout; on Toyota a pedal tip-in and a pedal beyond its range.
 //!
 //! Every frame the node sends is then decoded by opendbc's parser (checksum,
 //! counter sequence, cycle time, values against the node's own quantities)
 //! and by cantools (the same values from a second, independent parser); the
-//! torque limit must reach the engine, the bad CRC must be counted and
+//! commands must reach the engine, the bad frames must be counted and
 //! survived, the silence must put the node in command timeout and back; the
 //! loop must not allocate; and the accepted commands must replay to the
-//! same frames bit for bit.
+//! same frames bit for bit, offline and through `driveline run --record` /
+//! `driveline replay` as a user runs them.
 //!
 //! The bus is the core's own interface here (no sockets: the vcan suite does
 //! the same over a kernel bus), so cycle times are checked exactly, in
@@ -30,21 +33,25 @@ mod python_venv;
 use driveline_hil::can::map::compile::DBC_PATH_ENV;
 use driveline_hil::can::map::{CompiledMap, TxTrigger};
 use driveline_hil::can::{CanFrame, NodeState};
+use driveline_hil::config::RunConfig;
 use driveline_hil::node::record::{CommandLog, RecordHeader};
-use driveline_hil::node::{replay, NodeCore, NodeSink};
+use driveline_hil::node::{replay, NodeCore, NodeCounters, NodeSink};
 use driveline_hil::quantity::{Quantity, QuantityValues};
 
 const FRAMES: u64 = 1900;
-/// The controller's torque limit, N·m, and when it is active (frames).
-const LIMIT_NM: f64 = 80.0;
-const LIMIT: std::ops::Range<u64> = 300..600;
-/// The controller falls silent (longer than Getriebe_11's 100 ms timeout).
-const SILENCE: std::ops::Range<u64> = 1200..1400;
-/// The command frame whose CRC the bench corrupts.
-const BAD_CRC_AT: u64 = 1000;
 
-fn opendbc_dir(python: &Path) -> PathBuf {
-    let out = Process::new(python)
+/// The Pythons and opendbc's DBC directory.
+struct Peers {
+    opendbc: PathBuf,
+    cantools: Option<PathBuf>,
+    dbc_dir: PathBuf,
+}
+
+fn peers() -> Option<Peers> {
+    static SET: std::sync::Once = std::sync::Once::new();
+    let opendbc = python_venv::venv_python("opendbc")?;
+    let cantools = python_venv::venv_python("cantools");
+    let out = Process::new(&opendbc)
         .args([
             "-c",
             "import opendbc, os; print(os.path.join(os.path.dirname(opendbc.__file__), 'dbc'))",
@@ -56,7 +63,18 @@ fn opendbc_dir(python: &Path) -> PathBuf {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    PathBuf::from(String::from_utf8(out.stdout).unwrap().trim())
+    let dbc_dir = PathBuf::from(String::from_utf8(out.stdout).unwrap().trim());
+    // Where a user's shell would name it; set once, before any test reads it.
+    SET.call_once(|| std::env::set_var(DBC_PATH_ENV, &dbc_dir));
+    Some(Peers {
+        opendbc,
+        cantools,
+        dbc_dir,
+    })
+}
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -70,42 +88,35 @@ fn unhex(text: &str) -> Vec<u8> {
         .collect()
 }
 
-/// The controller's frames, packed by opendbc: `(frame index, frame)`.
-fn controller_frames(python: &Path) -> Vec<(u64, CanFrame)> {
-    let mut lines = String::new();
-    let mut at = Vec::new();
-    let mut sent = 0u32;
-    for k in (0..FRAMES).step_by(10) {
-        if SILENCE.contains(&k) {
-            continue;
-        }
-        let active = LIMIT.contains(&k);
-        lines.push_str(&format!(
-            "Getriebe_11\t{{\"GE_MMom_Soll_02\": {}, \"GE_MMom_Status_02\": {}, \"COUNTER_DISABLED\": {}}}\n",
-            if active { LIMIT_NM } else { 0.0 },
-            u8::from(active),
-            sent % 16
-        ));
-        at.push(k);
-        sent += 1;
-    }
+/// The bench config and its compiled map.
+fn bench(name: &str) -> (RunConfig, CompiledMap) {
+    let cfg = driveline_hil::config::load(&root().join("hil-configs/bench").join(name), &[])
+        .unwrap_or_else(|e| panic!("{e}"));
+    let compiled = CompiledMap::for_config(&cfg).unwrap_or_else(|e| panic!("{e}"));
+    assert!(compiled.warnings.is_empty(), "{:?}", compiled.warnings);
+    (cfg, compiled.map)
+}
+
+/// Packs `(frame index, message, signals as JSON)` with opendbc's CANPacker.
+fn pack(p: &Peers, dbc: &str, messages: &[(u64, &str, String)]) -> Vec<(u64, CanFrame)> {
+    let lines: String = messages
+        .iter()
+        .map(|(_, m, json)| format!("{m}\t{json}\n"))
+        .collect();
     let out = python_venv::run_script(
-        python,
+        &p.opendbc,
         "opendbc/decode.py",
-        &["vw_mqb", "pack"],
+        &[dbc, "pack"],
         lines.as_bytes(),
     );
-    let out = String::from_utf8(out).unwrap();
-    out.lines()
-        .zip(at)
-        .map(|(line, k)| {
+    String::from_utf8(out)
+        .unwrap()
+        .lines()
+        .zip(messages)
+        .map(|(line, (k, _, _))| {
             let (id, payload) = line.split_once('\t').unwrap();
-            let mut data = unhex(payload);
-            if k == BAD_CRC_AT {
-                data[3] ^= 0x10;
-            }
             let id = u16::from_str_radix(id, 16).unwrap();
-            (k, CanFrame::new(id, &data).unwrap())
+            (*k, CanFrame::new(id, &unhex(payload)).unwrap())
         })
         .collect()
 }
@@ -126,33 +137,17 @@ impl NodeSink for Collect {
     }
 }
 
-#[test]
-fn the_node_drives_a_dsg_controller_on_vw_mqb() {
-    let Some(opendbc) = python_venv::venv_python("opendbc") else {
-        return;
-    };
-    let cantools = python_venv::venv_python("cantools");
-    let dbc_dir = opendbc_dir(&opendbc);
-    // The only test in this binary, so setting the variable races nothing.
-    std::env::set_var(DBC_PATH_ENV, &dbc_dir);
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let cfg = driveline_hil::config::load(&root.join("hil-configs/bench/vw_mqb.toml"), &[])
-        .unwrap_or_else(|e| panic!("{e}"));
-    let compiled = CompiledMap::for_config(&cfg).unwrap_or_else(|e| panic!("{e}"));
-    assert!(compiled.warnings.is_empty(), "{:?}", compiled.warnings);
-    let map = compiled.map;
-    assert!(
-        map.tx.iter().any(|m| m.restbus),
-        "the bench sends a restbus"
-    );
-    assert!(
-        map.wall_clock_ids().is_empty(),
-        "no MQB message carries a wall-clock measurement"
-    );
+/// One offline run of the core on `commands`.
+struct Run {
+    sent: Vec<(u64, CanFrame)>,
+    accepted: Vec<(u64, CanFrame)>,
+    quantities: Vec<QuantityValues>,
+    states: Vec<NodeState>,
+    counters: NodeCounters,
+}
 
-    // The run, allocation-free inside the loop.
-    let commands = controller_frames(&opendbc);
-    let mut core = NodeCore::new(&cfg, map.clone()).unwrap();
+fn run_core(cfg: &RunConfig, map: &CompiledMap, commands: &[(u64, CanFrame)]) -> Run {
+    let mut core = NodeCore::new(cfg, map.clone()).unwrap();
     let mut sink = Collect {
         frame: 0,
         sent: Vec::with_capacity(40 * FRAMES as usize),
@@ -177,63 +172,40 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
         }
     });
     assert_eq!(allocations, 0, "the loop allocated {allocations} times");
+    Run {
+        sent: sink.sent,
+        accepted: sink.accepted,
+        quantities,
+        states,
+        counters: core.counters(),
+    }
+}
 
-    // Commands: the corrupted frame refused, and the one after it too (its
-    // counter skips the lost one's); every other accepted; one timeout.
-    let c = core.counters();
-    assert_eq!(c.rejected_bad_crc, 1, "{c:?}");
-    assert_eq!(c.rejected_skipped_counter, 1, "{c:?}");
-    assert_eq!(c.e2e_errors(), 2, "{c:?}");
-    assert_eq!(c.commands_accepted, commands.len() as u64 - 2, "{c:?}");
-    assert_eq!(c.command_timeouts, 1, "{c:?}");
-    assert_eq!(states[250], NodeState::Running);
-    assert_eq!(
-        states[BAD_CRC_AT as usize + 5],
-        NodeState::Running,
-        "a bad CRC is survived"
-    );
-    // The last frame before the silence counts from frame 1190; 100 ms later it times out.
-    assert_eq!(states[1289], NodeState::Running);
-    assert_eq!(states[1290], NodeState::CommandTimeout);
-    assert_eq!(states[1399], NodeState::CommandTimeout);
-    assert_eq!(states[1401], NodeState::Running);
-
-    // The torque: the driver's profile (140 N·m held from 0.165 s), limited
-    // to 80 N·m while the request is active, the profile again after it.
-    let torque = |k: usize| quantities[k].get(Quantity::EngineTorque);
-    assert!((torque(290) - 140.0).abs() < 0.5, "{}", torque(290));
-    assert!((torque(590) - LIMIT_NM).abs() < 0.5, "{}", torque(590));
-    assert!(torque(660) > 130.0, "{}", torque(660));
-    // Front-wheel drive: front wheels on the wheel coordinate, rear ones roll.
-    let q = &quantities[500];
-    assert_eq!(
-        q.get(Quantity::WheelSpeedFrontLeft),
-        q.get(Quantity::WheelSpeed)
-    );
-    let rolling = q.get(Quantity::VehicleSpeed) / cfg.node.tyre_radius_m;
-    assert_eq!(q.get(Quantity::WheelSpeedRearRight), rolling);
-
-    // Every node frame through opendbc's parser.
-    let lines: String = sink
+/// Every node frame through opendbc's parser and cantools: checksums, counter
+/// sequences, cycles and values. Returns how many checksums opendbc checked.
+fn check_node_frames(p: &Peers, dbc: &str, map: &CompiledMap, run: &Run) -> usize {
+    let lines: String = run
         .sent
         .iter()
         .map(|(_, f)| format!("{:X}\t{}\n", f.id(), hex(f.data())))
         .collect();
-    let out = python_venv::run_script(&opendbc, "opendbc/decode.py", &["vw_mqb"], lines.as_bytes());
+    let out = python_venv::run_script(&p.opendbc, "opendbc/decode.py", &[dbc], lines.as_bytes());
     let decoded: Vec<serde_json::Value> = String::from_utf8(out)
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(decoded.len(), sink.sent.len());
+    assert_eq!(decoded.len(), run.sent.len());
     let mut by_message: BTreeMap<String, Vec<(u64, &serde_json::Value)>> = BTreeMap::new();
-    for ((k, _), d) in sink.sent.iter().zip(&decoded) {
+    let mut checksums = 0;
+    for ((k, _), d) in run.sent.iter().zip(&decoded) {
         let name = d["message"].as_str().unwrap().to_owned();
         if d["checksum_ok"].is_boolean() {
             assert_eq!(
                 d["checksum_ok"], true,
-                "{name} at frame {k}: opendbc refuses its CRC"
+                "{name} at frame {k}: opendbc refuses its checksum"
             );
+            checksums += 1;
         }
         by_message.entry(name).or_default().push((*k, d));
     }
@@ -248,22 +220,23 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
         for (i, (k, _)) in frames.iter().enumerate() {
             assert_eq!(*k, i as u64 * cycle, "{} frame {i}", m.name);
         }
-        // The counter: consecutive, modulo 16, in opendbc's own reading.
-        if m.counter.is_some() {
+        // The counter: consecutive in opendbc's own reading.
+        if let Some(c) = &m.counter {
             let field = ["COUNTER".to_owned(), format!("{}_BZ", m.name)]
                 .into_iter()
                 .find(|n| frames[0].1["signals"].get(n).is_some())
                 .unwrap_or_else(|| panic!("{}: no counter in opendbc's decode", m.name));
             for (i, (_, d)) in frames.iter().enumerate() {
                 let got = d["signals"][&field].as_f64().unwrap();
-                assert_eq!(got, (i % 16) as f64, "{}.{field} at its frame {i}", m.name);
+                let want = (i as u64 % u64::from(c.modulus)) as f64;
+                assert_eq!(got, want, "{}.{field} at its frame {i}", m.name);
             }
         }
         // The values: what the node's quantities were at that frame.
         for (k, d) in frames {
             for s in &m.pages[0].signals {
                 let (lo, hi) = s.layout.physical_range();
-                let want = (quantities[*k as usize].get(s.quantity) * s.from_si).clamp(lo, hi);
+                let want = (run.quantities[*k as usize].get(s.quantity) * s.from_si).clamp(lo, hi);
                 let got = d["signals"][&s.name].as_f64().unwrap();
                 assert!(
                     (got - want).abs() <= s.layout.factor().abs() / 2.0 + 1e-9,
@@ -274,15 +247,14 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
             }
         }
     }
-
     // The same frames through cantools: the same values.
-    if let Some(cantools) = cantools {
+    if let Some(cantools) = &p.cantools {
         let request = serde_json::json!({
-            "dbc": dbc_dir.join("vw_mqb.dbc"),
-            "frames": sink.sent.iter().map(|(_, f)| format!("{:X}#{}", f.id(), hex(f.data()))).collect::<Vec<_>>(),
+            "dbc": p.dbc_dir.join(format!("{dbc}.dbc")),
+            "frames": run.sent.iter().map(|(_, f)| format!("{:X}#{}", f.id(), hex(f.data()))).collect::<Vec<_>>(),
         });
         let out = python_venv::run_script(
-            &cantools,
+            cantools,
             "cantools/decode.py",
             &[],
             request.to_string().as_bytes(),
@@ -305,8 +277,15 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
             }
         }
     }
+    checksums
+}
 
-    // Replay of the accepted commands: the same frames, bit for bit.
+/// The accepted commands replayed offline: the same frames, bit for bit.
+fn check_replay(cfg: &RunConfig, map: &CompiledMap, run: &Run) {
+    assert!(
+        map.wall_clock_ids().is_empty(),
+        "no message of this map carries a wall-clock measurement"
+    );
     let log = CommandLog {
         header: RecordHeader {
             config: cfg.name.clone(),
@@ -315,24 +294,27 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
             step_s: cfg.solver.step_s,
             scheme: cfg.solver.scheme.name().to_owned(),
         },
-        commands: sink.accepted.clone(),
+        commands: run.accepted.clone(),
         quiet: Vec::new(),
         frames: Some(FRAMES),
     };
-    let again = replay::replay(&cfg, map, &log, None).unwrap();
-    assert_eq!(again.sent.len(), sink.sent.len());
-    assert!(again.sent == sink.sent, "the replay sends other frames");
+    let again = replay::replay(cfg, map.clone(), &log, None).unwrap();
+    assert_eq!(again.sent.len(), run.sent.len());
+    assert!(again.sent == run.sent, "the replay sends other frames");
+}
 
-    // And as a user runs it: `driveline run` on the bench config (the
-    // in-process controller speaks the map too), recorded, then replayed.
+/// As a user runs it: `driveline run` on the bench config (the in-process
+/// controller speaks the map too), recorded, then replayed; `map check` on
+/// the config. Returns `map check`'s output.
+fn check_cli(p: &Peers, config: &str) -> String {
     let bin = env!("CARGO_BIN_EXE_driveline");
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
-    let config = root.join("hil-configs/bench/vw_mqb.toml");
+    let config = root().join("hil-configs/bench").join(config);
     let run = |args: &[&str]| {
         let out = Process::new(bin)
             .args(args)
-            .env(DBC_PATH_ENV, &dbc_dir)
+            .env(DBC_PATH_ENV, &p.dbc_dir)
             .output()
             .unwrap();
         let text = format!(
@@ -344,6 +326,12 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
         text
     };
     let config = config.to_str().unwrap();
+    let map_name = std::fs::read_to_string(config)
+        .unwrap()
+        .lines()
+        .find_map(|l| l.strip_prefix("can_map = \"../maps/"))
+        .map(|l| l.trim_end_matches('"').to_owned())
+        .unwrap();
     let text = run(&[
         "run",
         "--config",
@@ -354,7 +342,7 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
         "--record",
         rec.to_str().unwrap(),
     ]);
-    assert!(text.contains("vw_mqb.toml"), "says which map: {text}");
+    assert!(text.contains(&map_name), "says which map: {text}");
     assert!(
         text.contains("crc 0 repeated 0 skipped 0 range 0"),
         "{text}"
@@ -362,8 +350,140 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
     assert!(text.contains("timeouts 0"), "{text}");
     let replay = run(&["replay", "--config", config, rec.to_str().unwrap()]);
     assert!(replay.contains("identical to the live run"), "{replay}");
-    // `map check` on the config lists the restbus with the rest.
-    let check = run(&["map", "check", "--config", config]);
+    run(&["map", "check", "--config", config])
+}
+
+#[test]
+fn the_node_drives_a_dsg_controller_on_vw_mqb() {
+    let Some(p) = peers() else {
+        return;
+    };
+    let (cfg, map) = bench("vw_mqb.toml");
+    assert!(
+        map.tx.iter().any(|m| m.restbus),
+        "the bench sends a restbus"
+    );
+
+    // The controller: Getriebe_11 every 10 ms, a limit to 80 N·m over
+    // 0.3–0.6 s, one frame with a corrupted CRC at 1.0 s, silent over
+    // 1.2–1.4 s (longer than the 100 ms timeout).
+    const LIMIT_NM: f64 = 80.0;
+    let limit = 300..600;
+    let silence = 1200..1400;
+    let mut messages = Vec::new();
+    for k in (0..FRAMES).step_by(10).filter(|k| !silence.contains(k)) {
+        let active = limit.contains(&k);
+        messages.push((
+            k,
+            "Getriebe_11",
+            format!(
+                "{{\"GE_MMom_Soll_02\": {}, \"GE_MMom_Status_02\": {}, \"COUNTER_DISABLED\": {}}}",
+                if active { LIMIT_NM } else { 0.0 },
+                u8::from(active),
+                messages.len() % 16
+            ),
+        ));
+    }
+    let mut commands = pack(&p, "vw_mqb", &messages);
+    let (_, bad) = commands.iter_mut().find(|(k, _)| *k == 1000).unwrap();
+    let mut data = bad.data().to_vec();
+    data[3] ^= 0x10;
+    *bad = CanFrame::new(bad.id() as u16, &data).unwrap();
+
+    let run = run_core(&cfg, &map, &commands);
+    // The corrupted frame refused, and the one after it too (its counter
+    // skips the lost one's); every other accepted; one timeout.
+    let c = run.counters;
+    assert_eq!(c.rejected_bad_crc, 1, "{c:?}");
+    assert_eq!(c.rejected_skipped_counter, 1, "{c:?}");
+    assert_eq!(c.e2e_errors(), 2, "{c:?}");
+    assert_eq!(c.commands_accepted, commands.len() as u64 - 2, "{c:?}");
+    assert_eq!(c.command_timeouts, 1, "{c:?}");
+    let st = &run.states;
+    assert_eq!(st[250], NodeState::Running);
+    assert_eq!(st[1005], NodeState::Running, "a bad CRC is survived");
+    // The last frame before the silence counts from frame 1190; 100 ms later it times out.
+    assert_eq!(st[1289], NodeState::Running);
+    assert_eq!(st[1290], NodeState::CommandTimeout);
+    assert_eq!(st[1399], NodeState::CommandTimeout);
+    assert_eq!(st[1401], NodeState::Running);
+
+    // The torque: the driver's profile (140 N·m held from 0.165 s), limited
+    // to 80 N·m while the request is active, the profile again after it.
+    let torque = |k: usize| run.quantities[k].get(Quantity::EngineTorque);
+    assert!((torque(290) - 140.0).abs() < 0.5, "{}", torque(290));
+    assert!((torque(590) - LIMIT_NM).abs() < 0.5, "{}", torque(590));
+    assert!(torque(660) > 130.0, "{}", torque(660));
+    // Front-wheel drive: front wheels on the wheel coordinate, rear ones roll.
+    let q = &run.quantities[500];
+    assert_eq!(
+        q.get(Quantity::WheelSpeedFrontLeft),
+        q.get(Quantity::WheelSpeed)
+    );
+    let rolling = q.get(Quantity::VehicleSpeed) / cfg.node.tyre_radius_m;
+    assert_eq!(q.get(Quantity::WheelSpeedRearRight), rolling);
+
+    // Motor_20, ESP_21 and the restbus's Airbag_01, Klemmen_Status_01 and
+    // ESP_05 carry the checksum opendbc checks (the Motor_*_CRC fields it
+    // does not know are compared as an algorithm in can_checksum).
+    let per_cycle = |cycle: u64| FRAMES.div_ceil(cycle) as usize;
+    assert_eq!(
+        check_node_frames(&p, "vw_mqb", &map, &run),
+        2 * per_cycle(20) + 3 * per_cycle(20)
+    );
+    check_replay(&cfg, &map, &run);
+    let check = check_cli(&p, "vw_mqb.toml");
     assert!(check.contains("restbus Airbag_01 040"), "{check}");
     assert!(check.contains("receive Getriebe_11"), "{check}");
+}
+
+#[test]
+fn the_node_runs_on_a_toyota_pedal_with_toyota_checksums() {
+    let Some(p) = peers() else {
+        return;
+    };
+    let (cfg, map) = bench("toyota_prius.toml");
+
+    // The pedal every 10 ms: 20 % (the cruise), a tip-in to 80 % at 0.2 s
+    // held to 0.7 s, back to 20 %; one frame beyond the DBC's [0|1] at 1.0 s.
+    let pedal = |k: u64| if (200..700).contains(&k) { 0.8 } else { 0.2 };
+    let messages: Vec<(u64, &str, String)> = (0..FRAMES)
+        .step_by(10)
+        .map(|k| (k, "GAS_PEDAL", format!("{{\"GAS_PEDAL\": {}}}", pedal(k))))
+        .collect();
+    let mut commands = pack(&p, "toyota_prius_2010_pt", &messages);
+    let (_, beyond) = commands.iter_mut().find(|(k, _)| *k == 1000).unwrap();
+    let mut data = beyond.data().to_vec();
+    // GAS_PEDAL is 23|8@0+: byte 2, a raw 255 where 200 is the whole pedal.
+    data[2] = 0xFF;
+    *beyond = CanFrame::new(beyond.id() as u16, &data).unwrap();
+
+    let run = run_core(&cfg, &map, &commands);
+    let c = run.counters;
+    assert_eq!(c.rejected_out_of_range, 1, "{c:?}");
+    assert_eq!(c.e2e_errors(), 1, "{c:?}");
+    assert_eq!(c.commands_accepted, commands.len() as u64 - 1, "{c:?}");
+    assert_eq!(c.command_timeouts, 0, "{c:?}");
+    assert!(run.states[10..].iter().all(|s| *s == NodeState::Running));
+    // The pedal through the throttle map ([0, 20, 100] % → [0, 30, 140] N·m)
+    // and its 20 ms lag: 80 % is 112.5 N·m.
+    let torque = |k: usize| run.quantities[k].get(Quantity::EngineTorque);
+    assert!((torque(190) - 30.0).abs() < 0.5, "{}", torque(190));
+    assert!((torque(690) - 112.5).abs() < 0.5, "{}", torque(690));
+    assert!(
+        (torque(1010) - 30.0).abs() < 0.5,
+        "the refused pedal did nothing: {}",
+        torque(1010)
+    );
+
+    // POWERTRAIN, SPEED and GEAR_PACKET carry Toyota's checksum, each every 20 ms.
+    let per_20 = FRAMES.div_ceil(20) as usize;
+    assert_eq!(
+        check_node_frames(&p, "toyota_prius_2010_pt", &map, &run),
+        3 * per_20
+    );
+    check_replay(&cfg, &map, &run);
+    let check = check_cli(&p, "toyota_prius.toml");
+    assert!(check.contains("receive GAS_PEDAL 245"), "{check}");
+    assert!(check.contains("checksum toyota"), "{check}");
 }

@@ -64,6 +64,10 @@ pub enum Unit {
     Nm,
     /// Per cent.
     Percent,
+    /// A ratio as a fraction of the whole (1 = 100 %), as pedal positions
+    /// `[0|1]` often are; a map states it (`unit = "fraction"`): the DBC's
+    /// empty unit stays a plain number.
+    Fraction,
     /// Seconds.
     S,
     /// Milliseconds.
@@ -101,7 +105,7 @@ pub enum UnitError {
 impl Unit {
     /// The spellings [`Unit::parse`] accepts, for messages.
     pub const KNOWN: &'static str =
-        "rpm, rad/s, km/h, m/s, mm/s, mph, Nm, %, s, ms, us, J, mJ, uJ, \
+        "rpm, rad/s, km/h, m/s, mm/s, mph, Nm, %, fraction, s, ms, us, J, mJ, uJ, \
          or empty for a plain number (aliases: 1/min, U/min, Unit_MinutInver, kph, kmh, \
          Unit_KiloMeterPerHour, Unit_MeterPerSecon, N.m, N·m, Unit_NewtoMeter, Unit_PerCent, \
          Unit_Secon, Unit_MilliSecon, Unit_MicroSecon, µs, J, Unit_Joule)";
@@ -133,6 +137,7 @@ impl Unit {
                 Self::Nm
             }
             "%" | "pct" | "percent" | "unit_percent" | "unit_perce" => Self::Percent,
+            "fraction" | "ratio" => Self::Fraction,
             "s" | "sec" | "unit_secon" | "unit_second" => Self::S,
             "ms" | "msec" | "unit_millisecon" => Self::Ms,
             "us" | "µs" | "μs" | "usec" | "unit_microsecon" => Self::Us,
@@ -150,7 +155,7 @@ impl Unit {
             Self::Rpm | Self::RadPerS => Dimension::AngularSpeed,
             Self::KmH | Self::MPerS | Self::MmPerS | Self::Mph => Dimension::LinearSpeed,
             Self::Nm => Dimension::Torque,
-            Self::Percent => Dimension::Ratio,
+            Self::Percent | Self::Fraction => Dimension::Ratio,
             Self::S | Self::Ms | Self::Us => Dimension::Time,
             Self::J | Self::MJ | Self::UJ => Dimension::Energy,
             Self::One => Dimension::Number,
@@ -164,6 +169,7 @@ impl Unit {
             Self::KmH => 1.0 / 3.6,
             Self::MmPerS => 1e-3,
             Self::Mph => 0.447_04,
+            Self::Fraction => 100.0,
             Self::Ms => 1e-3,
             Self::Us => 1e-6,
             Self::MJ => 1e-3,
@@ -189,6 +195,7 @@ impl Unit {
             Self::Mph => "mph",
             Self::Nm => "N·m",
             Self::Percent => "%",
+            Self::Fraction => "fraction",
             Self::S => "s",
             Self::Ms => "ms",
             Self::Us => "µs",
@@ -267,6 +274,12 @@ mod tests {
         assert!(Unit::Nm
             .from_si(Dimension::AngularSpeed, Some(0.3))
             .is_err());
+        // A pedal at 40 % is 0.4 of the whole.
+        let f = Unit::parse("fraction")
+            .unwrap()
+            .from_si(Dimension::Ratio, None)
+            .unwrap();
+        assert!((40.0 * f - 0.4).abs() < 1e-15);
         let us = Unit::Us.from_si(Dimension::Time, None).unwrap();
         assert!((1e-3 * us - 1000.0).abs() < 1e-9);
     }

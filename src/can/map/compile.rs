@@ -1254,7 +1254,11 @@ fn compile_tx(
                     let (plo, phi) = l.physical_range();
                     let (a, b) = (lo * from_si, hi * from_si);
                     let (a, b) = (a.min(b), a.max(b));
-                    if plo > a + 1e-9 * a.abs() || phi < b - 1e-9 * b.abs() {
+                    // Within one step of the signal's resolution is holding
+                    // it (a range of [0|250] mph with an offset of -67.67
+                    // starts at 0.003 mph).
+                    let step = l.factor().abs() + 1e-9 * a.abs().max(b.abs());
+                    if plo > a + step || phi < b - step {
                         ctx.warn(sline, object, format!("carries {} over [{plo}, {phi}] {}, which cannot hold its operating range [{a:.4}, {b:.4}]: values saturate", q.name(), unit.unwrap_or(&sig.unit)));
                     }
                 }
