@@ -141,3 +141,43 @@ fn every_map_under_hil_configs_maps_compiles_or_names_a_dbc_from_outside() {
         "only the opendbc maps may name a DBC from outside: {names:?}"
     );
 }
+
+#[test]
+fn a_config_extending_a_bench_elsewhere_finds_the_benchs_map() {
+    // A user's own file beside nothing, extending the shipped MQB bench: the
+    // bench's `can_map = "../maps/vw_mqb.toml"` is the bench's, not the user's.
+    let dir = tempfile::tempdir().unwrap();
+    let bench = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/bench/vw_mqb.toml");
+    let mine = dir.path().join("mine.toml");
+    std::fs::write(
+        &mine,
+        format!(
+            "extends = {:?}\n[node]\ncan = \"can0\"\n",
+            bench.to_string_lossy()
+        ),
+    )
+    .unwrap();
+    let cfg = driveline_hil::config::load(&mine, &[]).unwrap();
+    let map = cfg.node.can_map.expect("the bench's map");
+    assert_eq!(
+        map.canonicalize().unwrap(),
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("hil-configs/maps/vw_mqb.toml")
+            .canonicalize()
+            .unwrap()
+    );
+    // Its own relative map wins, relative to itself.
+    std::fs::write(
+        &mine,
+        format!(
+            "extends = {:?}\n[node]\ncan_map = \"maps/other.toml\"\n",
+            bench.to_string_lossy()
+        ),
+    )
+    .unwrap();
+    let cfg = driveline_hil::config::load(&mine, &[]).unwrap();
+    assert_eq!(
+        cfg.node.can_map.unwrap(),
+        dir.path().join("maps/other.toml")
+    );
+}

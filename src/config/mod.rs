@@ -272,11 +272,35 @@ fn read_merged(path: &Path, chain: &mut Vec<PathBuf>) -> Result<toml::Value, Con
         if let Some(t) = doc.as_table_mut() {
             t.remove("extends");
         }
+        rebase_paths(&mut base, Path::new(&base_name).parent());
         clear_alternatives(&mut base, &doc);
         merge(&mut base, doc);
         doc = base;
     }
     Ok(doc)
+}
+
+/// The fields that name files relative to the config that gives them.
+const FILE_FIELDS: [&str; 2] = ["dbc", "can_map"];
+
+/// Makes the relative file names of a base config (`node.dbc`,
+/// `node.can_map`) relative to the file that extends it, whose directory
+/// they are finally resolved against: `dir` is the base's directory as the
+/// extending file names it.
+fn rebase_paths(base: &mut toml::Value, dir: Option<&Path>) {
+    let Some(dir) = dir.filter(|d| !d.as_os_str().is_empty()) else {
+        return;
+    };
+    let Some(node) = table_at_mut(base, "node") else {
+        return;
+    };
+    for key in FILE_FIELDS {
+        if let Some(toml::Value::String(f)) = node.get_mut(key) {
+            if !f.is_empty() && Path::new(f.as_str()).is_relative() {
+                *f = dir.join(f.as_str()).to_string_lossy().into_owned();
+            }
+        }
+    }
 }
 
 /// Fields that are alternatives to each other: `(table, one, other)`. A file may
