@@ -613,7 +613,9 @@ BO_ 768 BODY_1: 8 BODY
  SG_ DOORS : 16|8@1+ (1,0) [0|255] "" TCU
 
 BO_ 769 BODY_2: 4 BODY
- SG_ LIGHTS : 0|8@1+ (1,0) [0|255] "" TCU
+ SG_ BODY_2_CS : 0|8@1+ (1,0) [0|255] "" TCU
+ SG_ BODY_2_BZ : 8|4@1+ (1,0) [0|15] "" TCU
+ SG_ LIGHTS : 16|8@1+ (1,0) [0|255] "" TCU
 
 BO_ 770 BODY_MUX: 8 BODY
  SG_ PAGE M : 0|8@1+ (1,0) [0|255] "" TCU
@@ -667,8 +669,9 @@ fn the_restbus_sends_the_absent_ecus_messages_with_start_values_counters_and_che
 senders = ["BODY"]
 messages = ["GW_1"]
 cycle_ms = 50
-counter_signals = ["COUNTER"]
+counter_signals = ["COUNTER", "{message}_BZ"]
 checksum = { signal = "CHECKSUM", algorithm = "xor(checksum_byte=0)" }
+checksum_signals = ["{message}_CS"]
 "#,
     )
     .unwrap_or_else(|e| panic!("{e}"));
@@ -692,7 +695,10 @@ checksum = { signal = "CHECKSUM", algorithm = "xor(checksum_byte=0)" }
     );
     let body1 = tx(&map, "BODY_1");
     assert!(body1.counter.is_some() && body1.checksum.is_some());
-    assert!(tx(&map, "BODY_2").counter.is_none());
+    // BODY_2's own names, through `{message}`.
+    let body2 = tx(&map, "BODY_2");
+    assert!(body2.counter.is_some() && body2.checksum.is_some());
+    assert!(tx(&map, "GW_1").counter.is_none());
     // Both pages of the multiplexed one, in turn.
     assert_eq!(tx(&map, "BODY_MUX").pages.len(), 2);
     let v = QuantityValues::default();

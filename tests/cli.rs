@@ -202,6 +202,29 @@ fn bad_input_is_a_clear_error_not_a_panic() {
 }
 
 #[test]
+fn the_live_sweep_on_another_vehicles_map_is_refused_before_the_bus() {
+    // vcan0 does not exist here: the error must come first.
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/bench/vw_mqb.toml");
+    let out = driveline(&[
+        "tcu",
+        "--can",
+        "vcan0",
+        "--config",
+        config.to_str().unwrap(),
+        "--sweep-rate",
+        "800:3000:2",
+        "--out",
+        "/tmp/never",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("live sweep") && err.contains("vw_mqb.toml"),
+        "{err}"
+    );
+}
+
+#[test]
 fn tcu_times_must_be_finite_and_not_negative() {
     // Refused while parsing, before any bus is opened (none exists here).
     for (flag, bad) in [

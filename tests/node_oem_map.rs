@@ -220,17 +220,23 @@ fn check_node_frames(p: &Peers, dbc: &str, map: &CompiledMap, run: &Run) -> usiz
         for (i, (k, _)) in frames.iter().enumerate() {
             assert_eq!(*k, i as u64 * cycle, "{} frame {i}", m.name);
         }
-        // The counter: consecutive in opendbc's own reading.
-        if let Some(c) = &m.counter {
-            let field = ["COUNTER".to_owned(), format!("{}_BZ", m.name)]
-                .into_iter()
-                .find(|n| frames[0].1["signals"].get(n).is_some())
-                .unwrap_or_else(|| panic!("{}: no counter in opendbc's decode", m.name));
-            for (i, (_, d)) in frames.iter().enumerate() {
-                let got = d["signals"][&field].as_f64().unwrap();
-                let want = (i as u64 % u64::from(c.modulus)) as f64;
-                assert_eq!(got, want, "{}.{field} at its frame {i}", m.name);
+        // The counter: consecutive in opendbc's own reading. Every field
+        // named like one runs (a frozen counter in a restbus message is what
+        // a controller would flag).
+        let field = ["COUNTER".to_owned(), format!("{}_BZ", m.name)]
+            .into_iter()
+            .find(|n| frames[0].1["signals"].get(n).is_some());
+        match (&m.counter, field) {
+            (Some(c), Some(field)) => {
+                for (i, (_, d)) in frames.iter().enumerate() {
+                    let got = d["signals"][&field].as_f64().unwrap();
+                    let want = (i as u64 % u64::from(c.modulus)) as f64;
+                    assert_eq!(got, want, "{}.{field} at its frame {i}", m.name);
+                }
             }
+            (None, Some(field)) => panic!("{}.{field} is a counter the node does not run", m.name),
+            (Some(_), None) => panic!("{}: no counter in opendbc's decode", m.name),
+            (None, None) => {}
         }
         // The values: what the node's quantities were at that frame.
         for (k, d) in frames {
@@ -424,8 +430,9 @@ fn the_node_drives_a_dsg_controller_on_vw_mqb() {
     assert_eq!(q.get(Quantity::WheelSpeedRearRight), rolling);
 
     // Motor_20, ESP_21 and the restbus's Airbag_01, Klemmen_Status_01 and
-    // ESP_05 carry the checksum opendbc checks (the Motor_*_CRC fields it
-    // does not know are compared as an algorithm in can_checksum).
+    // ESP_05 carry the checksum opendbc checks (the Motor_*_CRC and
+    // Airbag_03_CRC fields it does not know are compared as an algorithm in
+    // can_checksum).
     let per_cycle = |cycle: u64| FRAMES.div_ceil(cycle) as usize;
     assert_eq!(
         check_node_frames(&p, "vw_mqb", &map, &run),

@@ -47,6 +47,8 @@ mod floods;
 mod harness;
 #[path = "support/notify.rs"]
 mod notify;
+#[path = "vcan/oem.rs"]
+mod oem;
 #[path = "vcan/soak.rs"]
 mod soak;
 
@@ -184,6 +186,20 @@ const CASES: &[Case] = &[
         run: removed_interface_needs_new_sockets,
     },
     Case {
+        name: "opendbc_peer_drives_the_node_on_vw_mqb",
+        what: "the VW MQB bench against a DSG controller built on opendbc's packer: the torque \
+               limit reaches the engine, every node frame carries opendbc's checksum and an \
+               unbroken counter at its cycle, a corrupted command is counted and survived, \
+               nothing is lost, the record replays, cantools decodes the same values",
+        run: oem::opendbc_peer_drives_the_node_on_vw_mqb,
+    },
+    Case {
+        name: "driveline_tcu_speaks_the_oem_map",
+        what: "driveline tcu on the VW MQB map: Getriebe_11 with a torque request and a bad CRC \
+               the Volkswagen way; every node frame passes the map's checks",
+        run: oem::driveline_tcu_speaks_the_mqb_map,
+    },
+    Case {
         name: "soak_node_controller_and_logger",
         what: "minutes of node + controller playing a seeded random throttle stream + telemetry \
                logger, cyclictest beside them: overruns within the noise floor, flat memory, \
@@ -216,10 +232,12 @@ fn vcan_suite() {
             println!("vcan: this kernel has vcan; running the cases natively");
             // SAFETY: set before any case starts a thread.
             unsafe { std::env::set_var("DRIVELINE_PEER_PYTHON", peer_python()) };
+            set_opendbc_env();
             run_cases();
         }
         Err(why) => {
             loud(&format!("vcan: {why}; running the cases in a QEMU guest"));
+            set_opendbc_env();
             run_in_guest();
         }
     }
@@ -303,6 +321,45 @@ fn peer_python() -> String {
         "tests/support/python-venv.sh failed: the python-can peer needs it"
     );
     String::from_utf8_lossy(&out.stdout).trim().to_owned()
+}
+
+/// The opendbc peer's Python (the venv of tests/support/python-venv.sh with
+/// tests/opendbc/requirements.txt, made on the host) and opendbc's DBC
+/// directory, for the OEM cases; the guest inherits both.
+fn set_opendbc_env() {
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("opendbc-venv");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new("bash")
+        .arg(root.join("tests/support/python-venv.sh"))
+        .arg(&venv)
+        .arg(root.join("tests/opendbc/requirements.txt"))
+        .arg("opendbc")
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .expect("bash");
+    assert!(
+        out.status.success(),
+        "tests/support/python-venv.sh failed: the opendbc peer needs it"
+    );
+    let python = String::from_utf8_lossy(&out.stdout).trim().to_owned();
+    let dir = Command::new(&python)
+        .args([
+            "-c",
+            "import opendbc, os; print(os.path.join(os.path.dirname(opendbc.__file__), 'dbc'))",
+        ])
+        .output()
+        .expect("python");
+    assert!(
+        dir.status.success(),
+        "{}",
+        String::from_utf8_lossy(&dir.stderr)
+    );
+    let dir = String::from_utf8_lossy(&dir.stdout).trim().to_owned();
+    // SAFETY: set before any case starts a thread.
+    unsafe {
+        std::env::set_var(oem::OPENDBC_PYTHON, python);
+        std::env::set_var("DRIVELINE_DBC_PATH", dir);
+    }
 }
 
 fn run_in_guest() {

@@ -68,6 +68,10 @@ pub enum RateSweepError {
     /// The config's DBC does not load.
     #[error(transparent)]
     Dbc(#[from] crate::can::DbcLoadError),
+    /// The config's node speaks another vehicle's signal map, which has no
+    /// clunk frames to tabulate.
+    #[error("the live sweep plays our own interface's throttle commands and tabulates its clunk frames (dbc/driveline-hil.dbc), and this config's node speaks {0}; sweep this vehicle offline (`driveline sweep`), or run the live sweep on a config without node.can_map")]
+    OtherMap(String),
     /// The settling pause is negative or not finite.
     #[error("--settle {0}: must be a finite number of seconds ≥ 0")]
     Settle(f64),
@@ -787,6 +791,9 @@ pub fn prepare(
     let range = parse_rate_range(range)?;
     let p = plan(config, set, &range, settle_s)?;
     let cfg = sweep::load_with(config, set, &[])?;
+    if let Some(map) = &cfg.node.can_map {
+        return Err(RateSweepError::OtherMap(map.display().to_string()));
+    }
     let codec = crate::can::Codec::for_config(&cfg)?;
     Ok(RateSweep::new(p, codec, cfg.node.frame_period_s))
 }

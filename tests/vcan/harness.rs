@@ -49,6 +49,18 @@ pub fn scratch_with(name: &str, overrides: &str) -> PathBuf {
     dir
 }
 
+/// A scratch directory whose `bench.toml` extends `bench` (relative to the
+/// repository) with `overrides` (TOML).
+pub fn scratch_dir_extending(name: &str, bench: &str, overrides: &str) -> PathBuf {
+    let dir = scratch_dir(name);
+    let text = format!(
+        "# {bench} as the vcan guest runs it (tests/vcan/harness.rs).\nextends = {:?}\n{overrides}",
+        repo().join(bench).to_string_lossy()
+    );
+    std::fs::write(config(&dir), text).expect("writing the scratch config");
+    dir
+}
+
 fn scratch_dir(name: &str) -> PathBuf {
     // Plain /tmp, not $TMPDIR: in the guest only /tmp, /run and /dev/shm are
     // writable, and a CI environment's TMPDIR may point into the read-only

@@ -33,10 +33,12 @@
 #   cache=loose: the guest caches what it read, which makes starting a
 #   program 5-10 times faster than cache=none; host files changed while the
 #   guest runs may then look stale to it),
-#   VCAN_VM_CPU the emulated CPU model (default qemu64: with -cpu max,
-#   whose AVX-512 and friends TCG emulates slowly and glibc's string
-#   functions pick, the node with telemetry on took 1.8 ms a frame instead
-#   of 0.5 ms and fell 40 % behind the wall clock; measured 2026-12-13),
+#   VCAN_VM_CPU the emulated CPU model (default qemu64 raised to x86-64-v2,
+#   qemu64,+ssse3,+sse4.1,+sse4.2,+popcnt: numpy 2.4, which the opendbc
+#   peer imports, dies of SIGILL on plain qemu64 (seen 2026-12-18); not
+#   -cpu max, whose AVX-512 and friends TCG emulates slowly and glibc's
+#   string functions pick: the node with telemetry on took 1.8 ms a frame
+#   instead of 0.5 ms and fell 40 % behind the wall clock; measured 2026-12-13),
 #   VCAN_VM_TCG extra -accel tcg options (e.g. thread=single),
 #   VCAN_VM_MEM guest memory in MiB
 #   (default 1024; its tmpfs /tmp and /run hold half of it: an hour-long
@@ -101,7 +103,7 @@ if ((systemd)); then what="guest (systemd as PID 1)"; fi
 echo "vcan-vm: booting the $what for: $*" >&2
 t0=$(date +%s.%N)
 timeout --kill-after=10 "$timeout_s" \
-    qemu-system-x86_64 -accel "tcg${VCAN_VM_TCG:+,$VCAN_VM_TCG}" -cpu "${VCAN_VM_CPU:-qemu64}" -nographic -no-reboot -m "${VCAN_VM_MEM:-1024}" -smp 2 \
+    qemu-system-x86_64 -accel "tcg${VCAN_VM_TCG:+,$VCAN_VM_TCG}" -cpu "${VCAN_VM_CPU:-qemu64,+ssse3,+sse4.1,+sse4.2,+popcnt}" -nographic -no-reboot -m "${VCAN_VM_MEM:-1024}" -smp 2 \
     -nodefaults -nic none -monitor none -serial "file:$run/console.log" -serial stdio \
     -kernel "$KERNEL" -initrd "$INITRD" \
     -append "$append" \

@@ -891,16 +891,24 @@ fn compile_restbus(
             continue;
         };
         let has = |sig: &str| msg.signals.iter().any(|s| s.name == sig);
+        let named = |pattern: &str| pattern.replace("{message}", &name);
         let counter = spec
             .counter_signals
             .iter()
+            .map(|c| named(c))
             .find(|c| has(c))
-            .map(|c| Spanned::new(span.clone(), CounterSpec::Signal(c.clone())));
-        let checksum = spec
-            .checksum
-            .as_ref()
-            .filter(|k| has(&k.signal))
-            .map(|k| Spanned::new(span.clone(), k.clone()));
+            .map(|c| Spanned::new(span.clone(), CounterSpec::Signal(c)));
+        let checksum = spec.checksum.as_ref().and_then(|k| {
+            std::iter::once(&k.signal)
+                .chain(&spec.checksum_signals)
+                .map(|c| named(c))
+                .find(|c| has(c))
+                .map(|signal| {
+                    let mut k = k.clone();
+                    k.signal = signal;
+                    Spanned::new(span.clone(), k)
+                })
+        });
         let cycle_ms = match (cycle_ms(ctx, msg), spec.cycle_ms) {
             (Some(_), _) => None,
             (None, Some(c)) => Some(Spanned::new(span.clone(), c)),

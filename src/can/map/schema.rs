@@ -84,13 +84,18 @@ pub struct RestbusSpec {
     /// `GenMsgCycleTime` (opendbc's DBCs give none).
     #[serde(default)]
     pub cycle_ms: Option<f64>,
-    /// Counter signal names to look for in restbus messages (first match).
+    /// Counter signal names to look for in restbus messages (first match);
+    /// `{message}` stands for the message's name (`"{message}_BZ"`).
     #[serde(default)]
     pub counter_signals: Vec<String>,
-    /// Checksum signal names to look for, and the algorithm of each message
-    /// that has one.
+    /// The checksum of each message that has its signal, and its algorithm;
+    /// `{message}` in the signal name stands for the message's name.
     #[serde(default)]
     pub checksum: Option<ChecksumSpec>,
+    /// More checksum signal names to look for after `checksum.signal`
+    /// (first match; `{message}` as above), with `checksum.algorithm`.
+    #[serde(default)]
+    pub checksum_signals: Vec<String>,
 }
 
 /// A counter: one signal, or split over several (low bits first).
