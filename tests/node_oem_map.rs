@@ -482,6 +482,14 @@ fn the_node_runs_on_a_toyota_pedal_with_toyota_checksums() {
         "the refused pedal did nothing: {}",
         torque(1010)
     );
+    // And it accelerates the car: the engine speed rises by tens of rpm.
+    let rpm = |k: usize| run.quantities[k].get(Quantity::EngineSpeed) * 30.0 / std::f64::consts::PI;
+    assert!(
+        rpm(700) > rpm(190) + 20.0,
+        "{} → {} rpm",
+        rpm(190),
+        rpm(700)
+    );
 
     // POWERTRAIN, SPEED and GEAR_PACKET carry Toyota's checksum, each every 20 ms.
     let per_20 = FRAMES.div_ceil(20) as usize;

@@ -194,6 +194,13 @@ const CASES: &[Case] = &[
         run: oem::opendbc_peer_drives_the_node_on_vw_mqb,
     },
     Case {
+        name: "opendbc_peer_drives_the_node_on_toyota",
+        what: "the Toyota bench against an opendbc-packed pedal: Toyota checksums and counters \
+               at their cycles, a pedal beyond its range counted and survived, nothing lost, \
+               the record replays, cantools decodes the same values",
+        run: oem::opendbc_peer_drives_the_node_on_toyota,
+    },
+    Case {
         name: "driveline_tcu_speaks_the_oem_map",
         what: "driveline tcu on the VW MQB map: Getriebe_11 with a torque request and a bad CRC \
                the Volkswagen way; every node frame passes the map's checks",

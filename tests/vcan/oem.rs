@@ -1,8 +1,8 @@
-//! The node on an OEM matrix over a kernel bus: the shipped Volkswagen MQB
-//! bench (`hil-configs/bench/vw_mqb.toml`, opendbc's `vw_mqb.dbc` named
-//! through `DRIVELINE_DBC_PATH`, as a user's would be) against two
-//! controllers: a peer built on opendbc's own packer and parser, and
-//! `driveline tcu` on the same map.
+//! The node on OEM matrices over a kernel bus: the shipped Volkswagen MQB
+//! and Toyota benches (`hil-configs/bench/vw_mqb.toml`,
+//! `toyota_prius.toml`; opendbc's DBCs named through `DRIVELINE_DBC_PATH`,
+//! as a user's would be) against a peer built on opendbc's own packer and
+//! parser, and MQB against `driveline tcu` on the same map.
 //!
 //! What "decoded values against the offline run of the same commands"
 //! comes to here: the frames the peer received are the start of the node's
@@ -24,15 +24,16 @@ use crate::{Outcome, Report};
 /// The Python of tests/opendbc/requirements.txt (set by the host side).
 pub const OPENDBC_PYTHON: &str = "DRIVELINE_OPENDBC_PYTHON";
 
-/// The MQB bench as the guest runs it: on vcan0, with the guest's step, and
-/// a command timeout of 5 s, so that the node waits for its controller
-/// without timing out before the first frame (and a guest freeze longer
-/// than Getriebe_11's 100 ms is no timeout: the offline test covers it).
-/// In the config, not a `--set`, so that the replay runs with it too.
-fn mqb_dir(name: &str) -> PathBuf {
+/// A bench (`hil-configs/bench/NAME`) as the guest runs it: on vcan0, with
+/// the guest's step, and a command timeout of 5 s, so that the node waits
+/// for its controller without timing out before the first frame (and a
+/// guest freeze longer than the map's 100 ms is no timeout: the offline
+/// test covers those). In the config, not a `--set`, so that the replay
+/// runs with it too.
+fn bench_dir(name: &str, bench: &str) -> PathBuf {
     scratch_dir_extending(
         name,
-        "hil-configs/bench/vw_mqb.toml",
+        &format!("hil-configs/bench/{bench}"),
         &format!(
             "{}[node]\ncan = \"vcan0\"\ncommand_timeout_s = 5.0\n",
             crate::harness::GUEST_OVERRIDES
@@ -54,23 +55,33 @@ fn tx_log(dir: &Path) -> Result<Vec<(u32, Vec<u8>)>, String> {
         .collect())
 }
 
-/// opendbc's packer and parser as the DSG controller: the torque limit
-/// (20 N·m, below the cruise) reaches the engine's Motor_11, every frame of the node carries opendbc's
-/// checksum and an unbroken counter at its cycle (median gap within ±20 %),
-/// the corrupted command is counted and survived, nothing is lost, the
-/// record replays to what the node sent, and cantools decodes the frames
-/// to opendbc's values.
-pub fn opendbc_peer_drives_the_node_on_vw_mqb(r: &mut Report) -> Outcome {
+/// What the opendbc peer case checks, per vehicle.
+struct PeerCase {
+    /// The bench config and opendbc's name of its DBC.
+    bench: &'static str,
+    dbc: &'static str,
+    /// The peer's command (see tests/vcan/opendbc_peer.py).
+    command: serde_json::Value,
+    /// The node counter the corrupted command must be counted under.
+    rejected_as: &'static str,
+    /// Whether the frame after the corrupted one is refused too (its
+    /// counter skips the refused one's).
+    skips_after: bool,
+}
+
+/// A run of the opendbc peer against the node: every frame of the node
+/// carries opendbc's checksum and an unbroken counter at its cycle (median
+/// gap within ±20 %), the corrupted command is counted and survived,
+/// nothing is lost while the peer listens, the record replays to what the
+/// node sent, and cantools decodes the frames to opendbc's values. Returns
+/// opendbc's decoding of the frames.
+fn opendbc_peer_run(case: &PeerCase, r: &mut Report) -> Result<Vec<serde_json::Value>, String> {
     let py = python(OPENDBC_PYTHON)?;
-    let dir = mqb_dir("opendbc");
+    let dir = bench_dir(&format!("opendbc-{}", case.dbc), case.bench);
     let frames_out = dir.join("peer-frames.txt");
     let mut peer = Command::new(&py)
         .arg(repo().join("tests/vcan/opendbc_peer.py"))
-        // The limit is below the cruise's 30 N·m: the node's profile runs
-        // from its own start, which comes before the peer's (by the peer's
-        // wait for the node's first frame), so only a limit below the cruise
-        // binds whatever the phase.
-        .args(["vw_mqb", "vcan0", "2.0", "0.3:0.6:20", "1.0"])
+        .args([case.dbc, "vcan0", "2.0", &case.command.to_string()])
         .arg(&frames_out)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -128,14 +139,14 @@ pub fn opendbc_peer_drives_the_node_on_vw_mqb(r: &mut Report) -> Outcome {
         serde_json::from_slice(&out.stdout).map_err(|e| format!("peer JSON: {e}"))?;
     r.say(format!(
         "opendbc peer: {} sent (corrupted {}), {} received, {} s to the node's first frame; \
-         node accepted {}, rejected CRC {} counter {}, {} frames, {} overruns, {} skipped",
+         node accepted {}, {} {}, {} frames, {} overruns, {} skipped",
         p["sent"],
         p["corrupted"],
         p["received"],
         p["waited_for_node_s"],
         stats["node"]["commands_accepted"],
-        stats["node"]["rejected_bad_crc"],
-        stats["node"]["rejected_skipped_counter"],
+        case.rejected_as,
+        stats["node"][case.rejected_as],
         stats["frames"],
         stats["overruns"],
         stats["skipped_frames"]
@@ -184,17 +195,19 @@ pub fn opendbc_peer_drives_the_node_on_vw_mqb(r: &mut Report) -> Outcome {
     if checked < 100.0 {
         return Err(format!("opendbc checked only {checked} checksums"));
     }
-    // The corrupted command counted (and the next, whose counter then
-    // skips one), the rest accepted; no timeout.
-    if n(&stats, &["node", "rejected_bad_crc"]) != 1.0 || p["corrupted"].is_null() {
+    // The corrupted command counted, the rest accepted; no timeout.
+    if n(&stats, &["node", case.rejected_as]) != 1.0 || p["corrupted"].is_null() {
         return Err(format!("the corrupted command: {}", stats["node"]));
     }
+    let refused = 1.0 + f64::from(u8::from(case.skips_after));
     let sent = n(&p, &["sent"]);
-    if sent < 100.0 || n(&stats, &["node", "commands_accepted"]) < 0.9 * (sent - 2.0) {
+    if sent < 100.0 || n(&stats, &["node", "commands_accepted"]) < 0.9 * (sent - refused) {
         return Err(format!("{sent} sent, node: {}", stats["node"]));
     }
     // Nothing lost or changed while the peer listened: its frames are the
-    // node's tx.log, frame for frame.
+    // node's tx.log, frame for frame. The node goes on sending after the
+    // peer stops listening, until it is stopped: the peer's frames are the
+    // start of its tx.log.
     let peer_frames: Vec<(u32, Vec<u8>)> = std::fs::read_to_string(&frames_out)
         .map_err(|e| e.to_string())?
         .lines()
@@ -209,8 +222,6 @@ pub fn opendbc_peer_drives_the_node_on_vw_mqb(r: &mut Report) -> Outcome {
             (id, data)
         })
         .collect();
-    // The node goes on sending after the peer stops listening, until it is
-    // stopped: the peer's frames are the start of its tx.log.
     let node_frames = tx_log(&dir)?;
     if peer_frames.len() > node_frames.len() || peer_frames[..] != node_frames[..peer_frames.len()]
     {
@@ -225,10 +236,37 @@ pub fn opendbc_peer_drives_the_node_on_vw_mqb(r: &mut Report) -> Outcome {
         ));
     }
     replay_matches(&dir, r)?;
-    let decoded = decoders_agree(&frames_out, r)?;
-    // The torque limit reached the engine: Motor_11's actual torque, in
-    // opendbc's reading, held the cruise's 30 N·m and the limit's 20 N·m
-    // (each for many frames: the lag settles in 0.1 s, the limit lasts 0.3 s).
+    decoders_agree(case.dbc, &frames_out, r)
+}
+
+/// opendbc's packer and parser as the DSG controller on the MQB bench: its
+/// Getriebe_11 limits the torque to 20 N·m over 0.3–0.6 s (below the
+/// cruise's 30: the node's profile runs from its own start, which comes
+/// before the peer's by the peer's wait for the node's first frame, so only
+/// a limit below the cruise binds whatever the phase), and one frame has a
+/// payload bit flipped after packing (a bad Volkswagen CRC, and the next
+/// frame's counter skips it). The limit must reach the engine's Motor_11.
+pub fn opendbc_peer_drives_the_node_on_vw_mqb(r: &mut Report) -> Outcome {
+    let decoded = opendbc_peer_run(
+        &PeerCase {
+            bench: "vw_mqb.toml",
+            dbc: "vw_mqb",
+            command: serde_json::json!({
+                "message": "Getriebe_11",
+                "counter": "COUNTER_DISABLED",
+                "default": {"GE_MMom_Soll_02": 0.0, "GE_MMom_Status_02": 0},
+                "windows": [{"from": 0.3, "to": 0.6,
+                             "signals": {"GE_MMom_Soll_02": 20.0, "GE_MMom_Status_02": 1}}],
+                "corrupt": {"at": 1.0, "byte": 3, "xor": 16},
+            }),
+            rejected_as: "rejected_bad_crc",
+            skips_after: true,
+        },
+        r,
+    )?;
+    // Motor_11's actual torque, in opendbc's reading, held the cruise's
+    // 30 N·m and the limit's 20 N·m (each for many frames: the lag settles
+    // in 0.1 s, the limit lasts 0.3 s).
     let torques: Vec<f64> = decoded
         .iter()
         .filter(|d| d["message"] == "Motor_11")
@@ -246,9 +284,58 @@ pub fn opendbc_peer_drives_the_node_on_vw_mqb(r: &mut Report) -> Outcome {
     Ok(())
 }
 
+/// The same on the Toyota bench: the pedal (GAS_PEDAL, packed by opendbc)
+/// tips in from 20 % to 80 % over 0.3–0.8 s, and one frame carries a pedal
+/// of raw 255, beyond the DBC's [0|1] (GAS_PEDAL has no checksum in this
+/// matrix: a range error is what a corrupted frame can show). The tip-in
+/// must show in POWERTRAIN's engine speed.
+pub fn opendbc_peer_drives_the_node_on_toyota(r: &mut Report) -> Outcome {
+    let decoded = opendbc_peer_run(
+        &PeerCase {
+            bench: "toyota_prius.toml",
+            dbc: "toyota_prius_2010_pt",
+            command: serde_json::json!({
+                "message": "GAS_PEDAL",
+                "counter": null,
+                "default": {"GAS_PEDAL": 0.2},
+                "windows": [{"from": 0.3, "to": 0.8, "signals": {"GAS_PEDAL": 0.8}}],
+                "corrupt": {"at": 1.2, "byte": 2, "set": 255},
+            }),
+            rejected_as: "rejected_out_of_range",
+            skips_after: false,
+        },
+        r,
+    )?;
+    let rpm: Vec<f64> = decoded
+        .iter()
+        .filter(|d| d["message"] == "POWERTRAIN")
+        .filter_map(|d| d["signals"]["ENGINE_RPM"].as_f64())
+        .collect();
+    let (lo, hi) = rpm
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(*v), b.max(*v))
+        });
+    r.say(format!(
+        "POWERTRAIN: {} frames, engine {lo}–{hi} rpm",
+        rpm.len()
+    ));
+    // 0.5 s at 112.5 N·m instead of the cruise's 30 accelerates the car.
+    if rpm.is_empty() || hi - lo < 20.0 {
+        return Err(format!(
+            "the tip-in does not show in the engine speed: {lo}–{hi} rpm"
+        ));
+    }
+    Ok(())
+}
+
 /// opendbc's parser and cantools decode the received frames to the same
 /// values; returns opendbc's decoding.
-fn decoders_agree(frames: &Path, r: &mut Report) -> Result<Vec<serde_json::Value>, String> {
+fn decoders_agree(
+    dbc_name: &str,
+    frames: &Path,
+    r: &mut Report,
+) -> Result<Vec<serde_json::Value>, String> {
     let opendbc = python(OPENDBC_PYTHON)?;
     let cantools = python("DRIVELINE_PEER_PYTHON")?;
     let text = std::fs::read_to_string(frames).map_err(|e| e.to_string())?;
@@ -283,14 +370,14 @@ fn decoders_agree(frames: &Path, r: &mut Report) -> Result<Vec<serde_json::Value
         }
         Ok(out.stdout)
     };
-    let ours = run(&opendbc, "opendbc/decode.py", &["vw_mqb"], lines.as_bytes())?;
+    let ours = run(&opendbc, "opendbc/decode.py", &[dbc_name], lines.as_bytes())?;
     let ours: Vec<serde_json::Value> = String::from_utf8_lossy(&ours)
         .lines()
         .map(|l| serde_json::from_str(l).map_err(|e| e.to_string()))
         .collect::<Result<_, _>>()?;
     let dbc = std::env::var("DRIVELINE_DBC_PATH").map_err(|e| e.to_string())?;
     let request = serde_json::json!({
-        "dbc": Path::new(&dbc).join("vw_mqb.dbc"),
+        "dbc": Path::new(&dbc).join(format!("{dbc_name}.dbc")),
         "frames": lines.lines().map(|l| l.replace('\t', "#")).collect::<Vec<_>>(),
     });
     let theirs = run(
@@ -339,7 +426,7 @@ fn decoders_agree(frames: &Path, r: &mut Report) -> Result<Vec<serde_json::Value
 /// and one bad CRC the Volkswagen way; every node frame passes its checks
 /// by the same map, at its cycle.
 pub fn driveline_tcu_speaks_the_mqb_map(r: &mut Report) -> Outcome {
-    let dir = mqb_dir("tcu-mqb");
+    let dir = bench_dir("tcu-mqb", "vw_mqb.toml");
     let rec = dir.join("rec").to_string_lossy().into_owned();
     let node = start_node_with(&dir, "vcan0", &["--record", &rec])?;
     let config = crate::harness::config(&dir);

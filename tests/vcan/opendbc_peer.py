@@ -1,21 +1,25 @@
 #!/usr/bin/env python3
-"""An independent controller for the vcan OEM case: opendbc's own CANPacker
-packs the DSG controller's Getriebe_11 (the Volkswagen CRC and counter are
+"""An independent controller for the vcan OEM cases: opendbc's own CANPacker
+packs the controller's command message (with the OEM's checksum and counter,
 opendbc's), sent on a raw SocketCAN socket from Python's standard library;
 every frame the node sends is recorded, then checked with opendbc's own DBC
 parser and checksum code.
 
-    opendbc_peer.py DBC_NAME IFACE DURATION_S LIMIT BAD_CRC_AT_S FRAMES_OUT
+    opendbc_peer.py DBC_NAME IFACE DURATION_S COMMAND FRAMES_OUT
 
-LIMIT is FROM:TO:NM: a torque request of NM, active from FROM to TO s (and
-0 N·m, inactive, otherwise). Says "ready" on stderr once it has imported its
-packages and opened the socket, then waits for a line on stdin (the test
-starts the node meanwhile), then for the node's first frame; from there it
-sends Getriebe_11 every 10 ms for DURATION_S, without catch-up bursts (a
-late peer sends one frame with the current request), corrupting one payload
-bit of the first frame at or after BAD_CRC_AT_S after packing, and goes on
-reading for 0.5 s more. Decoding waits until the end: under the guest's
-TCG, an interpreter decoding as it reads falls behind the node.
+COMMAND is JSON: {"message": NAME, "counter": SIGNAL or null, "default":
+{SIGNAL: VALUE}, "windows": [{"from": S, "to": S, "signals": {…}}],
+"corrupt": {"at": S, "byte": I, "xor": M} or {"at": S, "byte": I, "set": V}}:
+the message's signals are "default" overridden by the window holding the
+time, the counter signal (if any) counts 0…15, and the first frame at or
+after "corrupt.at" has one payload byte changed after packing. Says "ready"
+on stderr once it has imported its packages and opened the socket, then
+waits for a line on stdin (the test starts the node meanwhile), then for the
+node's first frame; from there it sends the message every 10 ms for
+DURATION_S, without catch-up bursts (a late peer sends one frame with the
+current values), and goes on reading for 0.5 s more. Decoding waits until
+the end: under the guest's TCG, an interpreter decoding as it reads falls
+behind the node.
 
 Then it writes every frame received as `T_S ID_HEX PAYLOAD_HEX` (T_S in the
 peer's clock) to FRAMES_OUT and prints a JSON summary on stdout: commands
@@ -44,9 +48,10 @@ FRAME = struct.Struct("=IB3x8s")
 
 
 def main():
-    dbc_name, iface, duration, limit, bad_at, frames_out = sys.argv[1:7]
-    duration, bad_at = float(duration), float(bad_at)
-    lim_from, lim_to, lim_nm = (float(x) for x in limit.split(":"))
+    dbc_name, iface, duration, command, frames_out = sys.argv[1:6]
+    duration = float(duration)
+    command = json.loads(command)
+    corrupt = command["corrupt"]
     packer = CANPacker(dbc_name)
     dbc = DBC(dbc_name)
     s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
@@ -89,15 +94,17 @@ def main():
         t = time.monotonic() - start
         if t > duration:
             break
-        active = lim_from <= t <= lim_to
-        addr, dat, _bus = packer.make_can_msg("Getriebe_11", 0, {
-            "GE_MMom_Soll_02": lim_nm if active else 0.0,
-            "GE_MMom_Status_02": 1 if active else 0,
-            "COUNTER_DISABLED": counter,
-        })
+        values = dict(command["default"])
+        for w in command["windows"]:
+            if w["from"] <= t <= w["to"]:
+                values.update(w["signals"])
+        if command["counter"]:
+            values[command["counter"]] = counter
+        addr, dat, _bus = packer.make_can_msg(command["message"], 0, values)
         dat = bytearray(dat)
-        if corrupted is None and t >= bad_at:
-            dat[3] ^= 0x10
+        if corrupted is None and t >= corrupt["at"]:
+            i = corrupt["byte"]
+            dat[i] = corrupt["set"] if "set" in corrupt else dat[i] ^ corrupt["xor"]
             corrupted = {"t_s": t, "counter": counter}
         s.send(FRAME.pack(addr, len(dat), bytes(dat).ljust(8, b"\0")))
         sent += 1
