@@ -202,15 +202,36 @@ fn bad_input_is_a_clear_error_not_a_panic() {
 }
 
 #[test]
-fn the_live_sweep_on_another_vehicles_map_is_refused_before_the_bus() {
-    // vcan0 does not exist here: the error must come first.
-    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/bench/vw_mqb.toml");
+fn the_live_sweep_on_a_map_without_a_throttle_is_refused_before_the_bus() {
+    // Our own DBC, but the controller's request taken as a torque request
+    // over the node's own profile, as OEM maps do: nothing for the sweep's
+    // throttle profiles to drive. vcan0 does not exist here: the error must
+    // come first.
+    let dir = tempfile::tempdir().unwrap();
+    let dbc = Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/driveline-hil.dbc");
+    let map = dir.path().join("request.toml");
+    std::fs::write(
+        &map,
+        format!(
+            r#"dbc = {dbc:?}
+[torque]
+driver = "profile"
+reference_nm = 140.0
+[[receive]]
+message = "TCU_ThrottleCmd"
+counter = "AliveCounter"
+checksum = {{ signal = "CRC", algorithm = "driveline_e2e(crc_byte=0)" }}
+commands.torque_request_pct = {{ signal = "ThrottleReq" }}
+"#
+        ),
+    )
+    .unwrap();
     let out = driveline(&[
         "tcu",
         "--can",
         "vcan0",
-        "--config",
-        config.to_str().unwrap(),
+        "--set",
+        &format!("node.can_map={}", map.display()),
         "--sweep-rate",
         "800:3000:2",
         "--out",
@@ -219,7 +240,7 @@ fn the_live_sweep_on_another_vehicles_map_is_refused_before_the_bus() {
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("live sweep") && err.contains("vw_mqb.toml"),
+        err.contains("live sweep") && err.contains("request.toml") && err.contains("throttle"),
         "{err}"
     );
 }

@@ -1,14 +1,18 @@
 //! `driveline tcu --sweep-rate` against the node in lock-step under a mock
 //! clock: its table, written and read back through the sweep's own table
-//! format, equals the offline sweep's for the same config and rates; lost
-//! clunk frames are found from the event counter; bad ranges are refused.
+//! format, equals the offline sweep's for the same config and rates, on our
+//! own interface and on a foreign matrix (Motorola signals, an extended-id
+//! command, a generic CRC-8); lost clunk frames are found from the event
+//! counter; bad ranges and maps the sweep cannot play are refused.
 
-use driveline_hil::can::{Bus, BusCounters, CanFrame, Codec, E2eReceiver, InProcessBus, TxError};
+use driveline_hil::can::map::{CompiledMap, MessageId, RxState, TxTrigger};
+use driveline_hil::can::{Bus, BusCounters, CanFrame, InProcessBus, TxError};
 use driveline_hil::config::{load_embedded, Override};
 use driveline_hil::node::executive::{ExecSettings, Executive, Outgoing};
 use driveline_hil::node::NodeCore;
 use driveline_hil::offline::calibrate::grid::{Grid, Shard};
 use driveline_hil::offline::calibrate::sweep::{self, SweepTable};
+use driveline_hil::quantity::{Quantity, QuantityValues};
 use driveline_hil::rt::{MockClock, Nanos};
 
 use driveline_hil::tools::live_sweep::{
@@ -49,7 +53,7 @@ struct LockStep {
     period_s: f64,
     /// Clunk frames with these event counters never reach the controller.
     drop_events: Vec<u8>,
-    codec: Codec,
+    map: CompiledMap,
     dropped: u32,
 }
 
@@ -68,10 +72,18 @@ impl Bus for LockStep {
         f
     }
     fn send(&mut self, frame: &CanFrame) -> Result<(), TxError> {
-        if !self.drop_events.is_empty() {
-            let mut rx = E2eReceiver::new();
-            if let Ok(v) = self.codec.decode_clunk_event(frame, &mut rx) {
-                if self.drop_events.contains(&v.event_counter) {
+        let clunk = self
+            .map
+            .tx
+            .iter()
+            .find(|m| m.trigger == TxTrigger::Clunk && m.id == MessageId::of(frame));
+        if let (false, Some(m)) = (self.drop_events.is_empty(), clunk) {
+            let mut v = QuantityValues::default();
+            if m.decode(frame.data(), &mut RxState::default(), &mut v)
+                .is_ok()
+            {
+                let counter = v.get(Quantity::ClunkCounter) as u8;
+                if self.drop_events.contains(&counter) {
                     self.dropped += 1;
                     return Ok(());
                 }
@@ -89,12 +101,25 @@ impl Bus for LockStep {
 
 /// The live sweep of `range` against a node of the same config, lock-step.
 fn live(range: &str, settle: Option<f64>, drop_events: Vec<u8>) -> (RateSweepOutcome, u32) {
-    let overrides = like_for_like();
+    live_with(range, settle, drop_events, &[])
+}
+
+/// [`live`], with `extra` overrides on both sides (a map, say).
+fn live_with(
+    range: &str,
+    settle: Option<f64>,
+    drop_events: Vec<u8>,
+    extra: &[Override],
+) -> (RateSweepOutcome, u32) {
+    let mut overrides = like_for_like();
+    overrides.extend_from_slice(extra);
     let cfg = driveline_hil::config::load_or_embedded(None, &overrides).unwrap();
-    let codec = Codec::for_config(&cfg).unwrap();
+    let map = CompiledMap::for_config(&cfg)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .map;
     let p = plan(None, &overrides, &parse_rate_range(range).unwrap(), settle).unwrap();
     let period_s = cfg.node.frame_period_s;
-    let sweep = RateSweep::new(p, codec.clone(), period_s);
+    let sweep = RateSweep::new(p, map.clone(), period_s).unwrap();
     let frames = (sweep.end_s() / period_s).ceil() as u64 + 2;
     let (node, tcu) = InProcessBus::pair(4096);
     let mut bus = LockStep {
@@ -105,16 +130,10 @@ fn live(range: &str, settle: Option<f64>, drop_events: Vec<u8>) -> (RateSweepOut
         ticked: false,
         period_s,
         drop_events,
-        codec: codec.clone(),
+        map: map.clone(),
         dropped: 0,
     };
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = NodeCore::new(&cfg, map).unwrap();
     let mut exec = Executive::new(ExecSettings {
         period: Nanos::from_secs_f64(period_s),
         duration_frames: Some(frames),
@@ -315,7 +334,8 @@ fn a_silent_bus_is_an_error_not_an_empty_table() {
         Some(0.0),
     )
     .unwrap();
-    let mut s = RateSweep::new(p, Codec::for_config(&cfg).unwrap(), 1e-3);
+    let map = CompiledMap::for_config(&cfg).unwrap().map;
+    let mut s = RateSweep::new(p, map, 1e-3).unwrap();
     let (mut a, _b) = InProcessBus::pair(8);
     s.step(0.0, &mut a);
     assert!(matches!(
@@ -341,4 +361,143 @@ fn an_unmeasured_cell_reads_back_empty() {
         names.iter().all(|n| !n.contains("partial")),
         "scratch left behind: {names:?}"
     );
+}
+
+/// Another vehicle's matrix with what the live sweep needs: a pedal command
+/// (an extended id), clunk events and a status, Motorola signals, the
+/// AUTOSAR CRC-8H2F as a generic CRC over bytes 1…, 4-bit counters.
+const FOREIGN_DBC: &str = r#"VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: CTRL SIM
+
+BO_ 2566848513 REQ_PEDAL: 8 CTRL
+ SG_ CRC : 7|8@0+ (1,0) [0|255] "" SIM
+ SG_ COUNTER : 11|4@0+ (1,0) [0|15] "" SIM
+ SG_ PEDAL : 23|16@0+ (0.01,0) [0|100] "%" SIM
+
+BO_ 1282 ENG_SPEED: 8 SIM
+ SG_ CRC : 7|8@0+ (1,0) [0|255] "" CTRL
+ SG_ COUNTER : 11|4@0+ (1,0) [0|15] "" CTRL
+ SG_ RPM : 23|16@0+ (0.25,0) [0|16383.75] "rpm" CTRL
+
+BO_ 1280 ENG_CLUNK: 8 SIM
+ SG_ CRC : 7|8@0+ (1,0) [0|255] "" CTRL
+ SG_ COUNTER : 11|4@0+ (1,0) [0|15] "" CTRL
+ SG_ MESH : 15|2@0+ (1,0) [0|3] "" CTRL
+ SG_ FLANK : 13|1@0+ (1,0) [0|1] "" CTRL
+ SG_ SIDED : 12|1@0+ (1,0) [0|1] "" CTRL
+ SG_ EVENT : 23|8@0+ (1,0) [0|255] "" CTRL
+ SG_ IMPACT : 31|16@0+ (0.0001,0) [0|6.5535] "m/s" CTRL
+ SG_ SEVERITY : 47|24@0+ (1e-06,0) [0|16.777215] "J" CTRL
+
+BO_ 1281 ENG_STATUS: 8 SIM
+ SG_ CRC : 7|8@0+ (1,0) [0|255] "" CTRL
+ SG_ COUNTER : 11|4@0+ (1,0) [0|15] "" CTRL
+ SG_ STATE : 15|4@0+ (1,0) [0|15] "" CTRL
+ SG_ OVERRUNS : 23|16@0+ (1,0) [0|65535] "" CTRL
+ SG_ ERRORS : 39|16@0+ (1,0) [0|65535] "" CTRL
+ SG_ TIMEOUTS : 55|8@0+ (1,0) [0|255] "" CTRL
+ SG_ COMPUTE : 63|8@0+ (10,0) [0|2550] "us" CTRL
+"#;
+
+const FOREIGN_MAP: &str = r#"
+dbc = "foreign.dbc"
+stand_in_for = ["SIM"]
+
+[torque]
+driver = "throttle"
+
+[[receive]]
+message = "REQ_PEDAL"
+timeout_ms = 100
+counter = "COUNTER"
+checksum = { signal = "CRC", algorithm = "crc8(poly=0x2F, init=0xFF, xorout=0xFF, bytes=1..)" }
+commands.throttle = { signal = "PEDAL" }
+
+[[send]]
+message = "ENG_SPEED"
+cycle_ms = 10
+counter = "COUNTER"
+checksum = { signal = "CRC", algorithm = "crc8(poly=0x2F, init=0xFF, xorout=0xFF, bytes=1..)" }
+signals.RPM = "engine_speed"
+
+[[send]]
+message = "ENG_CLUNK"
+trigger = "clunk"
+counter = "COUNTER"
+checksum = { signal = "CRC", algorithm = "crc8(poly=0x2F, init=0xFF, xorout=0xFF, bytes=1..)" }
+signals.MESH = "clunk_mesh"
+signals.FLANK = "clunk_flank"
+signals.SIDED = "clunk_sided"
+signals.EVENT = "clunk_counter"
+signals.IMPACT = "clunk_impact_velocity"
+signals.SEVERITY = "clunk_severity"
+
+[[send]]
+message = "ENG_STATUS"
+cycle_ms = 100
+counter = "COUNTER"
+checksum = { signal = "CRC", algorithm = "crc8(poly=0x2F, init=0xFF, xorout=0xFF, bytes=1..)" }
+signals.STATE = "node_state"
+signals.OVERRUNS = "overrun_count"
+signals.ERRORS = "e2e_error_count"
+signals.TIMEOUTS = "cmd_timeout_count"
+signals.COMPUTE = "max_compute_time"
+"#;
+
+#[test]
+fn the_live_sweep_plays_on_another_matrix_to_the_same_table() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("foreign.dbc"), FOREIGN_DBC).unwrap();
+    let map = dir.path().join("foreign.toml");
+    std::fs::write(&map, FOREIGN_MAP).unwrap();
+    let on_map = [set("node.can_map", map.to_str().unwrap())];
+    let range = "1000:6000:2";
+    // The default settle: a shorter one leaves the last run's shuffle in the
+    // next (SETTLE_DECAY), which the offline runs, each from rest, do not have.
+    let (ours, _) = live(range, None, vec![]);
+    let (theirs, _) = live_with(range, None, vec![], &on_map);
+    // The same clunks, run by run; velocities and severities on the same
+    // resolution (the pedal's 0.01 % steps are finer than our 0.1 %: within
+    // 0.1 %), and both equal to the offline sweep.
+    let diff = differences(&ours.table, &theirs.table, 1e-3);
+    assert!(
+        diff.is_empty(),
+        "our interface and the foreign one differ: {diff:#?}"
+    );
+    let diff = differences(&offline(range), &theirs.table, 1e-3);
+    assert!(
+        diff.is_empty(),
+        "the foreign live sweep and the offline one differ: {diff:#?}"
+    );
+    assert!(theirs.table.rows.iter().all(|r| r.metrics.events > 0));
+    let r = &theirs.report;
+    assert_eq!(
+        (r.frames_rejected, r.lost_clunk_frames, r.node_timeouts),
+        (0, 0, 0)
+    );
+    assert_eq!(
+        r.last_status.as_ref().unwrap().state,
+        "running",
+        "the status came through"
+    );
+
+    // A map whose controller sends no throttle, or whose node sends no
+    // clunk events, is refused before anything runs.
+    let no_clunk = FOREIGN_MAP.replace("trigger = \"clunk\"", "cycle_ms = 10");
+    std::fs::write(&map, no_clunk).unwrap();
+    let cfg = driveline_hil::config::load_embedded(&on_map).unwrap();
+    let p = plan(
+        None,
+        &on_map,
+        &parse_rate_range("1000:1000:1").unwrap(),
+        Some(0.0),
+    )
+    .unwrap();
+    let e = RateSweep::new(p, CompiledMap::for_config(&cfg).unwrap().map, 1e-3).unwrap_err();
+    assert!(matches!(e, RateSweepError::NoClunkMessage(_)), "{e}");
 }

@@ -22,16 +22,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::Serialize;
 
-use crate::can::{
-    AliveCounter, Bus, CanFrame, ClunkSided, Codec, E2eReceiver, MessageKind, NodeState,
-    ThrottleCmd,
-};
+use crate::can::map::{CompiledMap, MessageId, RxState, TxTrigger};
+use crate::can::{Bus, CanFrame, ClunkFlank, ClunkMesh, ClunkSided, NodeState};
 use crate::config::{self, Override, RunConfig};
 use crate::offline::calibrate::grid::{format_value, Grid, ParamRange};
 use crate::offline::calibrate::sweep::{self, Manifest, Metrics, SweepRow, SweepTable};
 use crate::offline::calibrate::CalibrateError;
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::ThrottleMap;
+use crate::quantity::{Command, CommandValues, Quantity, QuantityValues};
 use crate::rt::{Clock, Nanos};
 use crate::tools::tcu::{ClunkSeen, StatusSeen};
 
@@ -48,9 +47,6 @@ pub const RATE_PARAM: &str = crate::offline::calibrate::bisect::DEFAULT_PARAM;
 /// (4.7 s) every pair of rates tried matches its offline run.
 pub const SETTLE_DECAY: f64 = 1e4;
 
-/// `HIL_NodeStatus.OverrunCount` saturates here (12 bits).
-const OVERRUN_SIGNAL_MAX: u32 = 4095;
-
 /// Errors of a live rate sweep.
 #[derive(Debug, thiserror::Error)]
 pub enum RateSweepError {
@@ -65,13 +61,15 @@ pub enum RateSweepError {
     /// A rate's config does not load (e.g. no `scenario.tip`), or the table could not be written.
     #[error(transparent)]
     Calibrate(#[from] CalibrateError),
-    /// The config's DBC does not load.
+    /// The config's signal map (or its DBC) does not compile.
     #[error(transparent)]
-    Dbc(#[from] crate::can::DbcLoadError),
-    /// The config's node speaks another vehicle's signal map, which has no
-    /// clunk frames to tabulate.
-    #[error("the live sweep plays our own interface's throttle commands and tabulates its clunk frames (dbc/driveline-hil.dbc), and this config's node speaks {0}; sweep this vehicle offline (`driveline sweep`), or run the live sweep on a config without node.can_map")]
-    OtherMap(String),
+    Map(#[from] crate::can::map::MapErrors),
+    /// The map's controller sends no throttle: the sweep's tip-ins are throttle profiles.
+    #[error("the live sweep plays the tip-ins as throttle commands, and the map {0} receives no `throttle` (its driver's demand is the node's own profile?); sweep this vehicle offline (`driveline sweep`)")]
+    NoThrottle(String),
+    /// The map sends no clunk events: there is nothing to tabulate.
+    #[error("the live sweep tabulates the node's clunk events, and the map {0} sends none (no message with `trigger = \"clunk\"`); add one, or sweep offline (`driveline sweep`)")]
+    NoClunkMessage(String),
     /// The settling pause is negative or not finite.
     #[error("--settle {0}: must be a finite number of seconds ≥ 0")]
     Settle(f64),
@@ -457,17 +455,21 @@ pub struct RateSweepOutcome {
 #[derive(Debug, Clone)]
 pub struct RateSweep {
     plan: SweepPlan,
-    codec: Codec,
-    counter: AliveCounter,
+    map: CompiledMap,
+    /// The received message that carries the throttle, and its counter.
+    command: usize,
+    counter: u32,
     command_period_s: f64,
     starts_s: Vec<f64>,
     end_s: f64,
-    /// Clunk frames are taken across lost ones (up to the alive counter's
-    /// range): the event counter, not the 4-bit alive counter, says how many
-    /// were lost, and a frame after a loss still carries a real event.
-    clunk_rx: E2eReceiver,
-    status_rx: E2eReceiver,
-    speeds_rx: E2eReceiver,
+    /// One receiver per message of the node's. Frames are taken across lost
+    /// ones (up to the counter's range): the clunk event counter, not the
+    /// message counter, says how many clunk frames were lost, and a frame
+    /// after a loss still carries a real event.
+    node_rx: Vec<RxState>,
+    values: QuantityValues,
+    /// Where the overrun count saturates (its signal's top).
+    overrun_max: u32,
     last_event_counter: Option<u8>,
     runs: Vec<RunTally>,
     before_first: u32,
@@ -485,8 +487,30 @@ pub struct RateSweep {
 }
 
 impl RateSweep {
-    /// The time line of `plan`, one command per `command_period_s`.
-    pub fn new(plan: SweepPlan, codec: Codec, command_period_s: f64) -> Self {
+    /// The time line of `plan`, one command per `command_period_s`, on `map`
+    /// (the node's): the throttle goes out in its message that carries one,
+    /// the clunk events come in its clunk-triggered messages.
+    pub fn new(
+        plan: SweepPlan,
+        map: CompiledMap,
+        command_period_s: f64,
+    ) -> Result<Self, RateSweepError> {
+        let command = map
+            .rx
+            .iter()
+            .position(|m| m.signals.iter().any(|s| s.command == Command::ThrottlePct))
+            .ok_or_else(|| RateSweepError::NoThrottle(map.source.clone()))?;
+        if !map.tx.iter().any(|m| m.trigger == TxTrigger::Clunk) {
+            return Err(RateSweepError::NoClunkMessage(map.source.clone()));
+        }
+        let overrun_max = map
+            .tx
+            .iter()
+            .flat_map(|m| m.pages.iter().flat_map(|p| &p.signals))
+            .find(|s| s.quantity == Quantity::OverrunCount)
+            .map_or(u32::MAX, |s| {
+                (s.layout.physical_range().1 / s.from_si).clamp(0.0, f64::from(u32::MAX)) as u32
+            });
         let mut t = plan.lead_in_s;
         let mut starts_s = Vec::with_capacity(plan.runs.len());
         let mut runs = Vec::with_capacity(plan.runs.len());
@@ -506,16 +530,17 @@ impl RateSweep {
             });
             t += r.duration_s + plan.settle_s;
         }
-        Self {
+        Ok(Self {
             plan,
-            codec,
-            counter: AliveCounter::ZERO,
+            node_rx: vec![RxState::default(); map.tx.len()],
+            map,
+            command,
+            counter: 0,
             command_period_s,
             starts_s,
             end_s: t,
-            clunk_rx: E2eReceiver::with_max_delta(AliveCounter::MAX),
-            status_rx: E2eReceiver::with_max_delta(AliveCounter::MAX),
-            speeds_rx: E2eReceiver::with_max_delta(AliveCounter::MAX),
+            values: QuantityValues::default(),
+            overrun_max,
             last_event_counter: None,
             runs,
             before_first: 0,
@@ -530,7 +555,7 @@ impl RateSweep {
             overruns_saturated: false,
             fault: None,
             last_status: None,
-        }
+        })
     }
 
     /// The plan.
@@ -566,11 +591,11 @@ impl RateSweep {
 
     /// One controller tick at `t_s`: sends the command, then takes every frame waiting.
     pub fn step(&mut self, t_s: f64, bus: &mut impl Bus) {
-        let cmd = ThrottleCmd {
-            throttle_req_pct: self.throttle_at(t_s),
-        };
-        let f = self.codec.encode_throttle(&cmd, self.counter);
-        self.counter = self.counter.next();
+        let mut cmd = CommandValues::default();
+        cmd.set(Command::ThrottlePct, self.throttle_at(t_s));
+        let m = &self.map.rx[self.command];
+        let f = m.frame(&cmd, self.counter);
+        self.counter = (self.counter + 1) % m.counter.map_or(1, |c| c.modulus);
         if bus.send(&f).is_ok() {
             self.commands_sent += 1;
         } else {
@@ -588,84 +613,114 @@ impl RateSweep {
 
     /// Takes one frame received at `t_s`.
     pub fn receive(&mut self, t_s: f64, f: &CanFrame) {
-        let c = &self.codec;
-        if c.message(MessageKind::ClunkEvent).is_frame_of(f) {
-            match self.codec.decode_clunk_event(f, &mut self.clunk_rx) {
-                Ok(v) if usize::from(v.mesh.raw_value()) < self.plan.meshes.len() => {
-                    self.node_frames += 1;
-                    // Frames between the last one received and this one (mod 256);
-                    // 255 would be this very event again, which E2E already refuses.
-                    let lost = self
-                        .last_event_counter
-                        .map_or(0, |prev| v.event_counter.wrapping_sub(prev).wrapping_sub(1));
-                    self.last_event_counter = Some(v.event_counter);
-                    let seen = ClunkSeen {
-                        t_s,
-                        mesh: v.mesh.label().to_owned(),
-                        flank: v.flank.label().to_owned(),
-                        sided: v.sided.label().to_owned(),
-                        impact_velocity_m_s: v.impact_velocity_m_s,
-                        severity_j: v.severity_j,
-                        event_counter: v.event_counter,
-                    };
-                    let Some(i) = self.run_at(t_s) else {
-                        self.before_first += u32::from(t_s < self.end_s);
-                        return;
-                    };
-                    let run = &mut self.runs[i];
-                    run.lost_clunk_frames += u32::from(lost);
-                    let m = &mut run.per_mesh[usize::from(v.mesh.raw_value())];
-                    match v.sided {
-                        ClunkSided::Single => m.0 += 1,
-                        ClunkSided::Double => m.1 += 1,
-                    }
-                    run.max_impact_velocity_m_s =
-                        run.max_impact_velocity_m_s.max(v.impact_velocity_m_s);
-                    run.max_severity_j = run.max_severity_j.max(v.severity_j);
-                    run.after_scenario += u32::from(t_s >= run.scenario_end_s);
-                    run.clunks.push(seen);
-                }
+        let Some(i) = self.map.tx.iter().position(|m| m.id == MessageId::of(f)) else {
+            return;
+        };
+        let m = &self.map.tx[i];
+        let max_delta = m.modulus().saturating_sub(1);
+        let page = if f.is_fd() != m.fd {
+            Err(crate::can::RejectKind::WrongLength)
+        } else {
+            m.decode_within(f.data(), &mut self.node_rx[i], &mut self.values, max_delta)
+        };
+        let Ok(page) = page else {
+            self.rejected += 1;
+            return;
+        };
+        let carries = |q: Quantity| m.pages[page].signals.iter().any(|s| s.quantity == q);
+        let v = self.values;
+        let raw = |q: Quantity| v.get(q).round().clamp(0.0, 255.0) as u8;
+        if m.trigger == TxTrigger::Clunk {
+            let (mesh, sided) = (raw(Quantity::ClunkMesh), raw(Quantity::ClunkSided));
+            let (Some(mesh_label), Some(sided)) = (
+                ClunkMesh::from_raw_value(mesh),
+                ClunkSided::from_raw_value(sided),
+            ) else {
+                self.rejected += 1;
+                return;
+            };
+            if usize::from(mesh) >= self.plan.meshes.len() {
                 // A mesh this config does not have: not a frame of this node's model.
-                Ok(_) | Err(_) => self.rejected += 1,
+                self.rejected += 1;
+                return;
             }
-        } else if c.message(MessageKind::NodeStatus).is_frame_of(f) {
-            match self.codec.decode_node_status(f, &mut self.status_rx) {
-                Ok(v) => {
-                    self.node_frames += 1;
-                    if t_s >= self.plan.lead_in_s {
-                        // Timeouts before the first run are the node's start alone.
-                        let base = *self.timeouts_base.get_or_insert(v.cmd_timeout_count);
-                        self.timeouts = v.cmd_timeout_count.saturating_sub(base);
-                        let base = *self.overruns_base.get_or_insert(v.overrun_count);
-                        self.overruns = v.overrun_count.saturating_sub(base);
-                        // The 12-bit signal saturates: from there on the count only grows.
-                        self.overruns_saturated = v.overrun_count >= OVERRUN_SIGNAL_MAX;
-                    }
-                    if v.state == NodeState::Fault && self.fault.is_none() {
-                        self.fault = Some(match self.run_at(t_s) {
-                            Some(i) => format!(
-                                "in run {} at {} N·m/s, t = {t_s:.3} s",
-                                i + 1,
-                                self.runs[i].rate_nm_per_s
-                            ),
-                            None => format!("at t = {t_s:.3} s"),
-                        });
-                    }
-                    self.last_status = Some(StatusSeen {
-                        state: v.state.label().to_owned(),
-                        overrun_count: v.overrun_count,
-                        e2e_error_count: v.e2e_error_count,
-                        cmd_timeout_count: v.cmd_timeout_count,
-                        max_compute_time_us: v.max_compute_time_us,
-                    });
-                }
-                Err(_) => self.rejected += 1,
+            self.node_frames += 1;
+            let event_counter =
+                (v.get(Quantity::ClunkCounter).round() as i64).rem_euclid(256) as u8;
+            // Frames between the last one received and this one (mod 256);
+            // 255 would be this very event again, which the counter check refuses.
+            let lost = self
+                .last_event_counter
+                .map_or(0, |prev| event_counter.wrapping_sub(prev).wrapping_sub(1));
+            self.last_event_counter = Some(event_counter);
+            let (impact, severity) = (
+                v.get(Quantity::ClunkImpactVelocity),
+                v.get(Quantity::ClunkSeverity),
+            );
+            let seen = ClunkSeen {
+                t_s,
+                mesh: mesh_label.label().to_owned(),
+                flank: ClunkFlank::from_raw_value(raw(Quantity::ClunkFlank))
+                    .map_or("?", |x| x.label())
+                    .to_owned(),
+                sided: sided.label().to_owned(),
+                impact_velocity_m_s: impact,
+                severity_j: severity,
+                event_counter,
+            };
+            let Some(i) = self.run_at(t_s) else {
+                self.before_first += u32::from(t_s < self.end_s);
+                return;
+            };
+            let run = &mut self.runs[i];
+            run.lost_clunk_frames += u32::from(lost);
+            let tally = &mut run.per_mesh[usize::from(mesh)];
+            match sided {
+                ClunkSided::Single => tally.0 += 1,
+                ClunkSided::Double => tally.1 += 1,
             }
-        } else if c.message(MessageKind::ShaftSpeeds).is_frame_of(f) {
-            match self.codec.decode_speeds(f, &mut self.speeds_rx) {
-                Ok(_) => self.node_frames += 1,
-                Err(_) => self.rejected += 1,
+            run.max_impact_velocity_m_s = run.max_impact_velocity_m_s.max(impact);
+            run.max_severity_j = run.max_severity_j.max(severity);
+            run.after_scenario += u32::from(t_s >= run.scenario_end_s);
+            run.clunks.push(seen);
+            return;
+        }
+        self.node_frames += 1;
+        if carries(Quantity::NodeState) {
+            let count = |q: Quantity| v.get(q).round().clamp(0.0, f64::from(u32::MAX)) as u32;
+            let state = NodeState::from_raw_value(raw(Quantity::NodeState));
+            let (timeouts, overruns) = (
+                count(Quantity::CmdTimeoutCount),
+                count(Quantity::OverrunCount),
+            );
+            if t_s >= self.plan.lead_in_s {
+                // Timeouts before the first run are the node's start alone.
+                let base = *self.timeouts_base.get_or_insert(timeouts);
+                self.timeouts = timeouts.saturating_sub(base);
+                let base = *self.overruns_base.get_or_insert(overruns);
+                self.overruns = overruns.saturating_sub(base);
+                // The signal saturates: from there on the count only grows.
+                self.overruns_saturated = overruns >= self.overrun_max;
             }
+            if state == Some(NodeState::Fault) && self.fault.is_none() {
+                self.fault = Some(match self.run_at(t_s) {
+                    Some(i) => format!(
+                        "in run {} at {} N·m/s, t = {t_s:.3} s",
+                        i + 1,
+                        self.runs[i].rate_nm_per_s
+                    ),
+                    None => format!("at t = {t_s:.3} s"),
+                });
+            }
+            self.last_status = Some(StatusSeen {
+                state: state.map_or("?", |s| s.label()).to_owned(),
+                overrun_count: overruns,
+                e2e_error_count: count(Quantity::E2eErrorCount),
+                cmd_timeout_count: timeouts,
+                max_compute_time_us: (v.get(Quantity::MaxComputeTime) * 1e6)
+                    .round()
+                    .clamp(0.0, f64::from(u32::MAX)) as u32,
+            });
         }
     }
 
@@ -791,11 +846,8 @@ pub fn prepare(
     let range = parse_rate_range(range)?;
     let p = plan(config, set, &range, settle_s)?;
     let cfg = sweep::load_with(config, set, &[])?;
-    if let Some(map) = &cfg.node.can_map {
-        return Err(RateSweepError::OtherMap(map.display().to_string()));
-    }
-    let codec = crate::can::Codec::for_config(&cfg)?;
-    Ok(RateSweep::new(p, codec, cfg.node.frame_period_s))
+    let map = CompiledMap::for_config(&cfg)?.map;
+    RateSweep::new(p, map, cfg.node.frame_period_s)
 }
 
 /// Plays `sweep` on `bus` on the wall clock of `clock`: one command per
@@ -996,7 +1048,8 @@ mod tests {
             Some(0.5),
         )
         .unwrap();
-        let s = RateSweep::new(p, crate::can::Codec::for_config(&cfg).unwrap(), 1e-3);
+        let map = CompiledMap::for_config(&cfg).unwrap().map;
+        let s = RateSweep::new(p, map, 1e-3).unwrap();
         let lead = s.plan().lead_in_s;
         let run = cfg.scenario.duration_s + 0.5;
         assert_eq!(s.run_at(lead - 1e-6), None);

@@ -324,6 +324,18 @@ impl TxMessage {
         state: &mut RxState,
         out: &mut QuantityValues,
     ) -> Result<usize, RejectKind> {
+        self.decode_within(data, state, out, 1)
+    }
+
+    /// [`TxMessage::decode`], passing counter jumps of up to `max_delta`
+    /// ([`RxState::check_within`]).
+    pub fn decode_within(
+        &self,
+        data: &[u8],
+        state: &mut RxState,
+        out: &mut QuantityValues,
+        max_delta: u32,
+    ) -> Result<usize, RejectKind> {
         if data.len() != usize::from(self.len) {
             return Err(RejectKind::WrongLength);
         }
@@ -340,7 +352,7 @@ impl TxMessage {
             .position(|p| p.mux_value == raw_page)
             .ok_or(RejectKind::OutOfRange)?;
         if let (Some(c), Some(value)) = (&self.counter, counter) {
-            state.check(value, c.modulus)?;
+            state.check_within(value, c.modulus, max_delta)?;
         }
         let signals = &self.pages[page].signals;
         for s in signals {
@@ -423,6 +435,18 @@ impl RxState {
     /// repeat or a jump is refused. A jump still moves the state on, so the
     /// frame after a lost one is the next again.
     pub fn check(&mut self, value: u32, modulus: u32) -> Result<(), RejectKind> {
+        self.check_within(value, modulus, 1)
+    }
+
+    /// [`RxState::check`], passing jumps of up to `max_delta` (frames lost
+    /// in between: a receiver that counts losses by another sequence, as
+    /// the live sweep does by the clunk event counter).
+    pub fn check_within(
+        &mut self,
+        value: u32,
+        modulus: u32,
+        max_delta: u32,
+    ) -> Result<(), RejectKind> {
         if value >= modulus {
             return Err(RejectKind::InvalidCounter);
         }
@@ -432,7 +456,7 @@ impl RxState {
                 return Err(RejectKind::RepeatedCounter);
             }
             self.last = Some(value);
-            if delta > 1 {
+            if delta > max_delta.max(1) {
                 return Err(RejectKind::SkippedCounter);
             }
         }
