@@ -6,8 +6,7 @@
 //! controller's `Getriebe_11` packed by opendbc's CANPacker decodes to the
 //! torque request it carries.
 
-use std::path::{Path, PathBuf};
-use std::process::Command as Process;
+use std::path::Path;
 
 #[path = "support/python_venv.rs"]
 mod python_venv;
@@ -24,22 +23,6 @@ const VEHICLE: VehicleContext = VehicleContext {
     tyre_radius_m: 0.31,
 };
 
-fn opendbc_dir(python: &Path) -> PathBuf {
-    let out = Process::new(python)
-        .args([
-            "-c",
-            "import opendbc, os; print(os.path.join(os.path.dirname(opendbc.__file__), 'dbc'))",
-        ])
-        .output()
-        .expect("python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    PathBuf::from(String::from_utf8(out.stdout).unwrap().trim())
-}
-
 fn script(python: &Path, args: &[&str], input: &str) -> String {
     let out = python_venv::run_script(python, "opendbc/decode.py", args, input.as_bytes());
     String::from_utf8(out).expect("utf-8")
@@ -55,7 +38,7 @@ fn the_mqb_map_speaks_opendbcs_vw_mqb() {
         return;
     };
     // The only test in this binary, so setting the variable races nothing.
-    std::env::set_var(DBC_PATH_ENV, opendbc_dir(&python));
+    std::env::set_var(DBC_PATH_ENV, python_venv::opendbc_dbc_dir(&python));
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/maps/vw_mqb.toml");
     let compiled = CompiledMap::load(&path, VEHICLE).unwrap_or_else(|e| panic!("{e}"));
     assert!(compiled.warnings.is_empty(), "{:?}", compiled.warnings);

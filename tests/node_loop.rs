@@ -122,6 +122,17 @@ fn drain(outbox: &ArrayQueue<Outgoing>, header: RecordHeader, frames: u64) -> Dr
     (log, sent, events)
 }
 
+/// The node on the config's map (the built-in one here).
+fn core_for(cfg: &RunConfig) -> NodeCore {
+    NodeCore::new(
+        cfg,
+        driveline_hil::can::map::CompiledMap::for_config(cfg)
+            .unwrap()
+            .map,
+    )
+    .unwrap()
+}
+
 fn status_id(codec: &Codec) -> u16 {
     codec.message(MessageKind::NodeStatus).id()
 }
@@ -130,13 +141,7 @@ fn status_id(codec: &Codec) -> u16 {
 fn a_live_run_with_overruns_replays_bit_for_bit() {
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     // Mostly on time, with a 4.6 ms and a 12.3 ms stall among them.
     let mut late = vec![Nanos(30_000); 400];
@@ -185,13 +190,7 @@ fn speed_pages_go_out_shaft_then_wheel_on_one_counter_sequence() {
     use driveline_hil::can::{E2eReceiver, SpeedsPage, SpeedsPageKind};
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     let mut clock = MockClock::new(Nanos(1_000_000_000)).with_compute(Nanos(20_000));
     let outbox = ArrayQueue::new(1 << 16);
@@ -249,13 +248,7 @@ impl NodeSink for OutboxClunks<'_> {
 #[test]
 fn a_stall_beyond_the_catch_up_limit_skips_frames_and_counts_them() {
     let cfg = load_embedded(&[]).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     let mut late = vec![Nanos(0); 2000];
     late[10] = Nanos(500_000_000); // a half-second stall of the whole machine
@@ -276,13 +269,7 @@ fn a_stall_beyond_the_catch_up_limit_skips_frames_and_counts_them() {
 #[test]
 fn the_loop_allocates_nothing_over_many_frames_through_clunks() {
     let cfg = load_embedded(&[]).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut bus = ScriptedBus::new(&cfg, FaultPlan::default());
     let mut late = vec![Nanos(10_000); 100];
     late[50] = Nanos(2_500_000);
@@ -307,13 +294,7 @@ impl NodeSink for Nothing {
 #[test]
 fn timeout_ramps_to_the_safe_state_and_valid_commands_recover() {
     let cfg = load_embedded(&[]).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut tcu = TcuStandIn::new(
         driveline_hil::can::map::CompiledMap::for_config(&cfg)
             .unwrap()
@@ -365,13 +346,7 @@ fn timeout_ramps_to_the_safe_state_and_valid_commands_recover() {
 fn every_bad_frame_is_rejected_by_kind_and_unknown_ids_are_ignored() {
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut s = Nothing;
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
     let w = |a: f64, b: f64| vec![driveline_hil::tools::tcu::Window { from_s: a, to_s: b }];
@@ -466,13 +441,7 @@ fn extended_or_fd_frames_with_the_command_id_are_not_commands() {
     use driveline_hil::can::{CanId, RejectKind};
     let cfg = load_embedded(&[]).unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut s = Nothing;
     let thr = driveline_hil::plant::model::forcing::PiecewiseLinear::new(vec![(0.0, 30.0)]);
     let mut tcu = TcuStandIn::new(
@@ -527,13 +496,7 @@ fn a_run_away_state_enters_fault_and_never_sends_a_nan() {
     }])
     .unwrap();
     let codec = Codec::for_config(&cfg).unwrap();
-    let mut core = NodeCore::new(
-        &cfg,
-        driveline_hil::can::map::CompiledMap::for_config(&cfg)
-            .unwrap()
-            .map,
-    )
-    .unwrap();
+    let mut core = core_for(&cfg);
     let mut tcu = TcuStandIn::new(
         driveline_hil::can::map::CompiledMap::for_config(&cfg)
             .unwrap()

@@ -51,19 +51,7 @@ fn peers() -> Option<Peers> {
     static SET: std::sync::Once = std::sync::Once::new();
     let opendbc = python_venv::venv_python("opendbc")?;
     let cantools = python_venv::venv_python("cantools");
-    let out = Process::new(&opendbc)
-        .args([
-            "-c",
-            "import opendbc, os; print(os.path.join(os.path.dirname(opendbc.__file__), 'dbc'))",
-        ])
-        .output()
-        .expect("python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let dbc_dir = PathBuf::from(String::from_utf8(out.stdout).unwrap().trim());
+    let dbc_dir = python_venv::opendbc_dbc_dir(&opendbc);
     // Where a user's shell would name it; set once, before any test reads it.
     SET.call_once(|| std::env::set_var(DBC_PATH_ENV, &dbc_dir));
     Some(Peers {

@@ -76,3 +76,20 @@ pub fn run_script(python: &Path, script: &str, args: &[&str], input: &[u8]) -> V
     );
     out.stdout
 }
+
+/// The directory of opendbc's DBCs, as the package at `python` installed them.
+pub fn opendbc_dbc_dir(python: &Path) -> PathBuf {
+    let out = Command::new(python)
+        .args([
+            "-c",
+            "import opendbc, os; print(os.path.join(os.path.dirname(opendbc.__file__), 'dbc'))",
+        ])
+        .output()
+        .expect("python");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    PathBuf::from(String::from_utf8(out.stdout).expect("utf-8").trim())
+}

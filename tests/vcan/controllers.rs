@@ -2,12 +2,11 @@
 //! an independent python-can + cantools peer, and `driveline tcu
 //! --sweep-rate` compared with the offline sweep.
 
-use std::process::{Command, Stdio};
-use std::time::Duration;
+use std::process::Command;
 
 use crate::harness::{
     config, finish_node, n, replay_matches, repo, scratch, start_node, start_node_with,
-    stop_node_after, Controller, DRIVELINE,
+    stop_node_after, Controller, ReadyPeer, DRIVELINE,
 };
 use crate::{Outcome, Report};
 
@@ -103,69 +102,30 @@ pub fn node_and_tcu_through_a_tip_in(r: &mut Report) -> Outcome {
 /// dependent figures, reported and not checked: frames received, the peer's
 /// send gaps, the wait for the node's first frame.
 pub fn python_can_and_cantools_drive_the_node(r: &mut Report) -> Outcome {
-    use std::io::{BufRead, Write};
     let python = std::env::var("DRIVELINE_PEER_PYTHON")
         .map_err(|_| "DRIVELINE_PEER_PYTHON not set (the host side sets it)".to_string())?;
     let dir = scratch("python");
-    let mut peer = Command::new(&python)
-        .arg(repo().join("tests/vcan/tcu_peer.py"))
-        .arg(repo().join("dbc/driveline-hil.dbc"))
-        // 2 s of profile (the tip-in and -out are over by 0.73 s), then on
-        // until a clunk arrived, within 120 s.
-        .args(["vcan0", "2", "120"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot run {python}: {e}"))?;
-    let (ready_tx, ready) = std::sync::mpsc::channel();
-    let err_pipe = peer.stderr.take().expect("stderr is piped");
-    let stderr = std::thread::spawn(move || {
-        let mut all = String::new();
-        for line in std::io::BufReader::new(err_pipe)
-            .lines()
-            .map_while(Result::ok)
-        {
-            if line == "ready" {
-                let _ = ready_tx.send(());
-            }
-            all.push_str(&line);
-            all.push('\n');
-        }
-        all
-    });
-    // Imports over 9p: tens of seconds on a loaded machine.
-    if ready.recv_timeout(Duration::from_secs(300)).is_err() {
-        let _ = peer.kill();
-        let _ = peer.wait();
-        return Err(format!(
-            "the python peer never said it was ready: {}",
-            stderr.join().unwrap_or_default()
-        ));
-    }
+    let peer = ReadyPeer::spawn(
+        Command::new(&python)
+            .arg(repo().join("tests/vcan/tcu_peer.py"))
+            .arg(repo().join("dbc/driveline-hil.dbc"))
+            // 2 s of profile (the tip-in and -out are over by 0.73 s), then on
+            // until a clunk arrived, within 120 s.
+            .args(["vcan0", "2", "120"]),
+        "python peer",
+    )?;
     let node = match start_node(&dir) {
         Ok(node) => node,
         Err(e) => {
-            let _ = peer.kill();
-            let _ = peer.wait();
+            peer.kill();
             return Err(e);
         }
     };
-    let go = peer
-        .stdin
-        .take()
-        .expect("stdin is piped")
-        .write_all(b"go\n");
-    let out = peer.wait_with_output().map_err(|e| e.to_string());
+    let out = peer.go();
     let stats = finish_node(node, &dir)?;
-    go.map_err(|e| format!("telling the python peer to go: {e}"))?;
     let out = out?;
-    let err = stderr.join().unwrap_or_default();
-    if !out.status.success() {
-        return Err(format!("python peer failed: {err}"));
-    }
     let p: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| format!("peer JSON: {e}"))?;
+        serde_json::from_slice(&out).map_err(|e| format!("peer JSON: {e}"))?;
     r.say(format!(
         "python peer: {} sent, {} received ({:?}), {} bad CRC, {} bad counter, {} clunks, status {}, \
          longest send gap {} ms, {} s to the node's first frame; node accepted {}, {} frames, {} overruns, {} skipped",

@@ -498,3 +498,78 @@ pub fn node_and_controller(name: &str, profile: &str, secs: f64) -> Result<Runni
     )?);
     Ok(running)
 }
+
+/// A Python peer that says `ready` on stderr once it has imported its
+/// packages and opened the bus, then waits for a line on stdin: the case
+/// starts the node in between (imports over the guest's 9p take 20-100 s,
+/// and a node started first would spend them in command timeout, coasting).
+pub struct ReadyPeer {
+    child: Child,
+    stderr: std::thread::JoinHandle<String>,
+    what: &'static str,
+}
+
+impl ReadyPeer {
+    /// Spawns `cmd` (stdio piped here) and waits up to 300 s for its `ready`.
+    pub fn spawn(cmd: &mut Command, what: &'static str) -> Result<Self, String> {
+        use std::io::BufRead;
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| format!("cannot run the {what}: {e}"))?;
+        let (ready_tx, ready) = std::sync::mpsc::channel();
+        let pipe = child.stderr.take().expect("stderr is piped");
+        let stderr = std::thread::spawn(move || {
+            let mut all = String::new();
+            for line in std::io::BufReader::new(pipe).lines().map_while(Result::ok) {
+                if line == "ready" {
+                    let _ = ready_tx.send(());
+                }
+                all.push_str(&line);
+                all.push('\n');
+            }
+            all
+        });
+        let mut peer = Self {
+            child,
+            stderr,
+            what,
+        };
+        // Imports over 9p: tens of seconds on a loaded machine.
+        if ready.recv_timeout(Duration::from_secs(300)).is_err() {
+            let _ = peer.child.kill();
+            let _ = peer.child.wait();
+            return Err(format!(
+                "the {what} never said it was ready: {}",
+                peer.stderr.join().unwrap_or_default()
+            ));
+        }
+        Ok(peer)
+    }
+
+    /// Stops it (the case failed before it could go).
+    pub fn kill(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Tells it to go, waits for it to finish, and returns its stdout.
+    pub fn go(mut self) -> Result<Vec<u8>, String> {
+        use std::io::Write;
+        let go = self
+            .child
+            .stdin
+            .take()
+            .expect("stdin is piped")
+            .write_all(b"go\n");
+        let out = self.child.wait_with_output().map_err(|e| e.to_string())?;
+        let err = self.stderr.join().unwrap_or_default();
+        go.map_err(|e| format!("telling the {} to go: {e}", self.what))?;
+        if !out.status.success() {
+            return Err(format!("{} failed: {err}", self.what));
+        }
+        Ok(out.stdout)
+    }
+}

@@ -11,13 +11,13 @@
 //! for bit; opendbc and cantools then decode the received frames to the
 //! same values.
 
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Duration;
 
 use crate::harness::{
-    finish_node, n, replay_matches, repo, scratch_dir_extending, start_node_with, DRIVELINE,
+    finish_node, n, replay_matches, repo, scratch_dir_extending, start_node_with, ReadyPeer,
+    DRIVELINE,
 };
 use crate::{Outcome, Report};
 
@@ -79,64 +79,26 @@ fn opendbc_peer_run(case: &PeerCase, r: &mut Report) -> Result<Vec<serde_json::V
     let py = python(OPENDBC_PYTHON)?;
     let dir = bench_dir(&format!("opendbc-{}", case.dbc), case.bench);
     let frames_out = dir.join("peer-frames.txt");
-    let mut peer = Command::new(&py)
-        .arg(repo().join("tests/vcan/opendbc_peer.py"))
-        .args([case.dbc, "vcan0", "2.0", &case.command.to_string()])
-        .arg(&frames_out)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot run {py}: {e}"))?;
-    let (ready_tx, ready) = std::sync::mpsc::channel();
-    let err_pipe = peer.stderr.take().expect("stderr is piped");
-    let stderr = std::thread::spawn(move || {
-        let mut all = String::new();
-        for line in std::io::BufReader::new(err_pipe)
-            .lines()
-            .map_while(Result::ok)
-        {
-            if line == "ready" {
-                let _ = ready_tx.send(());
-            }
-            all.push_str(&line);
-            all.push('\n');
-        }
-        all
-    });
-    // Imports over 9p: tens of seconds on a loaded machine.
-    if ready.recv_timeout(Duration::from_secs(300)).is_err() {
-        let _ = peer.kill();
-        let _ = peer.wait();
-        return Err(format!(
-            "the opendbc peer never said it was ready: {}",
-            stderr.join().unwrap_or_default()
-        ));
-    }
+    let peer = ReadyPeer::spawn(
+        Command::new(&py)
+            .arg(repo().join("tests/vcan/opendbc_peer.py"))
+            .args([case.dbc, "vcan0", "2.0", &case.command.to_string()])
+            .arg(&frames_out),
+        "opendbc peer",
+    )?;
     let rec = dir.join("rec").to_string_lossy().into_owned();
     let node = match start_node_with(&dir, "vcan0", &["--record", &rec]) {
         Ok(node) => node,
         Err(e) => {
-            let _ = peer.kill();
-            let _ = peer.wait();
+            peer.kill();
             return Err(e);
         }
     };
-    let go = peer
-        .stdin
-        .take()
-        .expect("stdin is piped")
-        .write_all(b"go\n");
-    let out = peer.wait_with_output().map_err(|e| e.to_string());
+    let out = peer.go();
     let stats = finish_node(node, &dir)?;
-    go.map_err(|e| format!("telling the opendbc peer to go: {e}"))?;
     let out = out?;
-    let err = stderr.join().unwrap_or_default();
-    if !out.status.success() {
-        return Err(format!("opendbc peer failed: {err}"));
-    }
     let p: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| format!("peer JSON: {e}"))?;
+        serde_json::from_slice(&out).map_err(|e| format!("peer JSON: {e}"))?;
     r.say(format!(
         "opendbc peer: {} sent (corrupted {}), {} received, {} s to the node's first frame; \
          node accepted {}, {} {}, {} frames, {} overruns, {} skipped",

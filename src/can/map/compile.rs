@@ -77,6 +77,21 @@ pub struct MapErrors {
     pub warnings: Vec<MapWarning>,
 }
 
+impl MapErrors {
+    /// The one error of a DBC that cannot be read or parsed.
+    fn dbc(file: &str, reason: String) -> Self {
+        Self {
+            errors: vec![MapError {
+                file: file.to_owned(),
+                line: None,
+                object: "dbc".into(),
+                reason,
+            }],
+            warnings: Vec::new(),
+        }
+    }
+}
+
 impl fmt::Display for MapErrors {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let n = self.errors.len();
@@ -114,15 +129,8 @@ pub struct Compiled {
 impl CompiledMap {
     /// Our own map over the built-in DBC.
     pub fn builtin(vehicle: VehicleContext) -> Result<Compiled, MapErrors> {
-        let dbc = crate::can::dbc::parse_dbc(BUILTIN_DBC).map_err(|e| MapErrors {
-            errors: vec![MapError {
-                file: "<built-in map>".into(),
-                line: None,
-                object: "dbc".into(),
-                reason: e.to_string(),
-            }],
-            warnings: Vec::new(),
-        })?;
+        let dbc = crate::can::dbc::parse_dbc(BUILTIN_DBC)
+            .map_err(|e| MapErrors::dbc("<built-in map>", e.to_string()))?;
         compile_text(
             super::BUILTIN_MAP,
             "<built-in hil-configs/maps/driveline-hil.toml>",
@@ -143,15 +151,7 @@ impl CompiledMap {
             (Some(map), _) => Self::load(map, vehicle),
             (None, Some(dbc_path)) => {
                 let name = dbc_path.display().to_string();
-                let dbc = read_dbc(dbc_path).map_err(|e| MapErrors {
-                    errors: vec![MapError {
-                        file: name.clone(),
-                        line: None,
-                        object: "dbc".into(),
-                        reason: e.to_string(),
-                    }],
-                    warnings: Vec::new(),
-                })?;
+                let dbc = read_dbc(dbc_path).map_err(|e| MapErrors::dbc(&name, e.to_string()))?;
                 compile_text(
                     super::BUILTIN_MAP,
                     "<built-in hil-configs/maps/driveline-hil.toml>",

@@ -206,6 +206,27 @@ impl Checksum {
     }
 }
 
+/// The first checks of any received frame, either direction: its length,
+/// then its checksum (over the counter it carries); returns that counter.
+fn check_sealed(
+    data: &[u8],
+    len: u8,
+    id: MessageId,
+    counter: &Option<Counter>,
+    checksum: &Option<Checksum>,
+) -> Result<Option<u32>, RejectKind> {
+    if data.len() != usize::from(len) {
+        return Err(RejectKind::WrongLength);
+    }
+    let value = counter.as_ref().map(|c| c.read(data));
+    if let Some(k) = checksum {
+        if !k.verify(id.id, data, data.len(), value.unwrap_or(0)) {
+            return Err(RejectKind::BadCrc);
+        }
+    }
+    Ok(value)
+}
+
 /// One sent signal bound to a quantity.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TxSignal {
@@ -336,15 +357,7 @@ impl TxMessage {
         out: &mut QuantityValues,
         max_delta: u32,
     ) -> Result<usize, RejectKind> {
-        if data.len() != usize::from(self.len) {
-            return Err(RejectKind::WrongLength);
-        }
-        let counter = self.counter.as_ref().map(|c| c.read(data));
-        if let Some(k) = &self.checksum {
-            if !k.verify(self.id.id, data, data.len(), counter.unwrap_or(0)) {
-                return Err(RejectKind::BadCrc);
-            }
-        }
+        let counter = check_sealed(data, self.len, self.id, &self.counter, &self.checksum)?;
         let raw_page = self.mux.as_ref().map(|m| m.read_raw(data));
         let page = self
             .pages
@@ -474,15 +487,7 @@ impl RxMessage {
         state: &mut RxState,
         out: &mut CommandValues,
     ) -> Result<(), RejectKind> {
-        if data.len() != usize::from(self.len) {
-            return Err(RejectKind::WrongLength);
-        }
-        let counter = self.counter.as_ref().map(|c| c.read(data));
-        if let Some(k) = &self.checksum {
-            if !k.verify(self.id.id, data, data.len(), counter.unwrap_or(0)) {
-                return Err(RejectKind::BadCrc);
-            }
-        }
+        let counter = check_sealed(data, self.len, self.id, &self.counter, &self.checksum)?;
         if let (Some(c), Some(value)) = (&self.counter, counter) {
             state.check(value, c.modulus)?;
         }
