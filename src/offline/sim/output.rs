@@ -141,21 +141,27 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
     }
     w.write_record(&header).map_err(csv_err(path))?;
     let (n, k) = (tr.coordinates.len(), tr.meshes.len());
-    let mut rec: Vec<String> = Vec::with_capacity(header.len());
-    // `Display` for f64 prints the shortest string that round-trips.
-    let f = |v: f64| format!("{v}");
+    // Each field formatted into a reused buffer and written as it is: no
+    // `String` per field. `ryu` prints the shortest string that round-trips
+    // (as `Display` does, but in exponent form for tiny and huge values).
+    let (mut fb, mut ib) = (ryu::Buffer::new(), itoa::Buffer::new());
     for row in 0..tr.len() {
-        rec.clear();
-        rec.push(f(tr.t_s[row]));
-        rec.push(f(tr.engine_torque_nm[row]));
-        rec.push(f(tr.mean_torque_nm[row]));
-        rec.extend(tr.theta_rad[row * n..(row + 1) * n].iter().map(|&v| f(v)));
-        rec.extend(tr.omega_rad_s[row * n..(row + 1) * n].iter().map(|&v| f(v)));
-        for m in 0..k {
-            rec.push(f(tr.x_rel_m[row * k + m]));
-            rec.push(tr.contact[row * k + m].to_string());
+        let mut put = |w: &mut csv::Writer<std::fs::File>, v: f64| w.write_field(fb.format(v));
+        put(&mut w, tr.t_s[row]).map_err(csv_err(path))?;
+        put(&mut w, tr.engine_torque_nm[row]).map_err(csv_err(path))?;
+        put(&mut w, tr.mean_torque_nm[row]).map_err(csv_err(path))?;
+        for &v in tr.theta_rad[row * n..(row + 1) * n]
+            .iter()
+            .chain(&tr.omega_rad_s[row * n..(row + 1) * n])
+        {
+            put(&mut w, v).map_err(csv_err(path))?;
         }
-        w.write_record(&rec).map_err(csv_err(path))?;
+        for m in 0..k {
+            put(&mut w, tr.x_rel_m[row * k + m]).map_err(csv_err(path))?;
+            w.write_field(ib.format(tr.contact[row * k + m]))
+                .map_err(csv_err(path))?;
+        }
+        w.write_record(None::<&[u8]>).map_err(csv_err(path))?;
     }
     w.flush().map_err(io(path))?;
     Ok(())
