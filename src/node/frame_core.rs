@@ -167,6 +167,8 @@ struct Sources {
     driven_axle: Axle,
     meshes: usize,
     frame_period_s: f64,
+    /// The map carries a torque request, which can take over from the throttle.
+    intervenes: bool,
 }
 
 /// The deterministic core of the real-time node.
@@ -186,7 +188,6 @@ pub struct NodeCore {
     fault: Option<FaultReason>,
     frame: u64,
     counters: NodeCounters,
-    speeds: Speeds,
     max_compute_us: u32,
     /// Frames the current wake-up computes after the next one (its catch-up).
     wake_extra_frames: u64,
@@ -228,6 +229,8 @@ impl NodeCore {
             driven_axle: node.driven_axle,
             meshes,
             frame_period_s: node.frame_period_s,
+            intervenes: map.receives(Command::TorqueRequestNm)
+                || map.receives(Command::TorqueRequestPct),
         };
         let io = MapIo::new(
             map,
@@ -250,7 +253,6 @@ impl NodeCore {
             fault: None,
             frame: 0,
             counters: NodeCounters::default(),
-            speeds: Speeds::default(),
             max_compute_us: 0,
             wake_extra_frames: 0,
         };
@@ -453,11 +455,6 @@ impl NodeCore {
             };
             q.set(Quantity::MeshState(m as u8), v);
         }
-        let rpm = 30.0 / std::f64::consts::PI;
-        self.speeds = Speeds {
-            shaft_rpm: [w(c[0]) * rpm, w(c[1]) * rpm, w(c[2]) * rpm, wheel * rpm],
-            vehicle_km_h: vehicle * 3.6,
-        };
     }
 
     /// The node's own quantities, before messages that carry them go out.
@@ -499,9 +496,19 @@ impl NodeCore {
         self.counters.with_rejects(self.io.rejects())
     }
 
-    /// The last finite speeds.
+    /// The last finite speeds, from the quantity table.
     pub fn speeds(&self) -> Speeds {
-        self.speeds
+        let q = self.io.quantities();
+        let rpm = 30.0 / std::f64::consts::PI;
+        Speeds {
+            shaft_rpm: [
+                q.get(Quantity::TurbineSpeed) * rpm,
+                q.get(Quantity::OutputShaftSpeed) * rpm,
+                q.get(Quantity::PropShaftSpeed) * rpm,
+                q.get(Quantity::WheelSpeed) * rpm,
+            ],
+            vehicle_km_h: q.get(Quantity::VehicleSpeed) * 3.6,
+        }
     }
 
     /// Throttle in force, %: the controller's throttle command, or (with
@@ -509,18 +516,13 @@ impl NodeCore {
     /// gives the torque asked for.
     pub fn throttle_pct(&self) -> f64 {
         match self.sources.torque.driver {
-            DriverDemand::Throttle if !self.intervening() => self
+            DriverDemand::Throttle if !self.sources.intervenes => self
                 .io
                 .commands()
                 .get(Command::ThrottlePct)
                 .unwrap_or(self.throttle_pct),
             _ => self.throttle_pct,
         }
-    }
-
-    fn intervening(&self) -> bool {
-        self.io.map().receives(Command::TorqueRequestNm)
-            || self.io.map().receives(Command::TorqueRequestPct)
     }
 
     /// Mean engine torque after the lag, N·m.

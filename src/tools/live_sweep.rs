@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde::Serialize;
 
 use crate::can::map::{CompiledMap, MessageId, RxState, TxTrigger};
-use crate::can::{Bus, CanFrame, ClunkFlank, ClunkMesh, ClunkSided, NodeState};
+use crate::can::{Bus, CanFrame, ClunkMesh, ClunkSided, NodeState};
 use crate::config::{self, Override, RunConfig};
 use crate::offline::calibrate::grid::{format_value, Grid, ParamRange};
 use crate::offline::calibrate::sweep::{self, Manifest, Metrics, SweepRow, SweepTable};
@@ -613,7 +613,7 @@ impl RateSweep {
 
     /// Takes one frame received at `t_s`.
     pub fn receive(&mut self, t_s: f64, f: &CanFrame) {
-        let Some(i) = self.map.tx.iter().position(|m| m.id == MessageId::of(f)) else {
+        let Some(i) = self.map.tx_index(MessageId::of(f)) else {
             return;
         };
         let m = &self.map.tx[i];
@@ -632,7 +632,7 @@ impl RateSweep {
         let raw = |q: Quantity| v.get(q).round().clamp(0.0, 255.0) as u8;
         if m.trigger == TxTrigger::Clunk {
             let (mesh, sided) = (raw(Quantity::ClunkMesh), raw(Quantity::ClunkSided));
-            let (Some(mesh_label), Some(sided)) = (
+            let (Some(_), Some(sided)) = (
                 ClunkMesh::from_raw_value(mesh),
                 ClunkSided::from_raw_value(sided),
             ) else {
@@ -645,29 +645,15 @@ impl RateSweep {
                 return;
             }
             self.node_frames += 1;
-            let event_counter =
-                (v.get(Quantity::ClunkCounter).round() as i64).rem_euclid(256) as u8;
+            let seen = ClunkSeen::from_quantities(t_s, &v);
+            let event_counter = seen.event_counter;
             // Frames between the last one received and this one (mod 256);
             // 255 would be this very event again, which the counter check refuses.
             let lost = self
                 .last_event_counter
                 .map_or(0, |prev| event_counter.wrapping_sub(prev).wrapping_sub(1));
             self.last_event_counter = Some(event_counter);
-            let (impact, severity) = (
-                v.get(Quantity::ClunkImpactVelocity),
-                v.get(Quantity::ClunkSeverity),
-            );
-            let seen = ClunkSeen {
-                t_s,
-                mesh: mesh_label.label().to_owned(),
-                flank: ClunkFlank::from_raw_value(raw(Quantity::ClunkFlank))
-                    .map_or("?", |x| x.label())
-                    .to_owned(),
-                sided: sided.label().to_owned(),
-                impact_velocity_m_s: impact,
-                severity_j: severity,
-                event_counter,
-            };
+            let (impact, severity) = (seen.impact_velocity_m_s, seen.severity_j);
             let Some(i) = self.run_at(t_s) else {
                 self.before_first += u32::from(t_s < self.end_s);
                 return;
@@ -687,12 +673,8 @@ impl RateSweep {
         }
         self.node_frames += 1;
         if carries(Quantity::NodeState) {
-            let count = |q: Quantity| v.get(q).round().clamp(0.0, f64::from(u32::MAX)) as u32;
-            let state = NodeState::from_raw_value(raw(Quantity::NodeState));
-            let (timeouts, overruns) = (
-                count(Quantity::CmdTimeoutCount),
-                count(Quantity::OverrunCount),
-            );
+            let status = StatusSeen::from_quantities(&v);
+            let (timeouts, overruns) = (status.cmd_timeout_count, status.overrun_count);
             if t_s >= self.plan.lead_in_s {
                 // Timeouts before the first run are the node's start alone.
                 let base = *self.timeouts_base.get_or_insert(timeouts);
@@ -702,7 +684,7 @@ impl RateSweep {
                 // The signal saturates: from there on the count only grows.
                 self.overruns_saturated = overruns >= self.overrun_max;
             }
-            if state == Some(NodeState::Fault) && self.fault.is_none() {
+            if status.state == NodeState::Fault.label() && self.fault.is_none() {
                 self.fault = Some(match self.run_at(t_s) {
                     Some(i) => format!(
                         "in run {} at {} N·m/s, t = {t_s:.3} s",
@@ -712,15 +694,7 @@ impl RateSweep {
                     None => format!("at t = {t_s:.3} s"),
                 });
             }
-            self.last_status = Some(StatusSeen {
-                state: state.map_or("?", |s| s.label()).to_owned(),
-                overrun_count: overruns,
-                e2e_error_count: count(Quantity::E2eErrorCount),
-                cmd_timeout_count: timeouts,
-                max_compute_time_us: (v.get(Quantity::MaxComputeTime) * 1e6)
-                    .round()
-                    .clamp(0.0, f64::from(u32::MAX)) as u32,
-            });
+            self.last_status = Some(status);
         }
     }
 

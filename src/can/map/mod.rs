@@ -603,6 +603,11 @@ impl CompiledMap {
         self.rx.iter().position(|m| m.id == id)
     }
 
+    /// The sent message with this id, if any.
+    pub fn tx_index(&self, id: MessageId) -> Option<usize> {
+        self.tx.iter().position(|m| m.id == id)
+    }
+
     /// The ids of sent messages that carry what no replay reproduces: the
     /// wall-clock measurements (overrun count, compute time) and the
     /// rejected frames (a record holds only the accepted ones).

@@ -379,6 +379,54 @@ pub struct ClunkSeen {
     pub event_counter: u8,
 }
 
+/// A quantity that holds a raw enum value or a count, as the value it is.
+fn raw_u8(v: &QuantityValues, q: Quantity) -> u8 {
+    v.get(q).round().clamp(0.0, 255.0) as u8
+}
+
+fn count_u32(v: &QuantityValues, q: Quantity) -> u32 {
+    v.get(q).round().clamp(0.0, f64::from(u32::MAX)) as u32
+}
+
+impl ClunkSeen {
+    /// The clunk event a frame carried, from the quantities it decoded to
+    /// (labels of raw values the node's tables do not name say so).
+    pub fn from_quantities(t_s: f64, v: &QuantityValues) -> Self {
+        let mesh = raw_u8(v, Quantity::ClunkMesh);
+        Self {
+            t_s,
+            mesh: ClunkMesh::from_raw_value(mesh)
+                .map_or_else(|| format!("mesh {mesh}"), |x| x.label().to_owned()),
+            flank: ClunkFlank::from_raw_value(raw_u8(v, Quantity::ClunkFlank))
+                .map_or("?", |x| x.label())
+                .to_owned(),
+            sided: ClunkSided::from_raw_value(raw_u8(v, Quantity::ClunkSided))
+                .map_or("?", |x| x.label())
+                .to_owned(),
+            impact_velocity_m_s: v.get(Quantity::ClunkImpactVelocity),
+            severity_j: v.get(Quantity::ClunkSeverity),
+            event_counter: (v.get(Quantity::ClunkCounter).round() as i64).rem_euclid(256) as u8,
+        }
+    }
+}
+
+impl StatusSeen {
+    /// The node's status a frame carried, from the quantities it decoded to.
+    pub fn from_quantities(v: &QuantityValues) -> Self {
+        Self {
+            state: NodeState::from_raw_value(raw_u8(v, Quantity::NodeState))
+                .map_or("?", |x| x.label())
+                .to_owned(),
+            overrun_count: count_u32(v, Quantity::OverrunCount),
+            e2e_error_count: count_u32(v, Quantity::E2eErrorCount),
+            cmd_timeout_count: count_u32(v, Quantity::CmdTimeoutCount),
+            max_compute_time_us: (v.get(Quantity::MaxComputeTime) * 1e6)
+                .round()
+                .clamp(0.0, f64::from(u32::MAX)) as u32,
+        }
+    }
+}
+
 /// A node status frame as received.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct StatusSeen {
@@ -487,7 +535,7 @@ impl NodeFrames {
         let mut read = 0;
         while let Some(f) = bus.recv() {
             read += 1;
-            let Some(i) = self.map.tx.iter().position(|m| m.id == MessageId::of(&f)) else {
+            let Some(i) = self.map.tx_index(MessageId::of(&f)) else {
                 continue;
             };
             let m = &self.map.tx[i];
@@ -518,42 +566,16 @@ impl NodeFrames {
             }
             let v = &self.seen;
             if m.trigger == TxTrigger::Clunk {
-                let raw = |q: Quantity| v.get(q).round().clamp(0.0, 255.0) as u8;
-                let c = ClunkSeen {
-                    t_s: t_rx,
-                    mesh: ClunkMesh::from_raw_value(raw(Quantity::ClunkMesh)).map_or_else(
-                        || format!("mesh {}", raw(Quantity::ClunkMesh)),
-                        |x| x.label().to_owned(),
-                    ),
-                    flank: ClunkFlank::from_raw_value(raw(Quantity::ClunkFlank))
-                        .map_or("?", |x| x.label())
-                        .to_owned(),
-                    sided: ClunkSided::from_raw_value(raw(Quantity::ClunkSided))
-                        .map_or("?", |x| x.label())
-                        .to_owned(),
-                    impact_velocity_m_s: v.get(Quantity::ClunkImpactVelocity),
-                    severity_j: v.get(Quantity::ClunkSeverity),
-                    event_counter: (v.get(Quantity::ClunkCounter).round() as i64).rem_euclid(256)
-                        as u8,
-                };
+                let c = ClunkSeen::from_quantities(t_rx, v);
                 on_clunk(&c);
                 s.clunks.push(c);
             }
-            let carried_here = |q: Quantity| m.pages[page].signals.iter().any(|x| x.quantity == q);
-            if carried_here(Quantity::NodeState) {
-                let count = |q: Quantity| v.get(q).round().clamp(0.0, f64::from(u32::MAX)) as u32;
-                s.last_status = Some(StatusSeen {
-                    state: NodeState::from_raw_value(v.get(Quantity::NodeState).round() as u8)
-                        .map_or("?", |x| x.label())
-                        .to_owned(),
-                    overrun_count: count(Quantity::OverrunCount),
-                    e2e_error_count: count(Quantity::E2eErrorCount),
-                    cmd_timeout_count: count(Quantity::CmdTimeoutCount),
-                    max_compute_time_us: (v.get(Quantity::MaxComputeTime) * 1e6)
-                        .round()
-                        .clamp(0.0, f64::from(u32::MAX))
-                        as u32,
-                });
+            if m.pages[page]
+                .signals
+                .iter()
+                .any(|x| x.quantity == Quantity::NodeState)
+            {
+                s.last_status = Some(StatusSeen::from_quantities(v));
             }
             if SPEEDS.iter().any(|q| self.carries(*q)) {
                 let rpm = 30.0 / std::f64::consts::PI;
