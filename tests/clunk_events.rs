@@ -37,6 +37,7 @@ fn gear_pair() -> Model {
         harmonics: vec![],
         road_load_coordinate: 1,
         road_load_nm: 0.0,
+        loads: Default::default(),
     })
     .unwrap()
 }

@@ -23,6 +23,7 @@ fn chain(coords: Vec<Coordinate>, shafts: Vec<Shaft>, meshes: Vec<Mesh>, xi: f64
         harmonics: vec![],
         road_load_coordinate: n - 1,
         road_load_nm: 0.0,
+        loads: Default::default(),
     }
 }
 

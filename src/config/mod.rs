@@ -21,7 +21,8 @@ mod validate;
 use std::path::{Path, PathBuf};
 
 use crate::plant::clunk::ClunkSettings;
-use crate::plant::model::{MeanTorqueProfile, Model, ThrottleMap};
+use crate::plant::model::forcing::PiecewiseLinear;
+use crate::plant::model::{LoadInputs, Loads, MeanTorqueProfile, Model, ThrottleMap};
 use crate::plant::solver::SolverSettings;
 
 /// The paper's baseline vehicle and scenario, embedded so that the binary runs without any file.
@@ -81,6 +82,44 @@ pub struct Scenario {
     pub duration_s: f64,
     /// Mean engine torque over time.
     pub mean_torque: MeanTorqueProfile,
+    /// Brake torque over time; `None`: no braking.
+    pub brake: Option<BrakeProfile>,
+    /// Grade over time, %; `None`: the config's `road_load.grade_pct`.
+    pub grade_pct: Option<PiecewiseLinear>,
+}
+
+/// A scenario's brake torque over time.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BrakeProfile {
+    /// The total, split by the brakes' shares.
+    Total(PiecewiseLinear),
+    /// One profile per brake (in the config's brake order); `None`: that brake stays off.
+    PerBrake(Vec<Option<PiecewiseLinear>>),
+}
+
+impl Scenario {
+    /// True when the scenario changes a load input over time (brakes or grade).
+    pub fn drives_loads(&self) -> bool {
+        self.brake.is_some() || self.grade_pct.is_some()
+    }
+
+    /// The load inputs at time `t_s`; allocation-free.
+    pub fn load_inputs_at(&self, loads: &Loads, t_s: f64) -> LoadInputs {
+        let mut inputs = loads.default_inputs();
+        match &self.brake {
+            None => {}
+            Some(BrakeProfile::Total(p)) => inputs.brake_nm = loads.split_brake(p.at(t_s)),
+            Some(BrakeProfile::PerBrake(per)) => {
+                for (slot, p) in inputs.brake_nm.iter_mut().zip(per) {
+                    *slot = p.as_ref().map_or(0.0, |p| p.at(t_s));
+                }
+            }
+        }
+        if let Some(g) = &self.grade_pct {
+            inputs.grade_pct = g.at(t_s);
+        }
+        inputs
+    }
 }
 
 /// A checked configuration with its assembled model.

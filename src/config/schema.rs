@@ -26,8 +26,11 @@ pub struct FileSpec {
     pub damping: DampingSpec,
     /// Engine excitation and throttle map.
     pub engine: EngineSpec,
-    /// Constant vehicle resistance.
+    /// Vehicle resistance: constant, rolling, aerodynamic, grade.
     pub road_load: RoadLoadSpec,
+    /// Brakes at the wheels, keyed by name (a scenario or CAN gives their torque).
+    #[serde(default)]
+    pub brakes: IndexMap<String, BrakeSpec>,
     /// Initial operating point.
     pub initial: InitialSpec,
     /// Fixed-step solver settings.
@@ -211,6 +214,30 @@ pub struct EngineSpec {
     pub harmonics: Vec<HarmonicSpec>,
     /// Throttle → mean torque map for the real-time node.
     pub throttle: ThrottleSpec,
+    /// The engine's own drag (friction, pumping) against its rotation; the
+    /// mean torques of the throttle map, scenarios and CAN are then the
+    /// combustion torque, and 0 N·m is the overrun.
+    #[serde(default)]
+    pub drag: Option<EngineDragSpec>,
+}
+
+/// Engine drag over engine speed.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EngineDragSpec {
+    /// Points `[engine_rpm, drag_torque_nm]`, rpm strictly ascending from ≥ 0,
+    /// torque ≥ 0; linear between, constant outside.
+    pub torque_nm_at_rpm: Vec<[f64; 2]>,
+}
+
+/// One brake.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BrakeSpec {
+    /// Coordinate the brake acts on (a wheel hub).
+    pub coordinate: String,
+    /// Share of a total brake torque command; the shares of all brakes sum to 1.
+    pub share: f64,
 }
 
 /// Throttle map with a first-order lag.
@@ -223,14 +250,33 @@ pub struct ThrottleSpec {
     pub lag_s: f64,
 }
 
-/// Constant road load.
+/// Road load: `T = sign(ω) (T₀ + C_rr m g r cos α + ½ ρ C_d A r³ ω²) + m g r sin α` against the motion.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RoadLoadSpec {
     /// Coordinate it acts on (the wheel/vehicle coordinate).
     pub coordinate: String,
-    /// Magnitude, N·m, acting against the motion of that coordinate.
+    /// Constant magnitude `T₀`, N·m, acting against the motion of that coordinate.
+    #[serde(default)]
     pub torque_nm: f64,
+    /// Vehicle mass, kg (needed by `rolling_resistance` and a grade).
+    #[serde(default)]
+    pub mass_kg: Option<f64>,
+    /// Rolling-resistance coefficient `C_rr`.
+    #[serde(default)]
+    pub rolling_resistance: f64,
+    /// Drag area `C_d A`, m².
+    #[serde(default)]
+    pub drag_area_m2: f64,
+    /// Air density, kg/m³ (default 1.2).
+    #[serde(default)]
+    pub air_density_kg_m3: Option<f64>,
+    /// Road grade, % (uphill positive), when no scenario or signal gives one.
+    #[serde(default)]
+    pub grade_pct: f64,
+    /// Rolling radius of the tyre, m (default: `node.tyre_radius_m`).
+    #[serde(default)]
+    pub tyre_radius_m: Option<f64>,
 }
 
 /// Initial operating point.
@@ -295,6 +341,23 @@ pub struct ScenarioSpec {
     /// Parametric tip-in / tip-out (alternative to `mean_torque_nm`).
     #[serde(default)]
     pub tip: Option<TipSpec>,
+    /// Brake torque over time: `[[t_s, nm], …]` (the total, split by the
+    /// brakes' shares) or a table of such profiles by brake name.
+    #[serde(default)]
+    pub brake_torque_nm: Option<BrakeProfileSpec>,
+    /// Road grade over time, `[[t_s, pct], …]` (replaces `road_load.grade_pct`).
+    #[serde(default)]
+    pub grade_pct: Option<Vec<[f64; 2]>>,
+}
+
+/// A scenario's brake torque.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(try_from = "toml::Value")]
+pub enum BrakeProfileSpec {
+    /// The total, split by the brakes' shares.
+    Total(Vec<[f64; 2]>),
+    /// One profile per brake, by name (brakes not named get none).
+    PerBrake(IndexMap<String, Vec<[f64; 2]>>),
 }
 
 /// A tip-in, hold and tip-out of the mean engine torque.
@@ -323,4 +386,25 @@ pub struct TipSpec {
     /// (an alternative to `fall_s`).
     #[serde(default)]
     pub fall_rate_nm_per_s: Option<f64>,
+}
+
+impl TryFrom<toml::Value> for BrakeProfileSpec {
+    type Error = String;
+
+    // By hand rather than `#[serde(untagged)]`, whose error says only that no
+    // variant matched.
+    fn try_from(v: toml::Value) -> Result<Self, String> {
+        let what = "expected an array of [t_s, nm] points, or a table of such arrays by brake name";
+        match v {
+            toml::Value::Array(_) => v
+                .try_into()
+                .map(BrakeProfileSpec::Total)
+                .map_err(|e| format!("invalid type: {what}: {e}")),
+            toml::Value::Table(_) => v
+                .try_into()
+                .map(BrakeProfileSpec::PerBrake)
+                .map_err(|e| format!("invalid type: {what}: {e}")),
+            other => Err(format!("invalid type: {}, {what}", other.type_str())),
+        }
+    }
 }

@@ -2,13 +2,14 @@
 
 use std::path::{Path, PathBuf};
 
-use super::schema::{ElementSpec, FileSpec};
-use super::{ConfigError, NodeSettings, RunConfig, Scenario};
+use super::schema::{BrakeProfileSpec, ElementSpec, FileSpec};
+use super::{BrakeProfile, ConfigError, NodeSettings, RunConfig, Scenario};
 use crate::plant::clunk::ClunkSettings;
+use crate::plant::limits::MAX_BRAKES;
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::{
-    Coordinate, Harmonic, MeanTorqueProfile, Mesh, Model, ModelError, Powertrain, Shaft,
-    ThrottleMap,
+    Brake, Coordinate, Harmonic, Loads, MeanTorqueProfile, Mesh, Model, ModelError, Powertrain,
+    Shaft, ThrottleMap,
 };
 use crate::plant::solver::{Scheme, SolverSettings};
 
@@ -399,6 +400,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         &spec.road_load.coordinate,
     )?;
     let road_load_nm = ck.non_negative("road_load.torque_nm", spec.road_load.torque_nm)?;
+    let loads = check_loads(&ck, &spec, &coordinates)?;
     let initial_rpm = ck.finite("initial.engine_speed_rpm", spec.initial.engine_speed_rpm)?;
 
     let s = &spec.solver;
@@ -466,6 +468,47 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             }
             pts.push((t0 + rise + hold + fall, base));
             PiecewiseLinear::new(pts)
+        }
+    };
+    let brake = match &sc.brake_torque_nm {
+        None => None,
+        Some(BrakeProfileSpec::Total(points)) => {
+            if spec.brakes.is_empty() {
+                return ck.fail("scenario.brake_torque_nm", "the config has no [brakes]");
+            }
+            let p = ck.points("scenario.brake_torque_nm", points, "times")?;
+            non_negative_values(&ck, "scenario.brake_torque_nm", &p)?;
+            Some(BrakeProfile::Total(p))
+        }
+        Some(BrakeProfileSpec::PerBrake(by_name)) => {
+            let mut per = vec![None; spec.brakes.len()];
+            for (name, points) in by_name {
+                let field = format!("scenario.brake_torque_nm.{name}");
+                let Some(i) = spec.brakes.get_index_of(name) else {
+                    let known: Vec<&str> = spec.brakes.keys().map(String::as_str).collect();
+                    return ck.fail(
+                        field,
+                        format!("no brake named `{name}` (known: {})", known.join(", ")),
+                    );
+                };
+                let p = ck.points(&field, points, "times")?;
+                non_negative_values(&ck, &field, &p)?;
+                per[i] = Some(p);
+            }
+            Some(BrakeProfile::PerBrake(per))
+        }
+    };
+    let grade_pct = match &sc.grade_pct {
+        None => None,
+        Some(points) => {
+            let p = ck.points("scenario.grade_pct", points, "times")?;
+            for (i, &(_, g)) in p.points().iter().enumerate() {
+                check_grade(&ck, &format!("scenario.grade_pct[{i}]"), g)?;
+            }
+            if spec.road_load.mass_kg.is_none() && p.points().iter().any(|q| q.1 != 0.0) {
+                return ck.fail("scenario.grade_pct", "a grade needs road_load.mass_kg");
+            }
+            Some(p)
         }
     };
 
@@ -563,6 +606,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         harmonics,
         road_load_coordinate,
         road_load_nm,
+        loads,
     };
     let model = Model::new(powertrain).map_err(|err| {
         let field = match &err {
@@ -578,8 +622,19 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     })?;
     let initial_engine_speed_rad_s = initial_rpm * std::f64::consts::PI / 30.0;
     // The operating point must exist before anything runs.
+    let scenario = Scenario {
+        duration_s,
+        mean_torque,
+        brake,
+        grade_pct,
+    };
+    let inputs0 = scenario.load_inputs_at(&model.powertrain.loads, 0.0);
     model
-        .steady_state(mean_torque.at(0.0), initial_engine_speed_rad_s)
+        .steady_state_with(
+            scenario.mean_torque.at(0.0),
+            initial_engine_speed_rad_s,
+            &inputs0,
+        )
         .map_err(|err| ConfigError::Field {
             file: file.to_owned(),
             field: "initial".into(),
@@ -591,12 +646,128 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         model,
         solver,
         clunk,
-        scenario: Scenario {
-            duration_s,
-            mean_torque,
-        },
+        scenario,
         throttle,
         initial_engine_speed_rad_s,
         node,
+    })
+}
+
+/// A grade in %: finite and below 100 % (45°) either way.
+fn check_grade(ck: &Check<'_>, field: &str, g: f64) -> Result<f64, ConfigError> {
+    if g.is_finite() && g.abs() < 100.0 {
+        Ok(g)
+    } else {
+        ck.fail(
+            field,
+            format!("a grade must be a finite % between -100 and 100, got {g}"),
+        )
+    }
+}
+
+/// Every value of a profile ≥ 0.
+fn non_negative_values(
+    ck: &Check<'_>,
+    field: &str,
+    p: &PiecewiseLinear,
+) -> Result<(), ConfigError> {
+    for (i, &(_, v)) in p.points().iter().enumerate() {
+        if v < 0.0 {
+            return ck.fail(
+                format!("{field}[{i}]"),
+                format!("a brake torque must be ≥ 0, got {v}"),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `[road_load]`'s physical terms, `[brakes]` and `[engine.drag]`.
+fn check_loads(
+    ck: &Check<'_>,
+    spec: &FileSpec,
+    coordinates: &[Coordinate],
+) -> Result<Loads, ConfigError> {
+    let r = &spec.road_load;
+    let radius = match r.tyre_radius_m {
+        Some(v) => ck.positive("road_load.tyre_radius_m", v)?,
+        None => ck.positive("node.tyre_radius_m", spec.node.tyre_radius_m)?,
+    };
+    let rolling = ck.non_negative("road_load.rolling_resistance", r.rolling_resistance)?;
+    let drag_area = ck.non_negative("road_load.drag_area_m2", r.drag_area_m2)?;
+    let rho = ck.positive(
+        "road_load.air_density_kg_m3",
+        r.air_density_kg_m3.unwrap_or(1.2),
+    )?;
+    let grade_pct = check_grade(ck, "road_load.grade_pct", r.grade_pct)?;
+    let mass = match r.mass_kg {
+        Some(m) => ck.positive("road_load.mass_kg", m)?,
+        None if rolling > 0.0 => {
+            return ck.fail("road_load.rolling_resistance", "needs road_load.mass_kg")
+        }
+        None if grade_pct != 0.0 => {
+            return ck.fail("road_load.grade_pct", "needs road_load.mass_kg")
+        }
+        None => 0.0,
+    };
+    let g = crate::plant::model::loads::GRAVITY_M_S2;
+    if spec.brakes.len() > MAX_BRAKES {
+        return ck.fail(
+            "brakes",
+            format!(
+                "{} brakes; at most {MAX_BRAKES} are supported",
+                spec.brakes.len()
+            ),
+        );
+    }
+    let mut brakes = Vec::with_capacity(spec.brakes.len());
+    for (name, b) in &spec.brakes {
+        brakes.push(Brake {
+            name: name.clone(),
+            coordinate: ck.coordinate(
+                &format!("brakes.{name}.coordinate"),
+                coordinates,
+                &b.coordinate,
+            )?,
+            share: ck.non_negative(&format!("brakes.{name}.share"), b.share)?,
+        });
+    }
+    let shares: f64 = brakes.iter().map(|b| b.share).sum();
+    if !brakes.is_empty() && (shares - 1.0).abs() > 1e-9 {
+        return ck.fail(
+            "brakes",
+            format!("the brakes' shares sum to {shares}, not 1"),
+        );
+    }
+    let engine_drag = match &spec.engine.drag {
+        None => None,
+        Some(d) => {
+            let field = "engine.drag.torque_nm_at_rpm";
+            let table = ck.points(field, &d.torque_nm_at_rpm, "engine speeds")?;
+            for (i, &(rpm, nm)) in table.points().iter().enumerate() {
+                if rpm < 0.0 || nm < 0.0 {
+                    return ck.fail(
+                        format!("{field}[{i}]"),
+                        format!("engine speed and drag must be ≥ 0, got [{rpm}, {nm}]"),
+                    );
+                }
+            }
+            let rad_s = std::f64::consts::PI / 30.0;
+            Some(PiecewiseLinear::new(
+                table
+                    .points()
+                    .iter()
+                    .map(|&(rpm, nm)| (rpm * rad_s, nm))
+                    .collect(),
+            ))
+        }
+    };
+    Ok(Loads {
+        rolling_nm: rolling * mass * g * radius,
+        aero_nm_per_rad2_s2: 0.5 * rho * drag_area * radius.powi(3),
+        weight_nm: mass * g * radius,
+        grade_pct,
+        brakes,
+        engine_drag,
     })
 }

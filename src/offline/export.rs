@@ -53,8 +53,31 @@ pub struct EngineExport {
 pub struct RoadLoadExport {
     /// Coordinate, 0-based.
     pub coordinate: usize,
-    /// Magnitude against the motion, N·m.
+    /// Constant magnitude against the motion, N·m.
     pub torque_nm: f64,
+    /// Rolling resistance `C_rr m g r` at zero grade, N·m, against the motion (times cos α on a grade).
+    pub rolling_nm: f64,
+    /// Aerodynamic coefficient `½ ρ C_d A r³`, N·m/(rad/s)²: `c ω²` against the motion.
+    pub aero_nm_per_rad2_s2: f64,
+    /// Weight torque `m g r`, N·m: a grade α adds `m g r sin α` against forward motion.
+    pub weight_nm: f64,
+    /// Grade, %, unless the scenario gives one.
+    pub grade_pct: f64,
+    /// The scenario's grade over time, `[[t_s, pct], …]` (empty: constant `grade_pct`).
+    pub grade_profile_pct: Vec<[f64; 2]>,
+}
+
+/// A brake of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct BrakeExport {
+    /// Name.
+    pub name: String,
+    /// Coordinate, 0-based.
+    pub coordinate: usize,
+    /// Share of a total brake command.
+    pub share: f64,
+    /// This brake's torque over time in the scenario, `[[t_s, nm], …]`, against the motion.
+    pub torque_profile_nm: Vec<[f64; 2]>,
 }
 
 /// Initial state of the export.
@@ -96,6 +119,10 @@ pub struct ModelExport {
     pub mean_torque_profile_nm: Vec<[f64; 2]>,
     /// Road load.
     pub road_load: RoadLoadExport,
+    /// Brakes.
+    pub brakes: Vec<BrakeExport>,
+    /// Engine drag against the engine's rotation, `[[engine_speed_rad_s, nm], …]` (empty: none).
+    pub engine_drag_nm: Vec<[f64; 2]>,
     /// State at t = 0.
     pub initial_state: InitialStateExport,
     /// Simulated duration, s.
@@ -115,7 +142,23 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
     let m = &cfg.model;
     let p = &m.powertrain;
     let t0 = cfg.scenario.mean_torque.at(0.0);
-    let (theta, omega) = m.steady_state(t0, cfg.initial_engine_speed_rad_s)?;
+    let l = &p.loads;
+    let inputs0 = cfg.scenario.load_inputs_at(l, 0.0);
+    let (theta, omega) = m.steady_state_with(t0, cfg.initial_engine_speed_rad_s, &inputs0)?;
+    let pts = |p: &crate::plant::model::forcing::PiecewiseLinear| -> Vec<[f64; 2]> {
+        p.points().iter().map(|&(t, v)| [t, v]).collect()
+    };
+    let brake_profile = |i: usize, share: f64| -> Vec<[f64; 2]> {
+        match &cfg.scenario.brake {
+            None => Vec::new(),
+            Some(crate::config::BrakeProfile::Total(p)) => {
+                p.points().iter().map(|&(t, v)| [t, share * v]).collect()
+            }
+            Some(crate::config::BrakeProfile::PerBrake(per)) => {
+                per[i].as_ref().map(pts).unwrap_or_default()
+            }
+        }
+    };
     Ok(ModelExport {
         name: cfg.name.clone(),
         coordinates: p.coordinates.iter().map(|c| c.name.clone()).collect(),
@@ -156,7 +199,24 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
         road_load: RoadLoadExport {
             coordinate: p.road_load_coordinate,
             torque_nm: p.road_load_nm,
+            rolling_nm: l.rolling_nm,
+            aero_nm_per_rad2_s2: l.aero_nm_per_rad2_s2,
+            weight_nm: l.weight_nm,
+            grade_pct: l.grade_pct,
+            grade_profile_pct: cfg.scenario.grade_pct.as_ref().map(pts).unwrap_or_default(),
         },
+        brakes: l
+            .brakes
+            .iter()
+            .enumerate()
+            .map(|(i, b)| BrakeExport {
+                name: b.name.clone(),
+                coordinate: b.coordinate,
+                share: b.share,
+                torque_profile_nm: brake_profile(i, b.share),
+            })
+            .collect(),
+        engine_drag_nm: l.engine_drag.as_ref().map(pts).unwrap_or_default(),
         initial_state: InitialStateExport {
             theta_rad: theta,
             omega_rad_s: omega,

@@ -197,8 +197,13 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let model = &cfg.model;
     let mut st = Stepper::new(model, cfg.solver)?;
     let profile = &cfg.scenario.mean_torque;
-    let (theta, omega) = model.steady_state(profile.at(0.0), cfg.initial_engine_speed_rad_s)?;
+    let loads = &model.powertrain.loads;
+    let inputs0 = cfg.scenario.load_inputs_at(loads, 0.0);
+    let (theta, omega) =
+        model.steady_state_with(profile.at(0.0), cfg.initial_engine_speed_rad_s, &inputs0)?;
     st.set_state(&theta, &omega, profile.at(0.0), 0)?;
+    st.set_load_inputs(&inputs0);
+    let drives_loads = cfg.scenario.drives_loads();
     let mut det = ClunkDetector::new(model, cfg.clunk);
     let h = cfg.solver.step_s;
     let steps = (cfg.scenario.duration_s / h).round() as u64;
@@ -245,6 +250,10 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let started = Instant::now();
     for k in 1..=steps {
         let t_end = k as f64 * h;
+        if drives_loads {
+            // Held over the step from its start, as the loads themselves are.
+            st.set_load_inputs(&cfg.scenario.load_inputs_at(loads, t_end - h));
+        }
         let report = st.step(profile.at(t_end));
         det.process(&report, st.time_s(), &mut collect);
         if !st.is_finite() {

@@ -2,6 +2,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::loads::{brake_torque_nm, LoadInputs};
 use super::modes::ModalAnalysis;
 use super::{Mesh, Powertrain};
 
@@ -102,33 +103,57 @@ impl Model {
         self.inertia.len()
     }
 
-    /// The forcing vector of the mean torque alone (no harmonics), N·m, at a given vehicle motion sign.
-    fn mean_forcing(&self, mean_torque_nm: f64, road_sign: f64) -> DVector<f64> {
+    /// The forcing vector of the mean torque (no harmonics) and the loads at
+    /// the speeds `omega`, N·m.
+    fn mean_forcing(
+        &self,
+        mean_torque_nm: f64,
+        omega: &[f64],
+        inputs: &LoadInputs,
+    ) -> DVector<f64> {
         let p = &self.powertrain;
+        let l = &p.loads;
         let mut t = DVector::zeros(self.dof());
-        t[p.engine_coordinate] += mean_torque_nm;
-        t[p.road_load_coordinate] -= road_sign * p.road_load_nm;
+        let e = p.engine_coordinate;
+        t[e] += mean_torque_nm + l.engine_drag_nm(omega[e]);
+        let road = p.road_load_coordinate;
+        t[road] += l.road(p.road_load_nm, inputs.grade_pct).at(omega[road]);
+        for (b, &nm) in l.brakes.iter().zip(&inputs.brake_nm) {
+            t[b.coordinate] += brake_torque_nm(nm, omega[b.coordinate]);
+        }
         t
     }
 
-    /// The quasi-steady operating point at a mean engine torque and engine speed.
+    /// The quasi-steady operating point at a mean engine torque and engine
+    /// speed, with the loads' default inputs (no braking, the config's grade).
     ///
     /// Every coordinate runs at its geared speed; the shafts and meshes are
     /// deflected by the torque they carry, with each mesh on the flank its
-    /// torque loads (the drive flank for a positive drive torque). If engine
-    /// and road load do not balance, the deflection is the one that carries
-    /// the common rigid-body acceleration. The engine angle is zero.
-    /// Returns `(theta_rad, omega_rad_s)`.
+    /// torque loads (the drive flank for a positive drive torque, the coast
+    /// flank on the engine's drag). If engine and loads do not balance, the
+    /// deflection is the one that carries the common rigid-body acceleration.
+    /// The engine angle is zero. Returns `(theta_rad, omega_rad_s)`.
     pub fn steady_state(
         &self,
         mean_torque_nm: f64,
         engine_speed_rad_s: f64,
     ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
+        let inputs = self.powertrain.loads.default_inputs();
+        self.steady_state_with(mean_torque_nm, engine_speed_rad_s, &inputs)
+    }
+
+    /// [`Model::steady_state`] with given load inputs (a scenario's brake torque and grade at t = 0).
+    pub fn steady_state_with(
+        &self,
+        mean_torque_nm: f64,
+        engine_speed_rad_s: f64,
+        inputs: &LoadInputs,
+    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
         let n = self.dof();
         let p = &self.powertrain;
         let u = &self.rigid_shape;
-        let road_sign = signum0(engine_speed_rad_s * u[p.road_load_coordinate]);
-        let t = self.mean_forcing(mean_torque_nm, road_sign);
+        let omega: Vec<f64> = (0..n).map(|i| u[i] * engine_speed_rad_s).collect();
+        let t = self.mean_forcing(mean_torque_nm, &omega, inputs);
         let iu = self.inertia.component_mul(u);
         let accel = u.dot(&t) / u.dot(&iu);
         let t_eff = &t - &iu * accel;
@@ -149,7 +174,6 @@ impl Model {
                 return Err(ModelError::SteadyStateInLash(m.name.clone()));
             }
         }
-        let omega: Vec<f64> = (0..n).map(|i| u[i] * engine_speed_rad_s).collect();
         Ok((theta.as_slice().to_vec(), omega))
     }
 }

@@ -9,10 +9,12 @@
 
 pub mod assembly;
 pub mod forcing;
+pub mod loads;
 pub mod modes;
 
 pub use assembly::{Model, ModelError};
 pub use forcing::{Harmonic, MeanTorqueProfile, ThrottleMap};
+pub use loads::{Brake, LoadInputs, Loads};
 pub use modes::{ModalAnalysis, Mode};
 
 /// One lumped inertia.
@@ -111,8 +113,11 @@ pub struct Powertrain {
     pub harmonics: Vec<Harmonic>,
     /// Coordinate the road load acts on.
     pub road_load_coordinate: usize,
-    /// Road-load magnitude, N·m, against the motion.
+    /// Constant road-load magnitude, N·m, against the motion.
     pub road_load_nm: f64,
+    /// The other loads: rolling resistance, aerodynamic drag and grade at the
+    /// road-load coordinate, the brakes, the engine's drag.
+    pub loads: Loads,
 }
 
 impl Powertrain {

@@ -72,7 +72,9 @@ mod contact;
 
 pub use contact::{Contact, RawImpact};
 
+use crate::plant::limits::MAX_BRAKES;
 use crate::plant::model::forcing::{EngineHarmonics, SinCosTracker};
+use crate::plant::model::loads::{LoadInputs, Loads, RoadTorque};
 use crate::plant::model::Model;
 use contact::{free_flight_crossing, hermite_crossing};
 
@@ -297,7 +299,21 @@ pub struct Stepper {
     harmonics: EngineHarmonics,
     /// `(sin, cos)` of the predicted engine angle, carried from step to step.
     engine_angle: SinCosTracker,
-    road_nm: f64,
+    /// The loads as configured, and the road load at the current grade.
+    loads: Loads,
+    road_constant_nm: f64,
+    road: RoadTorque,
+    /// ψ's row of each brake's coordinate (flat, `n` values each).
+    brake_rows: Vec<f64>,
+    /// Brake torques and the sign of each braked coordinate's speed they were applied with.
+    brake_nm: [f64; MAX_BRAKES],
+    brake_sign: [f64; MAX_BRAKES],
+    /// The brakes' modal forcing `Σ −sign(ω_b) T_b ψ_b`, recomputed only when a
+    /// torque or a sign changes (zero without braking, and then adds nothing).
+    brake_force: Vec<Block>,
+    braking: bool,
+    brake_dirty: bool,
+    grade_pct: f64,
     /// The engine coordinate.
     engine: usize,
     /// Physical rigid-body shape (geared ratios, engine = 1).
@@ -456,7 +472,22 @@ impl Stepper {
             variants,
             harmonics: EngineHarmonics::new(&p.harmonics),
             engine_angle: SinCosTracker::new(),
-            road_nm: p.road_load_nm,
+            road: p.loads.road(p.road_load_nm, p.loads.grade_pct),
+            road_constant_nm: p.road_load_nm,
+            loads: p.loads.clone(),
+            brake_rows: p
+                .loads
+                .brakes
+                .iter()
+                .flat_map(|b| (0..n).map(move |k| (b.coordinate, k)))
+                .map(|(c, k)| psi_m[(c, k)])
+                .collect(),
+            brake_nm: [0.0; MAX_BRAKES],
+            brake_sign: [0.0; MAX_BRAKES],
+            brake_force: vec![[0.0; LANES]; nb],
+            braking: false,
+            brake_dirty: false,
+            grade_pct: p.loads.grade_pct,
             engine,
             rigid_shape: model.rigid_shape.as_slice().to_vec(),
             rigid_mode,
@@ -574,9 +605,9 @@ impl Stepper {
         self.prev_started_free = [false; MAX_MESHES];
         self.step_index = step_index;
         self.mean_torque_nm = mean_torque_nm;
-        self.engine_torque_end_nm = self
-            .harmonics
-            .torque_nm(mean_torque_nm, self.pq[ROW_ENGINE]);
+        self.engine_torque_end_nm = self.engine_torque_nm();
+        self.brake_sign = [0.0; MAX_BRAKES];
+        self.brake_dirty = true;
         for im in 0..self.meshes.len() {
             let me = self.meshes[im];
             self.contact[im] = me.classify(self.x_rel_m(im));
@@ -639,12 +670,16 @@ impl Stepper {
             self.counts.order_one_steps += 1;
         }
 
+        if self.braking || self.brake_dirty {
+            self.update_brake_force();
+        }
+        let braking = self.braking;
         // Start of the step, from the projections kept from the last one.
         let (x0, v0) = (self.pq, self.pw);
         // Cut once to the constant length, so that the mesh loops carry no bounds checks.
         let meshes = &self.meshes[..M];
         let theta_e = self.pq[ROW_ENGINE];
-        let road_t = -crate::plant::model::assembly::signum0(self.pw[ROW_ROAD]) * self.road_nm;
+        let road_t = self.road.at(self.pw[ROW_ROAD]);
         // Engine torque at the end: harmonics at the predicted engine angle, so
         // that the forcing keeps the scheme's order. The angle moves little per
         // step, so its sine and cosine are carried from the last step's.
@@ -652,7 +687,7 @@ impl Stepper {
             &mut self.engine_angle,
             mean_torque_nm,
             theta_e + h * self.pw[ROW_ENGINE],
-        );
+        ) + self.loads.engine_drag_nm(self.pw[ROW_ENGINE]);
         // x̂ = ĝᵀ q̂, exactly linear in the kept projections.
         let mut x_hat = [0.0; MAX_MESHES];
         for im in 0..m {
@@ -680,6 +715,7 @@ impl Stepper {
             );
             let (q_hat, y) = (&mut self.q_hat[..nb], &mut self.y[..nb]);
             let (d, lambda, inv_d) = (&self.d[..nb], &self.lambda[..nb], &var.inv_d[..nb]);
+            let bf = &self.brake_force[..nb];
             // Trapezoidal: R(qₙ, ωₙ) needs the engine torque now and each mesh's defect f̃(x₀).
             // The torque now is the one the last step used at its end (harmonics at the
             // predicted angle, which differs from the reached one by O(h²)): one
@@ -697,12 +733,12 @@ impl Stepper {
             // A macro rather than a closure taking a closure, so that each scheme's
             // loop is compiled (and vectorised) with its `a_qh` inlined.
             macro_rules! pass1 {
-                (|$c:ident, $l:ident| $a_qh:expr) => {
+                (|$c:ident, $l:ident| $a_qh:expr, $bf:expr) => {
                     for $c in 0..nb {
                         let (mut yb, mut qhb) = ([0.0; LANES], [0.0; LANES]);
                         for $l in 0..LANES {
                             let (a, qh) = $a_qh;
-                            let t = te * pe[$c][$l] + rt * pr[$c][$l] - lambda[$c][$l] * qh;
+                            let t = te * pe[$c][$l] + rt * pr[$c][$l] + $bf - lambda[$c][$l] * qh;
                             yb[$l] = inv_d[$c][$l] * (a + be * t);
                             qhb[$l] = qh;
                         }
@@ -716,25 +752,43 @@ impl Stepper {
                     }
                 };
             }
-            match (scheme, bdf2_full) {
-                (Scheme::Bdf2, true) => pass1!(|c, l| {
-                    (
-                        (4.0 * w[c][l] - wp[c][l]) / 3.0,
-                        (4.0 * q[c][l] - qp[c][l]) / 3.0,
-                    )
-                }),
-                (Scheme::Trapezoidal, _) => pass1!(|c, l| {
-                    let mut mesh = 0.0;
-                    for r in 0..M {
-                        mesh += g[r][c][l] * defect[r];
+            // Each scheme's loop once with the brakes' forcing and once without,
+            // where the term is `−0.0` (`x + (−0.0)` is `x` for every `x`, so the
+            // compiler drops it): the unbraked path does not pay for the brakes.
+            macro_rules! schemes {
+                (|$c:ident, $l:ident| $bf:expr) => {
+                    match (scheme, bdf2_full) {
+                        (Scheme::Bdf2, true) => pass1!(
+                            |$c, $l| {
+                                (
+                                    (4.0 * w[$c][$l] - wp[$c][$l]) / 3.0,
+                                    (4.0 * q[$c][$l] - qp[$c][$l]) / 3.0,
+                                )
+                            },
+                            $bf
+                        ),
+                        (Scheme::Trapezoidal, _) => pass1!(
+                            |$c, $l| {
+                                let mut mesh = 0.0;
+                                for r in 0..M {
+                                    mesh += g[r][$c][$l] * defect[r];
+                                }
+                                let r = te0 * pe[$c][$l] + rt * pr[$c][$l] + $bf
+                                    - d[$c][$l] * w[$c][$l]
+                                    - lambda[$c][$l] * q[$c][$l]
+                                    - mesh;
+                                (w[$c][$l] + hh * r, q[$c][$l] + hh * w[$c][$l])
+                            },
+                            $bf
+                        ),
+                        _ => pass1!(|$c, $l| (w[$c][$l], q[$c][$l]), $bf),
                     }
-                    let r = te0 * pe[c][l] + rt * pr[c][l]
-                        - d[c][l] * w[c][l]
-                        - lambda[c][l] * q[c][l]
-                        - mesh;
-                    (w[c][l] + hh * r, q[c][l] + hh * w[c][l])
-                }),
-                _ => pass1!(|c, l| (w[c][l], q[c][l])),
+                };
+            }
+            if braking {
+                schemes!(|c, l| bf[c][l]);
+            } else {
+                schemes!(|c, l| -0.0);
             }
             for r in 0..M {
                 z[r] = lane_sum(&zl[r]);
@@ -1036,10 +1090,67 @@ impl Stepper {
         self.mean_torque_nm
     }
 
-    /// Engine torque with harmonics at the current state, N·m.
+    /// Engine torque with harmonics (and the engine's drag) at the current state, N·m.
     pub fn engine_torque_nm(&self) -> f64 {
         self.harmonics
             .torque_nm(self.mean_torque_nm, self.pq[ROW_ENGINE])
+            + self.loads.engine_drag_nm(self.pw[ROW_ENGINE])
+    }
+
+    /// Sets the brake torques and the grade from now on (they hold until set again).
+    ///
+    /// Allocation-free: the road load is re-prepared for the grade only when
+    /// the grade changes, the brakes' forcing when a torque changes.
+    pub fn set_load_inputs(&mut self, inputs: &LoadInputs) {
+        if inputs.grade_pct != self.grade_pct {
+            self.road = self.loads.road(self.road_constant_nm, inputs.grade_pct);
+            self.grade_pct = inputs.grade_pct;
+        }
+        let nbk = self.loads.brakes.len();
+        if inputs.brake_nm[..nbk] != self.brake_nm[..nbk] {
+            self.brake_nm[..nbk].copy_from_slice(&inputs.brake_nm[..nbk]);
+            self.braking = self.brake_nm[..nbk].iter().any(|&t| t != 0.0);
+            self.brake_dirty = true;
+        }
+    }
+
+    /// The load inputs in force.
+    pub fn load_inputs(&self) -> LoadInputs {
+        LoadInputs {
+            brake_nm: self.brake_nm,
+            grade_pct: self.grade_pct,
+        }
+    }
+
+    /// Recomputes the brakes' modal forcing when a torque or the sign of a
+    /// braked coordinate's speed changed (the sign flips only around a standstill).
+    fn update_brake_force(&mut self) {
+        let n = self.n;
+        let w = &self.w.as_flattened()[..n];
+        let mut changed = self.brake_dirty;
+        for b in 0..self.loads.brakes.len() {
+            let speed = dot(&self.brake_rows[b * n..(b + 1) * n], w);
+            let sign = crate::plant::model::assembly::signum0(speed);
+            if sign != self.brake_sign[b] {
+                self.brake_sign[b] = sign;
+                changed = true;
+            }
+        }
+        if !changed {
+            return;
+        }
+        self.brake_dirty = false;
+        let bf = self.brake_force.as_flattened_mut();
+        bf.iter_mut().for_each(|v| *v = 0.0);
+        for b in 0..self.loads.brakes.len() {
+            let t = -self.brake_sign[b] * self.brake_nm[b];
+            if t == 0.0 {
+                continue;
+            }
+            for (v, r) in bf.iter_mut().zip(&self.brake_rows[b * n..(b + 1) * n]) {
+                *v += t * r;
+            }
+        }
     }
 
     /// Work counts so far.
