@@ -51,7 +51,9 @@ fn sim_writes_trace_events_summary_and_plots() {
     );
     assert!(header.contains(",omega_vehicle_rad_s,xrel_transmission_m,contact_transmission,xrel_final_drive_m,contact_final_drive"));
     let events = std::fs::read_to_string(dir.path().join("events.csv")).unwrap();
-    assert!(events.starts_with("t_s,mesh,flank,sided,impact_velocity_m_s,rebounds,severity\n"));
+    assert!(events.starts_with(
+        "t_s,mesh,flank,sided,impact_velocity_m_s,rebounds,severity,manoeuvre,manoeuvre_start_s\n"
+    ));
     assert!(events.lines().count() > 3, "the baseline clunks");
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())

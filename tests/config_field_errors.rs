@@ -497,6 +497,13 @@ fn cases() -> Vec<Case> {
             "the config has no [brakes]",
         ),
         case(
+            "scenario.manoeuvres",
+            "scenario.manoeuvres",
+            "3",
+            "scenario.manoeuvres",
+            "invalid type",
+        ),
+        case(
             "scenario.grade_pct",
             "scenario.grade_pct",
             "[[0.0, 0.0], [1.0, 200.0]]",

@@ -7,6 +7,7 @@ use anyhow::Result;
 
 use driveline_hil::config::Override;
 use driveline_hil::offline::calibrate::{bisect, sweep};
+use driveline_hil::plant::manoeuvre::ManoeuvreKind;
 
 /// Arguments of `driveline calibrate`.
 #[derive(clap::Args)]
@@ -35,6 +36,9 @@ pub struct Args {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
+    /// Count only the events of one manoeuvre (`tip-in`, `tip-out`, `shift`, `steady`).
+    #[arg(long)]
+    manoeuvre: Option<ManoeuvreKind>,
 }
 
 /// Calibrates, writes the evidence if asked, prints the result.
@@ -42,6 +46,7 @@ pub fn run(a: Args) -> Result<()> {
     let (lo, hi) = bisect::parse_range(&a.range)?;
     let mut spec = bisect::CalibrateSpec::new(&a.param, lo, hi, a.max_impacts);
     spec.max_severity_j = a.max_severity;
+    spec.manoeuvre = a.manoeuvre;
     let config = a.config.as_deref();
     let c = bisect::calibrate(config, &a.set, &spec)?;
     if let Some(dir) = &a.out {

@@ -9,6 +9,7 @@ use driveline_hil::config::Override;
 use driveline_hil::offline::calibrate::grid::{self, Grid, ParamRange, Shard};
 use driveline_hil::offline::calibrate::sweep;
 use driveline_hil::offline::plot;
+use driveline_hil::plant::manoeuvre::ManoeuvreKind;
 
 /// Arguments of `driveline sweep`.
 #[derive(clap::Args)]
@@ -30,6 +31,9 @@ pub struct Args {
     /// Override a config field under every point.
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<Override>,
+    /// Count only the events of one manoeuvre (`tip-in`, `tip-out`, `shift`, `steady`).
+    #[arg(long)]
+    manoeuvre: Option<ManoeuvreKind>,
 }
 
 #[derive(clap::Subcommand)]
@@ -76,7 +80,9 @@ pub fn run(a: Args) -> Result<()> {
         .progress_chars("=> "),
     );
     let started = std::time::Instant::now();
-    let t = sweep::run_sweep(a.config.as_deref(), &a.set, &g, shard, &|| bar.inc(1))?;
+    let t = sweep::run_sweep_of(a.config.as_deref(), &a.set, &g, shard, a.manoeuvre, &|| {
+        bar.inc(1)
+    })?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     sweep::write_table(&out, &t)?;

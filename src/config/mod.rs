@@ -21,6 +21,7 @@ mod validate;
 use std::path::{Path, PathBuf};
 
 use crate::plant::clunk::ClunkSettings;
+use crate::plant::manoeuvre::ManoeuvreWindow;
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::{LoadInputs, Loads, MeanTorqueProfile, Model, ThrottleMap};
 use crate::plant::solver::SolverSettings;
@@ -86,6 +87,8 @@ pub struct Scenario {
     pub brake: Option<BrakeProfile>,
     /// Grade over time, %; `None`: the config's `road_load.grade_pct`.
     pub grade_pct: Option<PiecewiseLinear>,
+    /// The manoeuvres' windows, tiling `[0, duration_s)` in time order.
+    pub manoeuvres: Vec<ManoeuvreWindow>,
 }
 
 /// A scenario's brake torque over time.

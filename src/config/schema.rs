@@ -348,6 +348,23 @@ pub struct ScenarioSpec {
     /// Road grade over time, `[[t_s, pct], …]` (replaces `road_load.grade_pct`).
     #[serde(default)]
     pub grade_pct: Option<Vec<[f64; 2]>>,
+    /// The manoeuvres' windows; without them, they follow from the mean
+    /// torque (a rise starts a tip-in, a fall a tip-out).
+    #[serde(default)]
+    pub manoeuvres: Option<Vec<ManoeuvreSpec>>,
+}
+
+/// One manoeuvre's window.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ManoeuvreSpec {
+    /// `tip-in`, `tip-out`, `shift` or `steady`.
+    pub kind: String,
+    /// Start, s.
+    pub start_s: f64,
+    /// End, s (the window is `[start_s, end_s)`); default: the next window's start or the end of the run.
+    #[serde(default)]
+    pub end_s: Option<f64>,
 }
 
 /// A scenario's brake torque.

@@ -6,6 +6,7 @@ use super::schema::{BrakeProfileSpec, ElementSpec, FileSpec};
 use super::{BrakeProfile, ConfigError, NodeSettings, RunConfig, Scenario};
 use crate::plant::clunk::ClunkSettings;
 use crate::plant::limits::MAX_BRAKES;
+use crate::plant::manoeuvre::{windows_from_profile, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::{
     Brake, Coordinate, Harmonic, Loads, MeanTorqueProfile, Mesh, Model, ModelError, Powertrain,
@@ -622,11 +623,16 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     })?;
     let initial_engine_speed_rad_s = initial_rpm * std::f64::consts::PI / 30.0;
     // The operating point must exist before anything runs.
+    let manoeuvres = match &sc.manoeuvres {
+        None => windows_from_profile(mean_torque.points(), duration_s),
+        Some(list) => check_manoeuvres(&ck, list, duration_s)?,
+    };
     let scenario = Scenario {
         duration_s,
         mean_torque,
         brake,
         grade_pct,
+        manoeuvres,
     };
     let inputs0 = scenario.load_inputs_at(&model.powertrain.loads, 0.0);
     model
@@ -770,4 +776,67 @@ fn check_loads(
         brakes,
         engine_drag,
     })
+}
+
+/// Explicit manoeuvre windows: known kinds, inside the run, in time order, not
+/// overlapping; the gaps between them are steady, so that the windows tile the run.
+fn check_manoeuvres(
+    ck: &Check<'_>,
+    list: &[super::schema::ManoeuvreSpec],
+    duration_s: f64,
+) -> Result<Vec<ManoeuvreWindow>, ConfigError> {
+    let mut out: Vec<ManoeuvreWindow> = Vec::new();
+    let mut at = 0.0;
+    for (i, m) in list.iter().enumerate() {
+        let field = format!("scenario.manoeuvres[{i}]");
+        let kind: ManoeuvreKind = m
+            .kind
+            .parse()
+            .or_else(|e: String| ck.fail(format!("{field}.kind"), e))?;
+        let start = ck.non_negative(&format!("{field}.start_s"), m.start_s)?;
+        let end = match m.end_s {
+            Some(e) => ck.finite(&format!("{field}.end_s"), e)?,
+            None => list.get(i + 1).map_or(duration_s, |n| n.start_s),
+        };
+        if start < at {
+            return ck.fail(
+                format!("{field}.start_s"),
+                format!("starts at {start} s, before the previous window ends ({at} s)"),
+            );
+        }
+        if end <= start || start >= duration_s {
+            return ck.fail(
+                field,
+                format!("the window [{start}, {end}) s is empty or outside the run (0 to {duration_s} s)"),
+            );
+        }
+        if start > at {
+            out.push(ManoeuvreWindow {
+                manoeuvre: Manoeuvre {
+                    kind: ManoeuvreKind::Steady,
+                    start_s: at,
+                },
+                end_s: start,
+            });
+        }
+        let end = end.min(duration_s);
+        out.push(ManoeuvreWindow {
+            manoeuvre: Manoeuvre {
+                kind,
+                start_s: start,
+            },
+            end_s: end,
+        });
+        at = end;
+    }
+    if at < duration_s {
+        out.push(ManoeuvreWindow {
+            manoeuvre: Manoeuvre {
+                kind: ManoeuvreKind::Steady,
+                start_s: at,
+            },
+            end_s: duration_s,
+        });
+    }
+    Ok(out)
 }

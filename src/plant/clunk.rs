@@ -21,11 +21,15 @@
 //! absorb, which grows with the square of the velocity and weighs a light
 //! pinion less than a heavy ring gear.
 //!
+//! Each event carries the manoeuvre (tip-in, tip-out, shift) it belongs to,
+//! as its caller sets it ([`ClunkDetector::set_manoeuvre`]).
+//!
 //! The detector is allocation-free: it holds one open-event slot per mesh and
 //! flank, and hands opened and closed events to a callback, so the real-time
 //! loop can send a CAN frame at the first impact and the offline run can write
 //! the finished event.
 
+use crate::plant::manoeuvre::Manoeuvre;
 use crate::plant::model::Model;
 use crate::plant::solver::{Contact, StepReport, MAX_MESHES};
 
@@ -89,6 +93,8 @@ pub struct ClunkEvent {
     pub severity_j: f64,
     /// Time of the latest merged impact, s.
     pub last_impact_t_s: f64,
+    /// The manoeuvre in force at the first impact.
+    pub manoeuvre: Manoeuvre,
 }
 
 /// What the detector tells its callback.
@@ -110,6 +116,7 @@ pub struct ClunkDetector {
     open: [[Option<ClunkEvent>; 2]; MAX_MESHES],
     raw_impacts: [u64; MAX_MESHES],
     next_index: u32,
+    manoeuvre: Manoeuvre,
 }
 
 impl ClunkDetector {
@@ -127,6 +134,7 @@ impl ClunkDetector {
             open: [[None; 2]; MAX_MESHES],
             raw_impacts: [0; MAX_MESHES],
             next_index: 0,
+            manoeuvre: Manoeuvre::default(),
         }
     }
 
@@ -168,6 +176,7 @@ impl ClunkDetector {
                         rebounds: 0,
                         severity_j: 0.5 * self.reduced_mass_kg[imp.mesh] * v * v,
                         last_impact_t_s: imp.t_s,
+                        manoeuvre: self.manoeuvre,
                     };
                     self.next_index = self.next_index.wrapping_add(1);
                     *slot = Some(ev);
@@ -175,6 +184,11 @@ impl ClunkDetector {
                 }
             }
         }
+    }
+
+    /// The manoeuvre that events opened from now on belong to.
+    pub fn set_manoeuvre(&mut self, manoeuvre: Manoeuvre) {
+        self.manoeuvre = manoeuvre;
     }
 
     /// Closes every event whose window has passed at `t_now_s`.

@@ -6,6 +6,7 @@
 //! - [`solver`]: the fixed-step implicit schemes that find every mesh's
 //!   contact state in every step over matrices prepared before the loop;
 //! - [`clunk`]: impact bursts from the solver's step reports, as events;
+//! - [`manoeuvre`]: which driver action (tip-in, tip-out, shift) an event belongs to;
 //! - [`limits`]: the fixed sizes every real-time buffer downstream is built for.
 //!
 //! What enters: a checked [`model::Powertrain`] (from [`crate::config`]) and,
@@ -15,5 +16,6 @@
 
 pub mod clunk;
 pub mod limits;
+pub mod manoeuvre;
 pub mod model;
 pub mod solver;

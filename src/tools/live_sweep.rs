@@ -326,6 +326,7 @@ pub fn plan(
         grid,
         shard: None,
         meshes: meshes.clone(),
+        manoeuvre: None,
     };
     let cruise_pct = runs.first().map_or(0.0, |r| r.throttle.at(0.0));
     Ok(SweepPlan {

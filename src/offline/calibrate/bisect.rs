@@ -24,6 +24,7 @@ use super::sweep::{load_with, run_config};
 use super::CalibrateError;
 use crate::config::{Override, RunConfig};
 use crate::offline::sim::SimResult;
+use crate::plant::manoeuvre::ManoeuvreKind;
 
 /// The tip-in rate parameter, the default of `--param`.
 pub const DEFAULT_PARAM: &str = "scenario.tip.rise_rate_nm_per_s";
@@ -45,6 +46,8 @@ pub struct CalibrateSpec {
     pub rel_tol: f64,
     /// Points of the coarse scan, ends included (≥ 2).
     pub scan_points: usize,
+    /// Count only the events of this manoeuvre (`None`: every event).
+    pub manoeuvre: Option<ManoeuvreKind>,
 }
 
 impl CalibrateSpec {
@@ -58,6 +61,7 @@ impl CalibrateSpec {
             max_severity_j: None,
             rel_tol: 0.05,
             scan_points: 12,
+            manoeuvre: None,
         }
     }
 
@@ -133,6 +137,16 @@ pub struct Limit {
     pub max_impacts: u32,
     /// Largest severity allowed, J.
     pub max_severity_j: Option<f64>,
+    /// The manoeuvre whose events count (`None`: every event).
+    #[serde(serialize_with = "kind_name")]
+    pub manoeuvre: Option<ManoeuvreKind>,
+}
+
+fn kind_name<S: serde::Serializer>(k: &Option<ManoeuvreKind>, s: S) -> Result<S::Ok, S::Error> {
+    match k {
+        Some(k) => s.serialize_some(k.name()),
+        None => s.serialize_none(),
+    }
 }
 
 /// A calibration's outcome.
@@ -189,8 +203,9 @@ fn scan_values(lo: f64, hi: f64, n: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Non-monotonic pairs of a scan sorted by value.
-pub fn non_monotonic(scan: &[Probe]) -> Vec<Region> {
+/// Non-monotonic pairs of a scan sorted by value; a falling max severity
+/// counts when `severity_limited` (the calibration has a severity limit).
+pub fn non_monotonic(scan: &[Probe], severity_limited: bool) -> Vec<Region> {
     let mut out = Vec::new();
     for w in scan.windows(2) {
         let (a, b) = (&w[0], &w[1]);
@@ -212,10 +227,27 @@ pub fn non_monotonic(scan: &[Probe]) -> Vec<Region> {
                     a.impacts, b.impacts
                 ),
             });
+        } else if severity_limited
+            && a.max_severity_j > 0.0
+            && b.max_severity_j < SEVERITY_DROP * a.max_severity_j
+        {
+            out.push(Region {
+                from: a.value,
+                to: b.value,
+                what: format!(
+                    "max severity falls from {:.3e} J to {:.3e} J as the value rises",
+                    a.max_severity_j, b.max_severity_j
+                ),
+            });
         }
     }
     out
 }
+
+/// A scan step whose max severity falls below this fraction of the previous
+/// one's is reported as not monotonic (a severity limit could be met again
+/// further up; smaller wiggles are the solver's and the burst detector's noise).
+pub const SEVERITY_DROP: f64 = 0.9;
 
 /// Runs the calibration of `spec` on the config (`base` overrides under every run).
 pub fn calibrate(
@@ -231,7 +263,10 @@ pub fn calibrate(
             value: format_value(v),
         };
         let cfg = load_with(config, base, &[o])?;
-        let r = run_config(&cfg)?;
+        let mut r = run_config(&cfg)?;
+        if let Some(kind) = spec.manoeuvre {
+            r.retain_manoeuvre(kind);
+        }
         Ok((
             Probe {
                 value: v,
@@ -333,8 +368,9 @@ pub fn calibrate(
         limit: Limit {
             max_impacts: spec.max_impacts,
             max_severity_j: spec.max_severity_j,
+            manoeuvre: spec.manoeuvre,
         },
-        non_monotonic: non_monotonic(&scan),
+        non_monotonic: non_monotonic(&scan, spec.max_severity_j.is_some()),
         scan,
         bisection,
         runs,
@@ -361,11 +397,14 @@ pub fn describe(c: &Calibration) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
     let lim = format!(
-        "≤ {} clunk events{}",
+        "≤ {} clunk events{}{}",
         c.limit.max_impacts,
         c.limit
             .max_severity_j
-            .map_or(String::new(), |v| format!(" and severity ≤ {v:.3e} J"))
+            .map_or(String::new(), |v| format!(" and severity ≤ {v:.3e} J")),
+        c.limit
+            .manoeuvre
+            .map_or(String::new(), |k| format!(" in the {k}"))
     );
     let _ = writeln!(
         s,

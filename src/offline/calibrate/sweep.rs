@@ -14,6 +14,7 @@ use super::grid::{format_value, Grid, Point, Shard};
 use super::CalibrateError;
 use crate::config::{self, Override, RunConfig};
 use crate::offline::sim::{self, SimOptions, SimResult};
+use crate::plant::manoeuvre::ManoeuvreKind;
 
 /// Spacing of the samples behind the jerk metric, s.
 pub const JERK_SAMPLE_S: f64 = 1e-3;
@@ -68,6 +69,9 @@ pub struct Manifest {
     pub shard: Option<Shard>,
     /// Mesh names (the per-mesh columns).
     pub meshes: Vec<String>,
+    /// The manoeuvre whose events the table counts (`None`: every event).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub manoeuvre: Option<String>,
 }
 
 /// A sweep's rows with what they mean.
@@ -144,9 +148,13 @@ pub fn run_point(
     base: &[Override],
     grid: &Grid,
     point: &Point,
+    manoeuvre: Option<ManoeuvreKind>,
 ) -> Result<(SweepRow, Vec<String>), CalibrateError> {
     let cfg = load_with(config, base, &point.overrides(grid))?;
-    let r = run_config(&cfg)?;
+    let mut r = run_config(&cfg)?;
+    if let Some(kind) = manoeuvre {
+        r.retain_manoeuvre(kind);
+    }
     Ok((
         SweepRow {
             point: point.index,
@@ -168,6 +176,18 @@ pub fn run_sweep(
     shard: Shard,
     progress: &(dyn Fn() + Sync),
 ) -> Result<SweepTable, CalibrateError> {
+    run_sweep_of(config, base, grid, shard, None, progress)
+}
+
+/// [`run_sweep`], counting only the events of one manoeuvre when `manoeuvre` is given.
+pub fn run_sweep_of(
+    config: Option<&Path>,
+    base: &[Override],
+    grid: &Grid,
+    shard: Shard,
+    manoeuvre: Option<ManoeuvreKind>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<SweepTable, CalibrateError> {
     let points = grid.shard_points(shard);
     // Validate the corners of every parameter before spending time on runs.
     let base_cfg = load_with(config, base, &[])?;
@@ -178,7 +198,7 @@ pub fn run_sweep(
     let mut rows = points
         .par_iter()
         .map(|p| {
-            let out = run_point(config, base, grid, p);
+            let out = run_point(config, base, grid, p, manoeuvre);
             progress();
             out
         })
@@ -211,6 +231,7 @@ pub fn run_sweep(
             points: grid.len(),
             shard: (shard != Shard::ALL).then_some(shard),
             meshes,
+            manoeuvre: manoeuvre.map(|k| k.name().to_owned()),
         },
         rows: rows.into_iter().map(|r| r.0).collect(),
     })
@@ -686,7 +707,8 @@ pub fn read_table(dir: &Path) -> Result<SweepTable, CalibrateError> {
 
 /// Joins shard directories into one table of the whole grid.
 ///
-/// The parts must come from the same config, overrides, grid and meshes, and
+/// The parts must come from the same config, overrides, grid, meshes and
+/// manoeuvre, and
 /// together hold every point exactly once.
 pub fn merge(dirs: &[PathBuf]) -> Result<SweepTable, CalibrateError> {
     let Some(first_dir) = dirs.first() else {
@@ -708,6 +730,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<SweepTable, CalibrateError> {
             ("--set overrides", a.overrides != b.overrides),
             ("grid", a.grid != b.grid || a.points != b.points),
             ("meshes", a.meshes != b.meshes),
+            ("--manoeuvre", a.manoeuvre != b.manoeuvre),
         ];
         if let Some((what, _)) = differs.iter().find(|(_, x)| *x) {
             return Err(CalibrateError::Merge(format!(

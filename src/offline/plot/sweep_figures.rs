@@ -108,7 +108,15 @@ fn draw_lines(path: &Path, t: &SweepTable) -> Result<(), String> {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let root = root
         .titled(
-            &format!("{}: sweep{}", t.manifest.name, held(t, &keep)),
+            &format!(
+                "{}: sweep{}{}",
+                t.manifest.name,
+                t.manifest
+                    .manoeuvre
+                    .as_ref()
+                    .map_or(String::new(), |m| format!(", {m} events only")),
+                held(t, &keep)
+            ),
             (FONT, 22),
         )
         .map_err(|e| e.to_string())?;

@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use crate::config::RunConfig;
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
+use crate::plant::manoeuvre::{ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::solver::{SolverCounts, SolverError, Stepper};
 
 /// Errors of an offline run.
@@ -145,6 +146,8 @@ pub struct SimResult {
     pub wall_time_s: f64,
     /// The decimated trace, when asked for.
     pub trace: Option<Trace>,
+    /// The scenario's manoeuvre windows (what `events` are attributed to).
+    pub manoeuvres: Vec<ManoeuvreWindow>,
     /// Shuffle amplitude: peak-to-peak, after the first change of the mean torque,
     /// of the engine speed less the vehicle speed referred to the engine
     /// (the driveline's wind-up rate, in which the rigid-body acceleration cancels), rad/s.
@@ -152,6 +155,31 @@ pub struct SimResult {
 }
 
 impl SimResult {
+    /// Keeps only the events of one kind of manoeuvre (`sweep`/`calibrate
+    /// --manoeuvre`); the raw re-entries, solver counts and shuffle stay those
+    /// of the whole run.
+    pub fn retain_manoeuvre(&mut self, kind: ManoeuvreKind) {
+        self.events.retain(|e| e.manoeuvre.kind == kind);
+    }
+
+    /// Events per manoeuvre window, in window order.
+    pub fn events_per_manoeuvre(&self) -> Vec<(ManoeuvreWindow, Vec<&ClunkEvent>)> {
+        self.manoeuvres
+            .iter()
+            .map(|w| {
+                let evs = self
+                    .events
+                    .iter()
+                    .filter(|e| {
+                        e.manoeuvre.kind == w.manoeuvre.kind
+                            && e.manoeuvre.start_s == w.manoeuvre.start_s
+                    })
+                    .collect();
+                (*w, evs)
+            })
+            .collect()
+    }
+
     /// Clunk events per mesh and kind.
     pub fn impacts_per_mesh(&self) -> Vec<ImpactCounts> {
         let mut out = vec![ImpactCounts::default(); self.mesh_names.len()];
@@ -205,6 +233,11 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     st.set_load_inputs(&inputs0);
     let drives_loads = cfg.scenario.drives_loads();
     let mut det = ClunkDetector::new(model, cfg.clunk);
+    let windows = &cfg.scenario.manoeuvres;
+    let mut window = 0;
+    if let Some(w) = windows.first() {
+        det.set_manoeuvre(w.manoeuvre);
+    }
     let h = cfg.solver.step_s;
     let steps = (cfg.scenario.duration_s / h).round() as u64;
     let mut trace = (opts.decimate > 0).then(|| {
@@ -250,9 +283,16 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let started = Instant::now();
     for k in 1..=steps {
         let t_end = k as f64 * h;
+        // The window of the step's start (window ends lie on profile points or
+        // are given; a step straddling one is attributed to the earlier).
+        let t_start = t_end - h;
+        while window + 1 < windows.len() && t_start >= windows[window].end_s {
+            window += 1;
+            det.set_manoeuvre(windows[window].manoeuvre);
+        }
         if drives_loads {
             // Held over the step from its start, as the loads themselves are.
-            st.set_load_inputs(&cfg.scenario.load_inputs_at(loads, t_end - h));
+            st.set_load_inputs(&cfg.scenario.load_inputs_at(loads, t_start));
         }
         let report = st.step(profile.at(t_end));
         det.process(&report, st.time_s(), &mut collect);
@@ -287,6 +327,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         simulated_time_s: st.time_s(),
         wall_time_s,
         trace,
+        manoeuvres: windows.clone(),
         shuffle_peak_to_peak_rad_s: if w_max >= w_min { w_max - w_min } else { 0.0 },
     })
 }
@@ -319,17 +360,32 @@ pub fn describe(r: &SimResult) -> String {
             c.double
         );
     }
+    let per: Vec<String> = r
+        .events_per_manoeuvre()
+        .iter()
+        .map(|(w, evs)| {
+            format!(
+                "{} {:.3}-{:.3} s: {}",
+                w.manoeuvre.kind,
+                w.manoeuvre.start_s,
+                w.end_s,
+                evs.len()
+            )
+        })
+        .collect();
+    let _ = writeln!(s, "  events by manoeuvre: {}", per.join(", "));
     for ev in &r.events {
         let _ = writeln!(
             s,
-            "  t = {:.5} s  {:<13} {:<5} {:<6} v = {:.4} m/s  rebounds {:>3}  severity {:.3e} J",
+            "  t = {:.5} s  {:<13} {:<5} {:<6} v = {:.4} m/s  rebounds {:>3}  severity {:.3e} J  {}",
             ev.t_s,
             r.mesh_names[ev.mesh],
             ev.flank.name(),
             ev.sided.name(),
             ev.impact_velocity_m_s,
             ev.rebounds,
-            ev.severity_j
+            ev.severity_j,
+            ev.manoeuvre.kind
         );
     }
     s

@@ -67,6 +67,8 @@ pub struct Summary {
     pub max_impact_velocity_m_s: f64,
     /// Largest severity, J.
     pub max_severity_j: f64,
+    /// The scenario's manoeuvres with their events.
+    pub manoeuvres: Vec<ManoeuvreSummary>,
     /// Shuffle amplitude (peak-to-peak wind-up rate), rad/s.
     pub shuffle_peak_to_peak_rad_s: f64,
     /// Simulated time, s.
@@ -81,6 +83,23 @@ pub struct Summary {
     pub step_s: f64,
     /// Solver work counts.
     pub solver: SolverCounts,
+}
+
+/// One manoeuvre of `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ManoeuvreSummary {
+    /// `steady`, `tip-in`, `tip-out` or `shift`.
+    pub kind: String,
+    /// Window start, s.
+    pub start_s: f64,
+    /// Window end, s.
+    pub end_s: f64,
+    /// Clunk events whose first impact falls in the window.
+    pub events: usize,
+    /// Their largest impact velocity, m/s (0 without events).
+    pub max_impact_velocity_m_s: f64,
+    /// Their largest severity, J (0 without events).
+    pub max_severity_j: f64,
 }
 
 impl Summary {
@@ -100,6 +119,21 @@ impl Summary {
             first_impact_s: r.first_impact_s(),
             max_impact_velocity_m_s: r.max_impact_velocity_m_s(),
             max_severity_j: r.max_severity_j(),
+            manoeuvres: r
+                .events_per_manoeuvre()
+                .into_iter()
+                .map(|(w, evs)| ManoeuvreSummary {
+                    kind: w.manoeuvre.kind.name().to_owned(),
+                    start_s: w.manoeuvre.start_s,
+                    end_s: w.end_s,
+                    events: evs.len(),
+                    max_impact_velocity_m_s: evs
+                        .iter()
+                        .map(|e| e.impact_velocity_m_s)
+                        .fold(0.0, f64::max),
+                    max_severity_j: evs.iter().map(|e| e.severity_j).fold(0.0, f64::max),
+                })
+                .collect(),
             shuffle_peak_to_peak_rad_s: r.shuffle_peak_to_peak_rad_s,
             simulated_time_s: r.simulated_time_s,
             wall_time_s: r.wall_time_s,
@@ -167,7 +201,7 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
     Ok(())
 }
 
-/// `t_s,mesh,flank,sided,impact_velocity_m_s,rebounds,severity`.
+/// `t_s,mesh,flank,sided,impact_velocity_m_s,rebounds,severity,manoeuvre,manoeuvre_start_s`.
 pub fn write_events(path: &Path, r: &SimResult) -> Result<(), OutputError> {
     let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
     w.write_record([
@@ -178,6 +212,8 @@ pub fn write_events(path: &Path, r: &SimResult) -> Result<(), OutputError> {
         "impact_velocity_m_s",
         "rebounds",
         "severity",
+        "manoeuvre",
+        "manoeuvre_start_s",
     ])
     .map_err(csv_err(path))?;
     for ev in &r.events {
@@ -189,6 +225,8 @@ pub fn write_events(path: &Path, r: &SimResult) -> Result<(), OutputError> {
             format!("{}", ev.impact_velocity_m_s),
             ev.rebounds.to_string(),
             format!("{}", ev.severity_j),
+            ev.manoeuvre.kind.name().to_owned(),
+            format!("{}", ev.manoeuvre.start_s),
         ])
         .map_err(csv_err(path))?;
     }
