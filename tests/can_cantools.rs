@@ -143,10 +143,11 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
                 rng.gen_range(0.0..=1.0)
             },
             severity_j: if k == 0 {
-                16.777215
+                2.097151
             } else {
                 rng.gen_range(0.0..=0.5)
             },
+            manoeuvre: (k % 4) as u8,
         };
         cases.push(Case {
             rust: codec.encode_clunk_event(&e, n),
@@ -159,6 +160,7 @@ fn comparison_cases(codec: &Codec) -> Vec<Case> {
                 ("EventCounter", f64::from(e.event_counter)),
                 ("ImpactVelocity", e.impact_velocity_m_s),
                 ("Severity", e.severity_j),
+                ("Manoeuvre", f64::from(e.manoeuvre)),
             ]),
             page: None,
         });

@@ -222,6 +222,7 @@ fn every_message_round_trips_within_half_a_step() {
                     event_counter: 201,
                     impact_velocity_m_s: 0.2133285,
                     severity_j: 0.025833638,
+                    manoeuvre: 1,
                 };
                 let f = codec.encode_clunk_event(&e, c);
                 let got = codec
@@ -231,6 +232,7 @@ fn every_message_round_trips_within_half_a_step() {
                 assert_eq!(got.event_counter, 201);
                 assert!((got.impact_velocity_m_s - e.impact_velocity_m_s).abs() <= 0.00005);
                 assert!((got.severity_j - e.severity_j).abs() <= 0.5e-6);
+                assert_eq!(got.manoeuvre, 1);
             }
         }
     }
@@ -424,6 +426,7 @@ fn out_of_range_enum_values_are_rejected() {
         event_counter: 9,
         impact_velocity_m_s: 0.1,
         severity_j: 0.01,
+        manoeuvre: 2,
     };
     let f = codec.encode_clunk_event(&e, counter(0));
     // Mesh (bits 12..13) = 2: no such mesh.
@@ -503,6 +506,7 @@ fn encode_and_decode_allocate_nothing() {
                         event_counter: k as u8,
                         impact_velocity_m_s: 0.1,
                         severity_j: 0.003,
+                        manoeuvre: 0,
                     },
                     tx_counter,
                 ),

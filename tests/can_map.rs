@@ -113,7 +113,8 @@ fn the_builtin_map_sends_the_codecs_frames_bit_for_bit() {
             sided: ClunkSided::ALL[rng.gen_range(0..2)],
             event_counter: rng.gen(),
             impact_velocity_m_s: rng.gen_range(0.0..7.0),
-            severity_j: rng.gen_range(0.0..17.0),
+            severity_j: rng.gen_range(0.0..2.2),
+            manoeuvre: rng.gen_range(0..4),
         };
         v.set(Quantity::ClunkMesh, f64::from(ev.mesh.raw_value()));
         v.set(Quantity::ClunkFlank, f64::from(ev.flank.raw_value()));
@@ -121,6 +122,7 @@ fn the_builtin_map_sends_the_codecs_frames_bit_for_bit() {
         v.set(Quantity::ClunkCounter, f64::from(ev.event_counter));
         v.set(Quantity::ClunkImpactVelocity, ev.impact_velocity_m_s);
         v.set(Quantity::ClunkSeverity, ev.severity_j);
+        v.set(Quantity::ClunkManoeuvre, f64::from(ev.manoeuvre));
         assert_eq!(
             frame_of(clunk, 0, &v, c),
             codec.encode_clunk_event(&ev, counter(c as u8)),

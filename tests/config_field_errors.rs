@@ -497,6 +497,13 @@ fn cases() -> Vec<Case> {
             "the config has no [brakes]",
         ),
         case(
+            "clunk.manoeuvre_threshold_nm",
+            "clunk.manoeuvre_threshold_nm",
+            "0.0",
+            "clunk.manoeuvre_threshold_nm",
+            "> 0",
+        ),
+        case(
             "scenario.manoeuvres",
             "scenario.manoeuvres",
             "3",

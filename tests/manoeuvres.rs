@@ -252,3 +252,90 @@ fn a_sweep_and_a_calibration_count_one_manoeuvre() {
     spec.manoeuvre = None;
     assert!(bisect::calibrate(cfg.as_deref(), &[], &spec).is_err());
 }
+
+/// Frames and clunk notices of the node.
+#[derive(Default)]
+struct Collect {
+    frames: Vec<driveline_hil::can::CanFrame>,
+    closed: Vec<driveline_hil::plant::clunk::ClunkEvent>,
+}
+
+impl driveline_hil::node::NodeSink for Collect {
+    fn send(&mut self, frame: driveline_hil::can::CanFrame) {
+        self.frames.push(frame);
+    }
+    fn clunk(&mut self, n: driveline_hil::plant::clunk::ClunkNotice) {
+        if let driveline_hil::plant::clunk::ClunkNotice::Closed(e) = n {
+            self.closed.push(e);
+        }
+    }
+}
+
+#[test]
+fn the_node_tells_the_tip_in_from_the_tip_out_on_can_and_in_telemetry() {
+    use driveline_hil::can::map::CompiledMap;
+    use driveline_hil::can::{Codec, E2eReceiver, MessageKind};
+    use driveline_hil::node::NodeCore;
+    use driveline_hil::plant::model::forcing::PiecewiseLinear;
+    use driveline_hil::telemetry::payload::ClunkSample;
+    use driveline_hil::tools::tcu::{FaultPlan, TcuStandIn};
+
+    // The controller coasts at closed throttle, tips in at 0.3 s to the pedal
+    // of 100 N·m (70.9 %) over 0.1 s, and lifts off again at 1.2 s.
+    let cfg = config::load(&overrun(), &[]).unwrap();
+    let pedal = 20.0 + 70.0 * 80.0 / 110.0;
+    let throttle = PiecewiseLinear::new(vec![
+        (0.0, 0.0),
+        (0.3, 0.0),
+        (0.4, pedal),
+        (1.2, pedal),
+        (1.3, 0.0),
+    ]);
+    let map = || CompiledMap::for_config(&cfg).unwrap().map;
+    let mut core = NodeCore::new(&cfg, map()).unwrap();
+    let mut tcu = TcuStandIn::new(map(), throttle, FaultPlan::default());
+    let mut sink = Collect::default();
+    for k in 0..2000u64 {
+        if k % 10 == 0 {
+            let f = tcu.frame_at(k as f64 * 1e-3).unwrap();
+            core.receive(&f, &mut sink);
+        }
+        core.run_frame(true, &mut sink);
+    }
+    core.finish(&mut sink);
+    let codec = Codec::for_config(&cfg).unwrap();
+    let id = codec.message(MessageKind::ClunkEvent).id();
+    let mut rx = E2eReceiver::new();
+    let on_can: Vec<_> = sink
+        .frames
+        .iter()
+        .filter(|f| f.standard_id() == Some(id))
+        .map(|f| codec.decode_clunk_event(f, &mut rx).unwrap())
+        .collect();
+    assert_eq!(on_can.len(), sink.closed.len());
+    let tip_in: Vec<_> = sink
+        .closed
+        .iter()
+        .filter(|e| e.manoeuvre.kind == ManoeuvreKind::TipIn)
+        .collect();
+    assert_eq!(tip_in.len(), 2, "{:?}", sink.closed);
+    for e in &tip_in {
+        assert!(e.t_s > 0.3 && e.t_s < 0.45, "{e:?}");
+        // Dated back to where the demand turned: the frame of the first rising command.
+        assert!((e.manoeuvre.start_s - 0.3).abs() <= 0.011, "{e:?}");
+    }
+    assert!(sink
+        .closed
+        .iter()
+        .skip(2)
+        .all(|e| e.manoeuvre.kind == ManoeuvreKind::TipOut && e.t_s > 1.2));
+    // On the wire and in telemetry, the same code per event, in order.
+    for (msg, ev) in on_can.iter().zip(&sink.closed) {
+        assert_eq!(msg.manoeuvre, ev.manoeuvre.kind.code());
+        assert_eq!(
+            ClunkSample::from_event(ev, 0).manoeuvre,
+            ev.manoeuvre.kind.code()
+        );
+    }
+    assert_eq!(on_can[0].manoeuvre, 1);
+}

@@ -194,6 +194,7 @@ pub(crate) struct ClunkEventLayout {
     pub(crate) event_counter: SignalLayout,
     pub(crate) impact_velocity: SignalLayout,
     pub(crate) severity: SignalLayout,
+    pub(crate) manoeuvre: SignalLayout,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -375,6 +376,7 @@ impl Codec {
             .write_raw(&mut data, i128::from(v.event_counter));
         l.impact_velocity.encode(&mut data, v.impact_velocity_m_s);
         l.severity.encode(&mut data, v.severity_j);
+        l.manoeuvre.write_raw(&mut data, i128::from(v.manoeuvre));
         l.msg.seal(data, counter)
     }
 
@@ -394,6 +396,8 @@ impl Codec {
                     .map_err(|_| RejectKind::OutOfRange)?,
                 impact_velocity_m_s: l.impact_velocity.decode(d)?,
                 severity_j: l.severity.decode(d)?,
+                manoeuvre: u8::try_from(l.manoeuvre.decode_raw(d)?)
+                    .map_err(|_| RejectKind::OutOfRange)?,
             })
         });
         rx.record(outcome)

@@ -356,6 +356,8 @@ pub struct ClunkEventNames {
     pub impact_velocity: String,
     /// Severity, J.
     pub severity: String,
+    /// Manoeuvre code (`plant::manoeuvre::ManoeuvreKind::code`).
+    pub manoeuvre: String,
 }
 
 impl Default for ClunkEventNames {
@@ -370,6 +372,7 @@ impl Default for ClunkEventNames {
             event_counter: "EventCounter".into(),
             impact_velocity: "ImpactVelocity".into(),
             severity: "Severity".into(),
+            manoeuvre: "Manoeuvre".into(),
         }
     }
 }
@@ -510,6 +513,7 @@ impl Codec {
                 event_counter: r.signal(&n.event_counter, Unit::Any)?,
                 impact_velocity: r.signal(&n.impact_velocity, M_S)?,
                 severity: r.signal(&n.severity, JOULE)?,
+                manoeuvre: r.signal(&n.manoeuvre, Unit::Any)?,
             }
         };
         let node_status = {

@@ -110,6 +110,8 @@ pub struct ClunkEventMsg {
     pub impact_velocity_m_s: f64,
     /// Kinetic energy of the relative motion at the first impact, J.
     pub severity_j: f64,
+    /// The manoeuvre it belongs to, as `plant::manoeuvre::ManoeuvreKind::code`.
+    pub manoeuvre: u8,
 }
 
 /// The node's state (`State`).

@@ -41,7 +41,7 @@
 //! |---|---|---|---|---|---|
 //! | 0x100 | `TCU_ThrottleCmd` | TCU → HIL | 10 ms, timeout 100 ms | 4 | `ThrottleReq` 16\|16 u, 0.1 %, 0…100 |
 //! | 0x210 | `HIL_ShaftSpeeds` | HIL → TCU | 10 ms, 2 frames | 8 | `SpeedPage` M 12\|4 (0 `shaft`, 1 `wheel`); m0: `TurbineSpeed`, `OutputShaftSpeed`, `PropShaftSpeed` 16/32/48\|16 s, 0.25 rpm, ±8192; m1: `WheelSpeed` 16\|16 s, 0.125 rpm, ±4096, `VehicleSpeed` 32\|16 s, 0.01 km/h, ±327.68 |
-//! | 0x220 | `HIL_ClunkEvent` | HIL → TCU | on event | 8 | `Mesh` 12\|2, `Flank` 14\|1, `Sided` 15\|1, `EventCounter` 16\|8, `ImpactVelocity` 24\|16 u 0.1 mm/s, `Severity` 40\|24 u 1 µJ |
+//! | 0x220 | `HIL_ClunkEvent` | HIL → TCU | on event | 8 | `Mesh` 12\|2, `Flank` 14\|1, `Sided` 15\|1, `EventCounter` 16\|8, `ImpactVelocity` 24\|16 u 0.1 mm/s, `Severity` 40\|21 u 1 µJ, `Manoeuvre` 61\|3 |
 //! | 0x230 | `HIL_NodeStatus` | HIL → TCU | 100 ms | 8 | `State` 12\|4, `OverrunCount` 16\|12, `E2EErrorCount` 28\|12, `CmdTimeoutCount` 40\|8, `MaxComputeTime` 48\|16 µs |
 //!
 //! Shaft speeds are signed: near standstill, shuffle can turn them briefly

@@ -317,6 +317,9 @@ pub struct ClunkSpec {
     pub merge_window_s: f64,
     /// Impacts with a relative tooth velocity below this are not clunks, m/s.
     pub velocity_threshold_m_s: f64,
+    /// How far the driver's demand must move, N·m, before the node starts a
+    /// new manoeuvre (tip-in, tip-out).
+    pub manoeuvre_threshold_nm: f64,
 }
 
 impl Default for ClunkSpec {
@@ -325,6 +328,7 @@ impl Default for ClunkSpec {
         Self {
             merge_window_s: d.merge_window_s,
             velocity_threshold_m_s: d.velocity_threshold_m_s,
+            manoeuvre_threshold_nm: d.manoeuvre_threshold_nm,
         }
     }
 }

@@ -430,6 +430,10 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             "clunk.velocity_threshold_m_s",
             spec.clunk.velocity_threshold_m_s,
         )?,
+        manoeuvre_threshold_nm: ck.positive(
+            "clunk.manoeuvre_threshold_nm",
+            spec.clunk.manoeuvre_threshold_nm,
+        )?,
     };
 
     let sc = &spec.scenario;

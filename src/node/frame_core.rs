@@ -36,6 +36,7 @@ use crate::can::{
 };
 use crate::config::{Axle, RunConfig};
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
+use crate::plant::manoeuvre::ManoeuvreTracker;
 use crate::plant::model::{MeanTorqueProfile, ThrottleMap};
 use crate::plant::solver::{Contact, SolverError, Stepper};
 use crate::quantity::{Command, CommandValues, Quantity};
@@ -178,6 +179,8 @@ pub struct NodeCore {
     sources: Sources,
     stepper: Stepper,
     detector: ClunkDetector,
+    /// The manoeuvre the driver's demand is in, for the clunk events.
+    manoeuvres: ManoeuvreTracker,
     throttle_map: ThrottleMap,
     steps_per_frame: u32,
     lag_alpha: f64,
@@ -244,6 +247,7 @@ impl NodeCore {
             sources,
             stepper,
             detector: ClunkDetector::new(model, cfg.clunk),
+            manoeuvres: ManoeuvreTracker::new(cfg.clunk.manoeuvre_threshold_nm, 0.0, cruise_nm),
             throttle_map: cfg.throttle.clone(),
             steps_per_frame: node.steps_per_frame,
             lag_alpha,
@@ -379,6 +383,8 @@ impl NodeCore {
         if self.state != NodeState::Fault {
             let (target, throttle) = self.torque_target();
             self.throttle_pct = throttle;
+            let m = self.manoeuvres.update(self.stepper.time_s(), target);
+            self.detector.set_manoeuvre(m);
             let steps = sink.wants_steps();
             for _ in 0..self.steps_per_frame {
                 self.mean_torque_nm += self.lag_alpha * (target - self.mean_torque_nm);
@@ -570,6 +576,7 @@ fn set_clunk(q: &mut crate::quantity::QuantityValues, ev: &ClunkEvent) {
     q.set(Quantity::ClunkCounter, f64::from(ev.index));
     q.set(Quantity::ClunkImpactVelocity, m.impact_velocity_m_s);
     q.set(Quantity::ClunkSeverity, m.severity_j);
+    q.set(Quantity::ClunkManoeuvre, f64::from(m.manoeuvre));
 }
 
 /// The bus form of a clunk event.
@@ -593,5 +600,6 @@ pub fn clunk_msg(ev: &ClunkEvent) -> ClunkEventMsg {
         event_counter: (ev.index % 256) as u8,
         impact_velocity_m_s: ev.impact_velocity_m_s,
         severity_j: ev.severity_j,
+        manoeuvre: ev.manoeuvre.kind.code(),
     }
 }

@@ -41,6 +41,11 @@ pub struct ClunkSettings {
     pub merge_window_s: f64,
     /// Impacts slower than this are dropped, m/s. Default 0.01 m/s.
     pub velocity_threshold_m_s: f64,
+    /// How far, N·m, the driver's demand must move from its last extreme
+    /// before the node starts a new manoeuvre (the online rule of
+    /// [`crate::plant::manoeuvre::ManoeuvreTracker`]). Default 2 N·m: above a
+    /// throttle signal's quantisation noise, far below any tip-in.
+    pub manoeuvre_threshold_nm: f64,
 }
 
 impl Default for ClunkSettings {
@@ -48,6 +53,7 @@ impl Default for ClunkSettings {
         Self {
             merge_window_s: 0.020,
             velocity_threshold_m_s: 0.01,
+            manoeuvre_threshold_nm: 2.0,
         }
     }
 }

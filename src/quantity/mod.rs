@@ -59,6 +59,8 @@ pub enum Quantity {
     ClunkImpactVelocity,
     /// The last clunk event's severity, J.
     ClunkSeverity,
+    /// The last clunk event's manoeuvre (0 steady, 1 tip-in, 2 tip-out, 3 shift).
+    ClunkManoeuvre,
     /// Node state (0 starting, 1 running, 2 command timeout, 3 fault).
     NodeState,
     /// Deadlines missed.
@@ -78,8 +80,8 @@ pub const MAX_MESH_QUANTITIES: usize = crate::plant::limits::MAX_MESHES;
 
 impl Quantity {
     /// Every quantity, once (meshes `0..MAX_MESH_QUANTITIES`), in table order.
-    pub const ALL: [Quantity; 23 + MAX_MESH_QUANTITIES] = {
-        let mut all = [Quantity::EngineSpeed; 23 + MAX_MESH_QUANTITIES];
+    pub const ALL: [Quantity; 24 + MAX_MESH_QUANTITIES] = {
+        let mut all = [Quantity::EngineSpeed; 24 + MAX_MESH_QUANTITIES];
         let fixed = [
             Quantity::EngineSpeed,
             Quantity::EngineTorque,
@@ -104,6 +106,7 @@ impl Quantity {
             Quantity::CmdTimeoutCount,
             Quantity::MaxComputeTime,
             Quantity::Throttle,
+            Quantity::ClunkManoeuvre,
         ];
         let mut i = 0;
         while i < fixed.len() {
@@ -147,7 +150,8 @@ impl Quantity {
             Self::CmdTimeoutCount => 20,
             Self::MaxComputeTime => 21,
             Self::Throttle => 22,
-            Self::MeshState(m) => 23 + m as usize,
+            Self::ClunkManoeuvre => 23,
+            Self::MeshState(m) => 24 + m as usize,
         }
     }
 
@@ -173,6 +177,7 @@ impl Quantity {
             | Self::ClunkFlank
             | Self::ClunkSided
             | Self::ClunkCounter
+            | Self::ClunkManoeuvre
             | Self::NodeState
             | Self::OverrunCount
             | Self::E2eErrorCount
@@ -229,6 +234,7 @@ impl Quantity {
             Self::ClunkCounter => "clunk_counter",
             Self::ClunkImpactVelocity => "clunk_impact_velocity",
             Self::ClunkSeverity => "clunk_severity",
+            Self::ClunkManoeuvre => "clunk_manoeuvre",
             Self::NodeState => "node_state",
             Self::OverrunCount => "overrun_count",
             Self::E2eErrorCount => "e2e_error_count",

@@ -197,7 +197,7 @@ pub struct StepBlock {
 /// offline `events.csv`; `driveline/<instance>/clunk`).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("driveline_hil::ClunkSample.v1")]
+#[type_name("driveline_hil::ClunkSample.v2")]
 pub struct ClunkSample {
     /// Frame during which the burst closed.
     pub frame_index: u64,
@@ -219,8 +219,11 @@ pub struct ClunkSample {
     pub flank: u8,
     /// 1 single-sided, 2 double-sided.
     pub sided: u8,
+    /// The manoeuvre it belongs to (`plant::manoeuvre::ManoeuvreKind::code`:
+    /// 0 steady, 1 tip-in, 2 tip-out, 3 shift).
+    pub manoeuvre: u8,
     /// Padding (zero).
-    pub pad: [u8; 5],
+    pub pad: [u8; 4],
 }
 
 impl ClunkSample {
@@ -240,8 +243,14 @@ impl ClunkSample {
                 crate::plant::clunk::Sided::Single => 1,
                 crate::plant::clunk::Sided::Double => 2,
             },
-            pad: [0; 5],
+            manoeuvre: ev.manoeuvre.kind.code(),
+            pad: [0; 4],
         }
+    }
+
+    /// `steady`, `tip-in`, `tip-out`, `shift` (`?` for an unknown code).
+    pub fn manoeuvre_name(&self) -> &'static str {
+        crate::plant::manoeuvre::ManoeuvreKind::from_code(self.manoeuvre).map_or("?", |k| k.name())
     }
 
     /// `drive` or `coast`.

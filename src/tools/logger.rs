@@ -227,6 +227,7 @@ pub fn groups(status: &StatusSample, steps: bool) -> Vec<GroupSpec> {
             Ch::new("severity", "J", K::F64),
             Ch::new("rebounds", "", K::U32),
             Ch::new("last_impact_t", "s", K::F64),
+            Ch::new("manoeuvre", "", K::U8).with_comment("0 steady, 1 tip-in, 2 tip-out, 3 shift"),
         ],
     );
     clunk.master = Ch::new("t", "s", K::F64);
@@ -321,6 +322,7 @@ fn clunk_row(c: &ClunkSample, row: &mut Vec<V>) {
         V::F64(c.severity_j),
         V::U32(c.rebounds),
         V::F64(c.last_impact_t_s),
+        V::U8(c.manoeuvre),
     ]);
 }
 

@@ -649,6 +649,7 @@ fn draw_clunks(frame: &mut Frame<'_>, area: Rect, s: &WatchState) {
             Cell::from(Line::from(fmt_energy(e.severity_j)).right_aligned()).style(sev_style),
             Cell::from("█".repeat(bar_len)).style(sev_style),
             Cell::from(Line::from(e.rebounds.to_string()).right_aligned()),
+            Cell::from(e.manoeuvre_name()),
         ]));
     }
     let header = Row::new(vec![
@@ -661,6 +662,7 @@ fn draw_clunks(frame: &mut Frame<'_>, area: Rect, s: &WatchState) {
         Cell::from(Line::from("severity").right_aligned()),
         Cell::from(""),
         Cell::from(Line::from("rebounds").right_aligned()),
+        Cell::from("manoeuvre"),
     ])
     .style(DIM.add_modifier(Modifier::BOLD));
     let table = Table::new(
@@ -675,6 +677,7 @@ fn draw_clunks(frame: &mut Frame<'_>, area: Rect, s: &WatchState) {
             Constraint::Length(10),
             Constraint::Length(12),
             Constraint::Length(8),
+            Constraint::Length(9),
         ],
     )
     .header(header)

@@ -90,7 +90,8 @@ pub(super) fn clunk(index: u32, mesh: u8, t_s: f64) -> ClunkSample {
         mesh,
         flank: CONTACT_COAST,
         sided: 2,
-        pad: [0; 5],
+        manoeuvre: 2,
+        pad: [0; 4],
     }
 }
 

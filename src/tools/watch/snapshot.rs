@@ -84,7 +84,7 @@ pub fn snapshot(s: &WatchState) -> String {
         let e = &c.sample;
         let _ = writeln!(
             out,
-            "  #{:<4} t {:>8.3} s  {:<14} {:<5} {:<6}  impact {:.3} m/s  severity {}  rebounds {}",
+            "  #{:<4} t {:>8.3} s  {:<14} {:<5} {:<6}  impact {:.3} m/s  severity {}  rebounds {}  {}",
             e.index,
             e.t_s,
             s.mesh_name(usize::from(e.mesh)),
@@ -92,7 +92,8 @@ pub fn snapshot(s: &WatchState) -> String {
             e.sided_name(),
             e.impact_velocity_m_s,
             fmt_energy(e.severity_j),
-            e.rebounds
+            e.rebounds,
+            e.manoeuvre_name()
         );
     }
     let fc = s.frame_count();
