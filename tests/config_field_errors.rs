@@ -481,6 +481,13 @@ fn cases() -> Vec<Case> {
             "road_load.tyre_radius_m",
             "> 0",
         ),
+        case(
+            "road_load.shared_with",
+            "road_load.shared_with",
+            "[\"moon\"]",
+            "road_load.shared_with[0]",
+            "no coordinate named `moon`",
+        ),
         case("brakes", "brakes", "3", "brakes", "invalid type"),
         case(
             "engine.drag",

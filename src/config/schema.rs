@@ -256,6 +256,10 @@ pub struct ThrottleSpec {
 pub struct RoadLoadSpec {
     /// Coordinate it acts on (the wheel/vehicle coordinate).
     pub coordinate: String,
+    /// Further coordinates sharing it in equal parts, at their mean speed
+    /// (the other wheels of a model with one coordinate per wheel).
+    #[serde(default)]
+    pub shared_with: Vec<String>,
     /// Constant magnitude `T₀`, N·m, acting against the motion of that coordinate.
     #[serde(default)]
     pub torque_nm: f64,

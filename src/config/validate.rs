@@ -721,6 +721,22 @@ fn check_loads(
         None => 0.0,
     };
     let g = crate::plant::model::loads::GRAVITY_M_S2;
+    let mut road_shared_with = Vec::with_capacity(r.shared_with.len());
+    for (i, name) in r.shared_with.iter().enumerate() {
+        let c = ck.coordinate(&format!("road_load.shared_with[{i}]"), coordinates, name)?;
+        if c == coordinates
+            .iter()
+            .position(|x| x.name == r.coordinate)
+            .unwrap_or(usize::MAX)
+            || road_shared_with.contains(&c)
+        {
+            return ck.fail(
+                format!("road_load.shared_with[{i}]"),
+                format!("`{name}` is named twice for the road load"),
+            );
+        }
+        road_shared_with.push(c);
+    }
     if spec.brakes.len() > MAX_BRAKES {
         return ck.fail(
             "brakes",
@@ -773,6 +789,7 @@ fn check_loads(
         }
     };
     Ok(Loads {
+        road_shared_with,
         rolling_nm: rolling * mass * g * radius,
         aero_nm_per_rad2_s2: 0.5 * rho * drag_area * radius.powi(3),
         weight_nm: mass * g * radius,

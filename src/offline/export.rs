@@ -53,6 +53,8 @@ pub struct EngineExport {
 pub struct RoadLoadExport {
     /// Coordinate, 0-based.
     pub coordinate: usize,
+    /// Further coordinates sharing it in equal parts (at their mean speed), 0-based.
+    pub shared_with: Vec<usize>,
     /// Constant magnitude against the motion, N·m.
     pub torque_nm: f64,
     /// Rolling resistance `C_rr m g r` at zero grade, N·m, against the motion (times cos α on a grade).
@@ -198,6 +200,7 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
             .collect(),
         road_load: RoadLoadExport {
             coordinate: p.road_load_coordinate,
+            shared_with: l.road_shared_with.clone(),
             torque_nm: p.road_load_nm,
             rolling_nm: l.rolling_nm,
             aero_nm_per_rad2_s2: l.aero_nm_per_rad2_s2,

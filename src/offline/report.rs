@@ -75,6 +75,14 @@ pub fn modes_json(model: &Model) -> ModesJson {
     }
 }
 
+/// The mode whose damped frequency is nearest `f_hz`.
+fn nearest_mode(model: &Model, f_hz: f64) -> Option<usize> {
+    (0..model.modes.modes.len()).min_by(|&a, &b| {
+        let d = |k: usize| (model.modes.modes[k].damped_frequency_hz - f_hz).abs();
+        d(a).total_cmp(&d(b))
+    })
+}
+
 /// The modal table as text, beside Table 1.
 pub fn modes_table(model: &Model, name: &str) -> String {
     let mut s = String::new();
@@ -90,7 +98,13 @@ pub fn modes_table(model: &Model, name: &str) -> String {
         "mode", "f_n (Hz)", "f_d (Hz)", "zeta", "Table 1", "zeta", "f_d err"
     );
     for (k, m) in model.modes.modes.iter().enumerate() {
-        let (paper, err) = match PAPER_TABLE_1.get(k) {
+        // The paper's row of this mode: the row whose nearest mode this is,
+        // within 5 % (a model with more modes than the paper's, like two
+        // wheel coordinates, has modes that Table 1 does not list).
+        let row = PAPER_TABLE_1.iter().find(|r| {
+            nearest_mode(model, r.0) == Some(k) && (r.0 - m.damped_frequency_hz).abs() <= 0.05 * r.0
+        });
+        let (paper, err) = match row {
             Some(&(f, z)) => (
                 format!("{f:>9.1} {:>5.1}%", 100.0 * z),
                 format!("{:>+7.2}%", 100.0 * (m.damped_frequency_hz - f) / f),

@@ -116,8 +116,16 @@ impl Model {
         let mut t = DVector::zeros(self.dof());
         let e = p.engine_coordinate;
         t[e] += mean_torque_nm + l.engine_drag_nm(omega[e]);
-        let road = p.road_load_coordinate;
-        t[road] += l.road(p.road_load_nm, inputs.grade_pct).at(omega[road]);
+        // The road load at the mean speed of its coordinates, in equal parts.
+        let road: Vec<usize> = std::iter::once(p.road_load_coordinate)
+            .chain(l.road_shared_with.iter().copied())
+            .collect();
+        let share = 1.0 / road.len() as f64;
+        let speed = road.iter().map(|&c| omega[c]).sum::<f64>() * share;
+        let torque = l.road(p.road_load_nm, inputs.grade_pct).at(speed);
+        for &c in &road {
+            t[c] += share * torque;
+        }
         for (b, &nm) in l.brakes.iter().zip(&inputs.brake_nm) {
             t[b.coordinate] += brake_torque_nm(nm, omega[b.coordinate]);
         }

@@ -40,6 +40,10 @@ pub struct Brake {
 /// Road, brake and engine-drag loads, checked by the config layer.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Loads {
+    /// Further coordinates sharing the road load with the road-load
+    /// coordinate (one per wheel of a model with two wheel coordinates): the
+    /// load acts on all of them in equal parts, at their mean speed.
+    pub road_shared_with: Vec<usize>,
     /// Rolling resistance at zero grade, `C_rr m g r`, N·m, against the motion.
     pub rolling_nm: f64,
     /// Aerodynamic drag coefficient `½ ρ C_d A r³`, N·m per (rad/s)²: `T = c ω²` against the motion.

@@ -144,19 +144,28 @@ impl ModalAnalysis {
                 a[(n + r, n + col)] = -c[(r, col)] * s / w_ref;
             }
         }
-        let mut pairs: Vec<(f64, f64)> = a
+        let pairs: Vec<(f64, f64)> = a
             .complex_eigenvalues()
             .iter()
             .filter(|z| z.im > 1e-12)
             .map(|z| (z.re * w_ref, z.im * w_ref))
             .collect();
-        pairs.sort_by(|x, y| x.1.total_cmp(&y.1));
         let two_pi = 2.0 * std::f64::consts::PI;
-        if pairs.len() == self.modes.len() {
-            for (m, (re, im)) in self.modes.iter_mut().zip(pairs) {
+        // Each mode takes the eigenvalue pair nearest its undamped frequency
+        // (the rigid-body mode's double zero can leave a spurious pair of tiny
+        // imaginary part, so the counts need not match).
+        for m in &mut self.modes {
+            let w0 = m.frequency_hz * two_pi;
+            let nearest = pairs.iter().min_by(|x, y| {
+                let d = |p: &&(f64, f64)| ((p.0 * p.0 + p.1 * p.1).sqrt() - w0).abs();
+                d(x).total_cmp(&d(y))
+            });
+            if let Some(&(re, im)) = nearest {
                 let wn = (re * re + im * im).sqrt();
-                m.damped_frequency_hz = im / two_pi;
-                m.damping_ratio = -re / wn;
+                if (wn - w0).abs() <= 1e-3 * w0 {
+                    m.damped_frequency_hz = im / two_pi;
+                    m.damping_ratio = -re / wn;
+                }
             }
         }
         self

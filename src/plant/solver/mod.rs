@@ -399,7 +399,19 @@ impl Stepper {
         }
         let row = |c: usize| blocks(&(0..n).map(|k| psi_m[(c, k)]).collect::<Vec<_>>());
         let engine_row = row(p.engine_coordinate);
-        let road_row = row(p.road_load_coordinate);
+        // The road load's row: the mean of its coordinates' rows (the mean
+        // speed for the load law, equal parts of its torque on each).
+        let road_row = {
+            let cs: Vec<usize> = std::iter::once(p.road_load_coordinate)
+                .chain(p.loads.road_shared_with.iter().copied())
+                .collect();
+            let share = 1.0 / cs.len() as f64;
+            blocks(
+                &(0..n)
+                    .map(|k| cs.iter().map(|&c| psi_m[(c, k)]).sum::<f64>() * share)
+                    .collect::<Vec<_>>(),
+            )
+        };
         let h = settings.step_s;
         let betas: &[f64] = match settings.scheme {
             Scheme::ImplicitEuler => &[h],
