@@ -49,6 +49,7 @@ fn dbc_loads_with_can_dbc_and_declares_what_the_node_needs() {
         names,
         [
             "TCU_ThrottleCmd",
+            "HIL_LoadCmd",
             "HIL_ShaftSpeeds",
             "HIL_ClunkEvent",
             "HIL_NodeStatus"

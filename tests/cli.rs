@@ -293,7 +293,8 @@ fn map_check_prints_the_builtin_map_with_sample_frames() {
         "TurbineSpeed",
         "sample (counter 1): 100#",
         "sample (counter 2): 210#",
-        "ok: 1 received and 3 sent messages",
+        "receive HIL_LoadCmd 110  6 bytes, from TEST, timeout 1000 ms (Hold), optional",
+        "ok: 2 received and 3 sent messages",
     ] {
         assert!(out.contains(want), "no {want:?} in:\n{out}");
     }

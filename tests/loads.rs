@@ -251,3 +251,89 @@ fn bad_load_fields_are_named() {
     .to_string();
     assert!(err.contains("needs road_load.mass_kg"), "{err}");
 }
+
+struct Quiet;
+impl driveline_hil::node::NodeSink for Quiet {
+    fn send(&mut self, _: driveline_hil::can::CanFrame) {}
+}
+
+/// Brake torque and grade from CAN (`HIL_LoadCmd` of our own interface): an
+/// optional message, so a bench without it is not in command timeout; once
+/// seen, its loads reach the brakes by their shares and hold through a silence.
+#[test]
+fn brake_torque_and_grade_from_can_reach_the_brakes_and_hold() {
+    use driveline_hil::can::map::CompiledMap;
+    use driveline_hil::can::NodeState;
+    use driveline_hil::node::NodeCore;
+    use driveline_hil::quantity::{Command, CommandValues};
+    use driveline_hil::tools::tcu::{scenario_throttle, FaultPlan, TcuStandIn};
+
+    let cfg = config::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/vehicle/two-wheels.toml"),
+        &[],
+    )
+    .unwrap();
+    let map = || CompiledMap::for_config(&cfg).unwrap().map;
+    let m = map();
+    let load_msg =
+        m.rx.iter()
+            .find(|r| r.name == "HIL_LoadCmd")
+            .unwrap()
+            .clone();
+    assert!(load_msg.optional);
+    let run = |brake: Option<f64>| {
+        let mut core = NodeCore::new(&cfg, map()).unwrap();
+        let mut tcu = TcuStandIn::new(map(), scenario_throttle(&cfg), FaultPlan::default());
+        let mut values = CommandValues::default();
+        let mut counter = 0;
+        let mut states = Vec::new();
+        for k in 0..3000u64 {
+            if k % 10 == 0 {
+                tcu.frames_at(k as f64 * 1e-3, &mut |f| {
+                    core.receive(&f, &mut Quiet);
+                });
+            }
+            if let Some(b) = brake {
+                if k % 100 == 0 && (500..1500).contains(&k) {
+                    values.set(Command::BrakeTorqueNm, b);
+                    values.set(Command::GradePct, 5.0);
+                    let f = load_msg.frame(&values, counter);
+                    counter = (counter + 1) % 15;
+                    assert!(matches!(
+                        core.receive(&f, &mut Quiet),
+                        driveline_hil::node::RxOutcome::Accepted(_)
+                    ));
+                }
+            }
+            core.run_frame(true, &mut Quiet);
+            states.push((core.state(), core.stepper().load_inputs()));
+        }
+        (core, states)
+    };
+    // Without the message: running, no brake, the config's grade.
+    let (free, states) = run(None);
+    assert!(states[100..]
+        .iter()
+        .all(|(s, l)| *s == NodeState::Running && l.brake_nm == [0.0; 4] && l.grade_pct == 0.0));
+    // With it: 400 N·m in halves on the two brakes from frame 500, held after 1400.
+    let (braked, states) = run(Some(400.0));
+    let (s, l) = states[800];
+    assert_eq!(s, NodeState::Running);
+    assert_eq!(&l.brake_nm[..2], &[200.0, 200.0]);
+    assert_eq!(l.grade_pct, 5.0);
+    // 1 s after the last frame (GenSigTimeoutTime): command timeout, loads held.
+    let (s, l) = states[2900];
+    assert_eq!(s, NodeState::CommandTimeout);
+    assert_eq!(&l.brake_nm[..2], &[200.0, 200.0]);
+    let v = cfg
+        .model
+        .powertrain
+        .coordinate_index("left_vehicle")
+        .unwrap();
+    assert!(
+        braked.stepper().omega(v) < free.stepper().omega(v) - 1.0,
+        "{} vs {}",
+        braked.stepper().omega(v),
+        free.stepper().omega(v)
+    );
+}

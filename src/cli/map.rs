@@ -112,13 +112,18 @@ fn check(map: Option<PathBuf>, config: Option<PathBuf>) -> Result<()> {
     );
     for m in &map.rx {
         println!(
-            "\nreceive {} {}  {} bytes, from {}, timeout {} ms ({:?})",
+            "\nreceive {} {}  {} bytes, from {}, timeout {} ms ({:?}){}",
             m.name,
             id(m.id.id, m.id.extended),
             m.len,
             m.sender.as_deref().unwrap_or("?"),
             m.timeout_ms,
-            m.on_timeout
+            m.on_timeout,
+            if m.optional {
+                ", optional: the timeout runs once it has been seen"
+            } else {
+                ""
+            }
         );
         protocol(
             m.counter.as_ref().map(|c| (c.modulus, c.width_bits())),
@@ -259,5 +264,7 @@ fn sample_command(c: Command) -> f64 {
         Command::ThrottlePct | Command::TorqueRequestPct => 25.0,
         Command::TorqueRequestNm => 100.0,
         Command::RequestActive | Command::GearRequest => 1.0,
+        Command::BrakeTorqueNm => 500.0,
+        Command::GradePct => 4.0,
     }
 }

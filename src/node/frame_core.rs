@@ -181,6 +181,10 @@ pub struct NodeCore {
     detector: ClunkDetector,
     /// The manoeuvre the driver's demand is in, for the clunk events.
     manoeuvres: ManoeuvreTracker,
+    /// The loads (for their brake shares and default grade), and whether
+    /// the map receives brake torque or grade.
+    loads: crate::plant::model::Loads,
+    drives_loads: bool,
     throttle_map: ThrottleMap,
     steps_per_frame: u32,
     lag_alpha: f64,
@@ -210,6 +214,11 @@ impl NodeCore {
             .throttle
             .throttle_for_torque(cruise_nm)
             .ok_or(NodeError::NoCruiseThrottle(cruise_nm))?;
+        let drives_loads = map.rx.iter().any(|m| {
+            m.signals
+                .iter()
+                .any(|s| matches!(s.command, Command::BrakeTorqueNm | Command::GradePct))
+        });
         let mut stepper = Stepper::new(model, cfg.solver)?;
         let (theta, omega) = model.steady_state(cruise_nm, cfg.initial_engine_speed_rad_s)?;
         stepper.set_state(&theta, &omega, cruise_nm, 0)?;
@@ -248,6 +257,8 @@ impl NodeCore {
             stepper,
             detector: ClunkDetector::new(model, cfg.clunk),
             manoeuvres: ManoeuvreTracker::new(cfg.clunk.manoeuvre_threshold_nm, 0.0, cruise_nm),
+            loads: model.powertrain.loads.clone(),
+            drives_loads,
             throttle_map: cfg.throttle.clone(),
             steps_per_frame: node.steps_per_frame,
             lag_alpha,
@@ -385,6 +396,19 @@ impl NodeCore {
             self.throttle_pct = throttle;
             let m = self.manoeuvres.update(self.stepper.time_s(), target);
             self.detector.set_manoeuvre(m);
+            if self.drives_loads {
+                // Brake torque and grade from CAN, held between frames; the
+                // config's defaults until the first one arrives.
+                let c = self.io.commands();
+                let mut inputs = self.loads.default_inputs();
+                if let Some(b) = c.get(Command::BrakeTorqueNm) {
+                    inputs.brake_nm = self.loads.split_brake(b.max(0.0));
+                }
+                if let Some(g) = c.get(Command::GradePct) {
+                    inputs.grade_pct = g.clamp(-99.0, 99.0);
+                }
+                self.stepper.set_load_inputs(&inputs);
+            }
             let steps = sink.wants_steps();
             for _ in 0..self.steps_per_frame {
                 self.mean_torque_nm += self.lag_alpha * (target - self.mean_torque_nm);

@@ -208,6 +208,10 @@ impl MapIo {
     pub fn check_timeouts(&mut self, frame: u64) -> u64 {
         let mut entered = 0;
         for (slot, m) in self.rx.iter_mut().zip(&self.map.rx) {
+            // An optional message that never came is not late.
+            if m.optional && !slot.seen {
+                continue;
+            }
             if !slot.timed_out && frame.saturating_sub(slot.last_frame) >= slot.timeout_frames {
                 slot.timed_out = true;
                 slot.state.reset();

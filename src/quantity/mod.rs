@@ -290,16 +290,22 @@ pub enum Command {
     RequestActive,
     /// Gear requested (taken and held, for a model with a gearbox).
     GearRequest,
+    /// Total brake torque at the wheels, N·m, split over the config's brakes by their shares.
+    BrakeTorqueNm,
+    /// Road grade, % (uphill positive).
+    GradePct,
 }
 
 impl Command {
     /// Every command, in table order.
-    pub const ALL: [Command; 5] = [
+    pub const ALL: [Command; 7] = [
         Command::ThrottlePct,
         Command::TorqueRequestNm,
         Command::TorqueRequestPct,
         Command::RequestActive,
         Command::GearRequest,
+        Command::BrakeTorqueNm,
+        Command::GradePct,
     ];
 
     /// How many there are: the length of a [`CommandValues`] table.
@@ -313,8 +319,8 @@ impl Command {
     /// Its physical dimension.
     pub const fn dimension(self) -> Dimension {
         match self {
-            Self::ThrottlePct | Self::TorqueRequestPct => Dimension::Ratio,
-            Self::TorqueRequestNm => Dimension::Torque,
+            Self::ThrottlePct | Self::TorqueRequestPct | Self::GradePct => Dimension::Ratio,
+            Self::TorqueRequestNm | Self::BrakeTorqueNm => Dimension::Torque,
             Self::RequestActive | Self::GearRequest => Dimension::Number,
         }
     }
@@ -327,6 +333,8 @@ impl Command {
             Self::TorqueRequestPct => "torque_request_pct",
             Self::RequestActive => "request_active",
             Self::GearRequest => "gear_request",
+            Self::BrakeTorqueNm => "brake_torque",
+            Self::GradePct => "grade",
         }
     }
 

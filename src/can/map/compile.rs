@@ -1156,6 +1156,7 @@ fn compile_rx(
         checksum,
         timeout_ms,
         on_timeout,
+        optional: spec.optional,
         cycle_ms: cycle.unwrap_or(0.0),
         sender: msg.transmitter.clone(),
     })

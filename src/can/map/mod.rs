@@ -425,6 +425,8 @@ pub struct RxMessage {
     pub timeout_ms: f64,
     /// What a timeout does.
     pub on_timeout: TimeoutReaction,
+    /// Its timeout runs only once it has been seen (the map's `optional = true`).
+    pub optional: bool,
     /// Cycle time, ms (0: event message), for reports.
     pub cycle_ms: f64,
     /// The DBC's sender.

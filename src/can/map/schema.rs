@@ -141,6 +141,11 @@ pub struct ChecksumSpec {
 pub struct RxSpec {
     /// The DBC message.
     pub message: Spanned<String>,
+    /// Whether the bench may do without it: its timeout runs only once it
+    /// has been seen, so that a controller that never sends it keeps the
+    /// node out of command timeout (its commands keep their defaults).
+    #[serde(default)]
+    pub optional: bool,
     /// Receive timeout, ms; default: `GenSigTimeoutTime` of its first command
     /// signal, else five cycles of `GenMsgCycleTime`.
     #[serde(default)]

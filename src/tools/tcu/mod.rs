@@ -194,7 +194,8 @@ impl TcuStandIn {
         for i in 0..self.map.rx.len() {
             // Half a millisecond early counts as due: the caller's clock ticks
             // on the shortest cycle, and float sums drift.
-            if t_s + 5e-4 < self.due_s[i] {
+            // An optional message (loads from the test automation) is not the controller's.
+            if t_s + 5e-4 < self.due_s[i] || self.map.rx[i].optional {
                 continue;
             }
             let cycle_s = match self.map.rx[i].cycle_ms {
