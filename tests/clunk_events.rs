@@ -31,6 +31,7 @@ fn gear_pair() -> Model {
             r_driven_m: 0.17,
             stiffness_n_per_m: 5e8,
             lash_m: LASH,
+            contact_damping_n_s_per_m: 0.0,
         }],
         damping_ratios: vec![0.0],
         engine_coordinate: 0,
@@ -229,4 +230,62 @@ fn bursts_merge_slow_impacts_drop_and_events_close_after_the_window() {
         .rposition(|n| matches!(n, ClunkNotice::Opened(_)))
         .unwrap();
     assert!(pos_close < pos_open2);
+}
+
+/// Contact damping (a Kelvin–Voigt contact) gives the classic coefficient of
+/// restitution `e = exp(−ζπ/√(1−ζ²))`, `ζ = c / (2√(k m_red))`: the teeth leave
+/// the flank at `e` times the speed they hit it with; without it the
+/// trapezoidal rule returns them at the same speed.
+#[test]
+fn contact_damping_gives_the_kelvin_voigt_restitution() {
+    let rebound = |zeta: f64| -> (f64, f64, f64) {
+        let mut model = gear_pair();
+        let me = model.powertrain.meshes[0].clone();
+        let m_red = me.reduced_mass_kg(&model.powertrain.coordinates);
+        let c = 2.0 * zeta * (me.stiffness_n_per_m * m_red).sqrt();
+        model.powertrain.meshes[0].contact_damping_n_s_per_m = c;
+        let model = Model::new(model.powertrain).unwrap();
+        let h = 1e-6;
+        let mut st = Stepper::new(
+            &model,
+            SolverSettings {
+                scheme: Scheme::Trapezoidal,
+                step_s: h,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        // Pinion at 2 rad/s from the lash's centre: 0.1 m/s towards the drive flank.
+        st.set_state(&[0.0, 0.0], &[2.0, 0.0], 0.0, 0).unwrap();
+        let v_in = st.v_rel_m_s(0);
+        let mut touched = false;
+        for _ in 0..20_000 {
+            st.step(0.0);
+            if st.contact()[0] == Contact::Drive {
+                touched = true;
+            } else if touched {
+                // Flying freely again: the relative speed is constant now.
+                st.step(0.0);
+                return (v_in, st.v_rel_m_s(0), zeta);
+            }
+        }
+        panic!("no rebound within 20 ms");
+    };
+    // The contact's own frequency √(k/m_red), for the error bound below.
+    let me = gear_pair().powertrain.meshes[0].clone();
+    let w_c =
+        (me.stiffness_n_per_m / me.reduced_mass_kg(&gear_pair().powertrain.coordinates)).sqrt();
+    for zeta in [0.0, 0.05, 0.1, 0.3] {
+        let (v_in, v_out, z) = rebound(zeta);
+        let e = (-z * std::f64::consts::PI / (1.0 - z * z).sqrt()).exp();
+        let got = -v_out / v_in;
+        // The damping force `c v` drops to zero at separation, inside a step:
+        // an error of order `2ζ ω_c h` of the rebound (the spring's force is
+        // continuous there and costs only the scheme's second order).
+        let bound = 1e-3 + 2.0 * zeta * w_c * 1e-6;
+        assert!(
+            (got - e).abs() < bound * e,
+            "ζ = {zeta}: restitution {got}, Kelvin–Voigt {e}"
+        );
+    }
 }

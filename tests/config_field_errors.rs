@@ -293,6 +293,13 @@ fn cases() -> Vec<Case> {
             "≥ 0",
         ),
         case(
+            "elements.<gear_pair>.contact_damping_n_s_per_m",
+            "elements.transmission.contact_damping_n_s_per_m",
+            "-1.0",
+            "elements.transmission.contact_damping_n_s_per_m",
+            "≥ 0",
+        ),
+        case(
             "elements.<branch>.kind",
             "elements.spare_branch.kind",
             "\"\"",

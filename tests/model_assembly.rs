@@ -68,6 +68,7 @@ fn gear_pair_adds_the_mesh_stiffness_block_and_referred_inertia() {
         r_driven_m: r2,
         stiffness_n_per_m: km,
         lash_m: 0.001,
+        contact_damping_n_s_per_m: 0.0,
     };
     let m = Model::new(chain(
         vec![coord("p", i1), coord("w", i2)],

@@ -167,6 +167,10 @@ pub enum ElementSpec {
         mesh_stiffness_n_per_m: f64,
         /// Total backlash (clearance) along the line of action, m.
         lash_m: f64,
+        /// Damping across the mesh while its teeth touch, N·s/m (beside the
+        /// modal damping; default 0).
+        #[serde(default)]
+        contact_damping_n_s_per_m: f64,
     },
     /// One coordinate feeding several others through elastic shafts
     /// (e.g. a differential case driving left and right wheels).

@@ -174,6 +174,8 @@ mod element_fields {
         r_driven_m: f64,
         mesh_stiffness_n_per_m: f64,
         lash_m: f64,
+        #[serde(default)]
+        contact_damping_n_s_per_m: f64,
     }
 
     #[derive(Deserialize)]
@@ -295,6 +297,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                 r_driven_m,
                 mesh_stiffness_n_per_m,
                 lash_m,
+                contact_damping_n_s_per_m,
             } => {
                 let i = ck.coordinate(&f("driving"), &coordinates, driving)?;
                 let j = ck.coordinate(&f("driven"), &coordinates, driven)?;
@@ -313,6 +316,10 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                     stiffness_n_per_m: ck
                         .positive(&f("mesh_stiffness_n_per_m"), *mesh_stiffness_n_per_m)?,
                     lash_m: ck.non_negative(&f("lash_m"), *lash_m)?,
+                    contact_damping_n_s_per_m: ck.non_negative(
+                        &f("contact_damping_n_s_per_m"),
+                        *contact_damping_n_s_per_m,
+                    )?,
                 });
             }
             ElementSpec::Branch {

@@ -28,6 +28,8 @@ pub struct MeshExport {
     pub stiffness_n_per_m: f64,
     /// Total lash, m.
     pub lash_m: f64,
+    /// Damping across the mesh while its teeth touch, N·s/m.
+    pub contact_damping_n_s_per_m: f64,
 }
 
 /// One harmonic of the export.
@@ -178,6 +180,7 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
                 r_driven_m: me.r_driven_m,
                 stiffness_n_per_m: me.stiffness_n_per_m,
                 lash_m: me.lash_m,
+                contact_damping_n_s_per_m: me.contact_damping_n_s_per_m,
             })
             .collect(),
         engine: EngineExport {

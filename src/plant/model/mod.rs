@@ -56,6 +56,9 @@ pub struct Mesh {
     pub stiffness_n_per_m: f64,
     /// Total backlash, m.
     pub lash_m: f64,
+    /// Damping across the mesh while the teeth touch, N·s/m: `c v_rel` on
+    /// either flank, none in the lash (beside the modal damping).
+    pub contact_damping_n_s_per_m: f64,
 }
 
 impl Mesh {

@@ -182,6 +182,8 @@ pub struct StepReport {
 struct MeshK {
     k: f64,
     half_lash: f64,
+    /// Contact damping, N·s/m (0: none).
+    c: f64,
 }
 
 impl MeshK {
@@ -379,6 +381,7 @@ impl Stepper {
             .map(|me| MeshK {
                 k: me.stiffness_n_per_m,
                 half_lash: 0.5 * me.lash_m,
+                c: me.contact_damping_n_s_per_m,
             })
             .collect();
         let rigid_mode = 0;
@@ -438,7 +441,37 @@ impl Stepper {
                 let free: Vec<usize> = (0..m).filter(|&i| bits & (1 << i) == 0).collect();
                 let f = free.len();
                 let mut out = [[0.0; MAX_MESHES]; MAX_MESHES];
-                if f > 0 {
+                // Meshes in contact with contact damping add `β c ĝĝᵀ` to the
+                // step matrix, as the free ones add `−β² k ĝĝᵀ`: one Woodbury
+                // correction over both, `W = −(S⁻¹ + H)⁻¹` with `S` their
+                // coefficients (for free meshes alone this is the positive
+                // definite `((β²k)⁻¹ − H)⁻¹` below, kept as it was).
+                let damped: Vec<usize> = (0..m)
+                    .filter(|&i| bits & (1 << i) != 0 && meshes[i].c > 0.0)
+                    .collect();
+                if !damped.is_empty() {
+                    let active: Vec<usize> = free.iter().chain(&damped).copied().collect();
+                    let a = active.len();
+                    let s_inv = |i: usize| {
+                        if bits & (1 << i) == 0 {
+                            -1.0 / (beta * beta * meshes[i].k)
+                        } else {
+                            1.0 / (beta * meshes[i].c)
+                        }
+                    };
+                    let mat = nalgebra::DMatrix::from_fn(a, a, |r, c| {
+                        let diag = if r == c { s_inv(active[r]) } else { 0.0 };
+                        diag + hm[active[r]][active[c]]
+                    });
+                    let inv = mat
+                        .try_inverse()
+                        .ok_or(SolverError::NotPositiveDefinite(bits))?;
+                    for r in 0..a {
+                        for c in 0..a {
+                            out[active[r]][active[c]] = -inv[(r, c)];
+                        }
+                    }
+                } else if f > 0 {
                     let a = nalgebra::DMatrix::from_fn(f, f, |r, c| {
                         let diag = if r == c {
                             1.0 / (beta * beta * meshes[free[r]].k)
@@ -736,6 +769,10 @@ impl Stepper {
             let mut defect = [0.0; MAX_MESHES];
             for im in 0..m {
                 defect[im] = meshes[im].defect(x0[im]);
+                // The contact damping's force at the start, `c v₀` while touching.
+                if meshes[im].c > 0.0 && meshes[im].classify(x0[im]) != Contact::Free {
+                    defect[im] += meshes[im].c * v0[im];
+                }
             }
             // One loop per scheme (the branch outside it), each ending in the
             // shared `y = D⁻¹ (a + β t)` and its mesh projections; `a_qh` gives
