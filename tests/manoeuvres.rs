@@ -15,6 +15,15 @@ fn overrun() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/vehicle/tip-in-from-overrun.toml")
 }
 
+/// A config's manoeuvre windows as `(kind, start, end)`.
+fn windows(cfg: &config::RunConfig) -> Vec<(ManoeuvreKind, f64, f64)> {
+    cfg.scenario
+        .manoeuvres
+        .iter()
+        .map(|w| (w.manoeuvre.kind, w.manoeuvre.start_s, w.end_s))
+        .collect()
+}
+
 fn set(name: &str, value: &str) -> Override {
     Override {
         name: name.into(),
@@ -26,14 +35,8 @@ fn set(name: &str, value: &str) -> Override {
 fn the_baselines_clunks_all_belong_to_its_tip_out() {
     // The finding: the paper's tip-in never leaves the drive flank.
     let cfg = config::load_embedded(&[]).unwrap();
-    let kinds: Vec<_> = cfg
-        .scenario
-        .manoeuvres
-        .iter()
-        .map(|w| (w.manoeuvre.kind, w.manoeuvre.start_s, w.end_s))
-        .collect();
     assert_eq!(
-        kinds,
+        windows(&cfg),
         vec![
             (ManoeuvreKind::Steady, 0.0, 0.1),
             (ManoeuvreKind::TipIn, 0.1, 0.665),
@@ -118,14 +121,8 @@ fn explicit_windows_replace_the_derived_ones_and_bad_ones_are_named() {
     )
     .unwrap();
     let cfg = config::load(&p, &[]).unwrap();
-    let w: Vec<_> = cfg
-        .scenario
-        .manoeuvres
-        .iter()
-        .map(|w| (w.manoeuvre.kind, w.manoeuvre.start_s, w.end_s))
-        .collect();
     assert_eq!(
-        w,
+        windows(&cfg),
         vec![
             (ManoeuvreKind::Steady, 0.0, 0.35),
             (ManoeuvreKind::TipIn, 0.35, 0.5),

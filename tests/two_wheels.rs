@@ -47,20 +47,10 @@ fn antisymmetric_hz(i_h: f64, i_v: f64, k_s: f64, k_t: f64) -> (f64, f64) {
 fn table_1_stays_and_two_side_modes_join_it() {
     let (_d, cfg) = load("");
     let base = config::load_embedded(&[]).unwrap();
-    let two: Vec<f64> = cfg
-        .model
-        .modes
-        .modes
-        .iter()
-        .map(|m| m.frequency_hz)
-        .collect();
-    let one: Vec<f64> = base
-        .model
-        .modes
-        .modes
-        .iter()
-        .map(|m| m.frequency_hz)
-        .collect();
+    let freqs = |c: &RunConfig| -> Vec<f64> {
+        c.model.modes.modes.iter().map(|m| m.frequency_hz).collect()
+    };
+    let (two, one) = (freqs(&cfg), freqs(&base));
     assert_eq!(two.len(), one.len() + 2);
     // Every mode of the lumped model is a mode of the split one (the sides in phase).
     for f in &one {

@@ -211,15 +211,18 @@ impl ManoeuvreTracker {
 mod tests {
     use super::*;
 
+    /// The paper's tip: 30 → 140 N·m over 65 ms at 0.1 s, 0.5 s hold, back.
+    const TIP: [(f64, f64); 5] = [
+        (0.0, 30.0),
+        (0.1, 30.0),
+        (0.165, 140.0),
+        (0.665, 140.0),
+        (0.73, 30.0),
+    ];
+
     #[test]
     fn a_tip_profile_gives_steady_tip_in_and_tip_out_windows() {
-        let pts = [
-            (0.0, 30.0),
-            (0.1, 30.0),
-            (0.165, 140.0),
-            (0.665, 140.0),
-            (0.73, 30.0),
-        ];
+        let pts = TIP;
         let w = windows_from_profile(&pts, 1.93);
         let kinds: Vec<_> = w
             .iter()
@@ -245,13 +248,7 @@ mod tests {
 
     #[test]
     fn the_tracker_dates_a_manoeuvre_back_to_where_the_demand_turned() {
-        let pts = [
-            (0.0, 30.0),
-            (0.1, 30.0),
-            (0.165, 140.0),
-            (0.665, 140.0),
-            (0.73, 30.0),
-        ];
+        let pts = TIP;
         let profile = crate::plant::model::forcing::PiecewiseLinear::new(pts.to_vec());
         let mut tr = ManoeuvreTracker::new(2.0, 0.0, 30.0);
         let mut seen = Vec::new();
