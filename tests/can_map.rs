@@ -41,13 +41,21 @@ fn frame_of(m: &map::TxMessage, page: usize, v: &QuantityValues, counter: u32) -
 #[test]
 fn the_builtin_map_compiles_to_our_interface() {
     let map = builtin();
-    assert_eq!(map.rx.len(), 1);
+    assert_eq!(map.rx.len(), 2);
     let rx = &map.rx[0];
     assert_eq!(
-        (rx.name.as_str(), rx.id.id, rx.len),
-        ("TCU_ThrottleCmd", 0x100, 4)
+        (rx.name.as_str(), rx.id.id, rx.len, rx.optional),
+        ("TCU_ThrottleCmd", 0x100, 4, false)
     );
     assert_eq!(rx.timeout_ms, 100.0, "GenSigTimeoutTime of ThrottleReq");
+    // The loads from a test automation: optional, held on a timeout.
+    let loads = &map.rx[1];
+    assert_eq!(
+        (loads.name.as_str(), loads.id.id, loads.len, loads.optional),
+        ("HIL_LoadCmd", 0x110, 6, true)
+    );
+    assert_eq!(loads.timeout_ms, 1000.0, "GenSigTimeoutTime of BrakeTorque");
+    assert_eq!(loads.on_timeout, map::TimeoutReaction::Hold);
     let names: Vec<_> = map
         .tx
         .iter()
