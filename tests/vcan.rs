@@ -49,6 +49,8 @@ mod harness;
 mod notify;
 #[path = "vcan/oem.rs"]
 mod oem;
+#[path = "support/python_venv.rs"]
+mod python_venv;
 #[path = "vcan/soak.rs"]
 mod soak;
 
@@ -349,19 +351,7 @@ fn set_opendbc_env() {
         "tests/support/python-venv.sh failed: the opendbc peer needs it"
     );
     let python = String::from_utf8_lossy(&out.stdout).trim().to_owned();
-    let dir = Command::new(&python)
-        .args([
-            "-c",
-            "import opendbc, os; print(os.path.join(os.path.dirname(opendbc.__file__), 'dbc'))",
-        ])
-        .output()
-        .expect("python");
-    assert!(
-        dir.status.success(),
-        "{}",
-        String::from_utf8_lossy(&dir.stderr)
-    );
-    let dir = String::from_utf8_lossy(&dir.stdout).trim().to_owned();
+    let dir = python_venv::opendbc_dbc_dir(Path::new(&python));
     // SAFETY: set before any case starts a thread.
     unsafe {
         std::env::set_var(oem::OPENDBC_PYTHON, python);

@@ -408,7 +408,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         &spec.road_load.coordinate,
     )?;
     let road_load_nm = ck.non_negative("road_load.torque_nm", spec.road_load.torque_nm)?;
-    let loads = check_loads(&ck, &spec, &coordinates)?;
+    let loads = check_loads(&ck, &spec, &coordinates, road_load_coordinate)?;
     let initial_rpm = ck.finite("initial.engine_speed_rpm", spec.initial.engine_speed_rpm)?;
 
     let s = &spec.solver;
@@ -699,11 +699,13 @@ fn non_negative_values(
     Ok(())
 }
 
-/// `[road_load]`'s physical terms, `[brakes]` and `[engine.drag]`.
+/// `[road_load]`'s physical terms (`road` is its checked coordinate),
+/// `[brakes]` and `[engine.drag]`.
 fn check_loads(
     ck: &Check<'_>,
     spec: &FileSpec,
     coordinates: &[Coordinate],
+    road: usize,
 ) -> Result<Loads, ConfigError> {
     let r = &spec.road_load;
     let radius = match r.tyre_radius_m {
@@ -731,12 +733,7 @@ fn check_loads(
     let mut road_shared_with = Vec::with_capacity(r.shared_with.len());
     for (i, name) in r.shared_with.iter().enumerate() {
         let c = ck.coordinate(&format!("road_load.shared_with[{i}]"), coordinates, name)?;
-        if c == coordinates
-            .iter()
-            .position(|x| x.name == r.coordinate)
-            .unwrap_or(usize::MAX)
-            || road_shared_with.contains(&c)
-        {
+        if c == road || road_shared_with.contains(&c) {
             return ck.fail(
                 format!("road_load.shared_with[{i}]"),
                 format!("`{name}` is named twice for the road load"),

@@ -181,9 +181,7 @@ pub struct NodeCore {
     detector: ClunkDetector,
     /// The manoeuvre the driver's demand is in, for the clunk events.
     manoeuvres: ManoeuvreTracker,
-    /// The loads (for their brake shares and default grade), and whether
-    /// the map receives brake torque or grade.
-    loads: crate::plant::model::Loads,
+    /// Whether the map receives brake torque or grade.
     drives_loads: bool,
     throttle_map: ThrottleMap,
     steps_per_frame: u32,
@@ -257,7 +255,6 @@ impl NodeCore {
             stepper,
             detector: ClunkDetector::new(model, cfg.clunk),
             manoeuvres: ManoeuvreTracker::new(cfg.clunk.manoeuvre_threshold_nm, 0.0, cruise_nm),
-            loads: model.powertrain.loads.clone(),
             drives_loads,
             throttle_map: cfg.throttle.clone(),
             steps_per_frame: node.steps_per_frame,
@@ -400,9 +397,10 @@ impl NodeCore {
                 // Brake torque and grade from CAN, held between frames; the
                 // config's defaults until the first one arrives.
                 let c = self.io.commands();
-                let mut inputs = self.loads.default_inputs();
+                let loads = self.stepper.loads();
+                let mut inputs = loads.default_inputs();
                 if let Some(b) = c.get(Command::BrakeTorqueNm) {
-                    inputs.brake_nm = self.loads.split_brake(b.max(0.0));
+                    inputs.brake_nm = loads.split_brake(b.max(0.0));
                 }
                 if let Some(g) = c.get(Command::GradePct) {
                     inputs.grade_pct = g.clamp(-99.0, 99.0);

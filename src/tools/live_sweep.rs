@@ -596,7 +596,7 @@ impl RateSweep {
         cmd.set(Command::ThrottlePct, self.throttle_at(t_s));
         let m = &self.map.rx[self.command];
         let f = m.frame(&cmd, self.counter);
-        self.counter = (self.counter + 1) % m.counter.map_or(1, |c| c.modulus);
+        self.counter = (self.counter + 1) % m.modulus();
         if bus.send(&f).is_ok() {
             self.commands_sent += 1;
         } else {

@@ -481,6 +481,11 @@ impl RxState {
 }
 
 impl RxMessage {
+    /// The counter's modulus (1 without a counter), as [`TxMessage::modulus`].
+    pub fn modulus(&self) -> u32 {
+        self.counter.map_or(1, |c| c.modulus)
+    }
+
     /// Checks a frame of this message (its id already matched) and writes its
     /// commands into `out`. Allocation-free; `out` is untouched on a reject.
     pub fn decode(
@@ -571,7 +576,7 @@ impl RxMessage {
                 s.layout.encode(data, v / s.to_si);
             }
         }
-        let modulus = self.counter.map_or(1, |c| c.modulus);
+        let modulus = self.modulus();
         if let Some(c) = &self.counter {
             c.write(data, counter % modulus);
         }

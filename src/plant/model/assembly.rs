@@ -117,9 +117,7 @@ impl Model {
         let e = p.engine_coordinate;
         t[e] += mean_torque_nm + l.engine_drag_nm(omega[e]);
         // The road load at the mean speed of its coordinates, in equal parts.
-        let road: Vec<usize> = std::iter::once(p.road_load_coordinate)
-            .chain(l.road_shared_with.iter().copied())
-            .collect();
+        let road = p.road_coordinates();
         let share = 1.0 / road.len() as f64;
         let speed = road.iter().map(|&c| omega[c]).sum::<f64>() * share;
         let torque = l.road(p.road_load_nm, inputs.grade_pct).at(speed);

@@ -129,6 +129,14 @@ impl Powertrain {
         self.coordinates.len()
     }
 
+    /// The coordinates the road load acts on in equal parts: the road-load
+    /// coordinate and those sharing it.
+    pub fn road_coordinates(&self) -> Vec<usize> {
+        std::iter::once(self.road_load_coordinate)
+            .chain(self.loads.road_shared_with.iter().copied())
+            .collect()
+    }
+
     /// Index of a coordinate by name.
     pub fn coordinate_index(&self, name: &str) -> Option<usize> {
         self.coordinates.iter().position(|c| c.name == name)

@@ -405,9 +405,7 @@ impl Stepper {
         // The road load's row: the mean of its coordinates' rows (the mean
         // speed for the load law, equal parts of its torque on each).
         let road_row = {
-            let cs: Vec<usize> = std::iter::once(p.road_load_coordinate)
-                .chain(p.loads.road_shared_with.iter().copied())
-                .collect();
+            let cs = p.road_coordinates();
             let share = 1.0 / cs.len() as f64;
             blocks(
                 &(0..n)
@@ -769,7 +767,8 @@ impl Stepper {
             let mut defect = [0.0; MAX_MESHES];
             for im in 0..m {
                 defect[im] = meshes[im].defect(x0[im]);
-                // The contact damping's force at the start, `c v₀` while touching.
+                // The contact damping's force at the start, `c v₀` while
+                // touching (classified again only for a damped mesh).
                 if meshes[im].c > 0.0 && meshes[im].classify(x0[im]) != Contact::Free {
                     defect[im] += meshes[im].c * v0[im];
                 }
@@ -1161,6 +1160,11 @@ impl Stepper {
             self.braking = self.brake_nm[..nbk].iter().any(|&t| t != 0.0);
             self.brake_dirty = true;
         }
+    }
+
+    /// The loads as configured (brake shares, default grade, drag).
+    pub fn loads(&self) -> &Loads {
+        &self.loads
     }
 
     /// The load inputs in force.

@@ -215,7 +215,7 @@ impl TcuStandIn {
             return None;
         }
         let m = &self.map.rx[i];
-        let modulus = m.counter.map_or(1, |c| c.modulus);
+        let modulus = m.modulus();
         if any(&self.faults.skipped_counter, t_s) {
             self.counters[i] = (self.counters[i] + 1) % modulus;
         }
