@@ -4,7 +4,7 @@
 use driveline_hil::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, ClunkSettings, Sided};
 use driveline_hil::plant::model::{Coordinate, Mesh, Model, Powertrain};
 use driveline_hil::plant::solver::{
-    Contact, RawImpact, Scheme, SolverSettings, StepReport, Stepper, MAX_MESHES,
+    Contact, RawImpact, Scheme, SolverSettings, StepReport, Stepper,
 };
 
 const LASH: f64 = 0.002;
@@ -33,6 +33,7 @@ fn gear_pair() -> Model {
             lash_m: LASH,
             contact_damping_n_s_per_m: 0.0,
         }],
+        clutches: vec![],
         damping_ratios: vec![0.0],
         engine_coordinate: 0,
         harmonics: vec![],
@@ -163,7 +164,7 @@ fn an_elastic_rebound_crosses_the_lash_and_hits_the_opposite_flank() {
 fn impact(t_s: f64, flank: Contact, left: Contact, v: f64) -> StepReport {
     let mut r = StepReport {
         switched: true,
-        impacts: [None; MAX_MESHES],
+        ..StepReport::default()
     };
     r.impacts[0] = Some(RawImpact {
         mesh: 0,

@@ -29,6 +29,14 @@ fn baseline_doc() -> toml::Value {
         .as_table_mut()
         .unwrap()
         .insert("spare_branch".into(), toml::Value::Table(branch));
+    // Nor a clutch; one beside the input shaft that never slips keeps it valid.
+    let clutch: toml::Table = "kind = \"clutch\"\nbetween = [\"turbine\", \"input_hub\"]\nstiffness_nm_per_rad = 1000.0\ncapacity_nm = 1e6\n"
+        .parse()
+        .unwrap();
+    doc["elements"]
+        .as_table_mut()
+        .unwrap()
+        .insert("spare_clutch".into(), toml::Value::Table(clutch));
     doc
 }
 
@@ -297,6 +305,62 @@ fn cases() -> Vec<Case> {
             "elements.transmission.contact_damping_n_s_per_m",
             "-1.0",
             "elements.transmission.contact_damping_n_s_per_m",
+            "≥ 0",
+        ),
+        case(
+            "elements.<clutch>.kind",
+            "elements.spare_clutch.kind",
+            "\"\"",
+            "elements.spare_clutch.kind",
+            "unknown variant",
+        ),
+        case(
+            "elements.<clutch>.between",
+            "elements.spare_clutch.between",
+            "[\"turbine\", \"nowhere\"]",
+            "elements.spare_clutch.between",
+            "no coordinate named `nowhere`",
+        ),
+        case(
+            "elements.<clutch>.stiffness_nm_per_rad",
+            "elements.spare_clutch.stiffness_nm_per_rad",
+            "0.0",
+            "elements.spare_clutch.stiffness_nm_per_rad",
+            "> 0",
+        ),
+        case(
+            "elements.<clutch>.capacity_nm",
+            "elements.spare_clutch.capacity_nm",
+            "-1.0",
+            "elements.spare_clutch.capacity_nm",
+            "≥ 0",
+        ),
+        case(
+            "elements.<clutch>.viscous_nm_s_per_rad",
+            "elements.spare_clutch.viscous_nm_s_per_rad",
+            "-1.0",
+            "elements.spare_clutch.viscous_nm_s_per_rad",
+            "≥ 0",
+        ),
+        case(
+            "elements.<clutch>.stuck_damping_nm_s_per_rad",
+            "elements.spare_clutch.stuck_damping_nm_s_per_rad",
+            "-1.0",
+            "elements.spare_clutch.stuck_damping_nm_s_per_rad",
+            "≥ 0",
+        ),
+        case(
+            "initial.clutch_slip_rpm",
+            "initial.clutch_slip_rpm",
+            "{ nope = 1.0 }",
+            "initial.clutch_slip_rpm.nope",
+            "no clutch named `nope` (known: spare_clutch)",
+        ),
+        case(
+            "scenario.clutch_capacity_nm",
+            "scenario.clutch_capacity_nm",
+            "{ spare_clutch = [[0.0, -5.0]] }",
+            "scenario.clutch_capacity_nm.spare_clutch[0]",
             "≥ 0",
         ),
         case(

@@ -18,6 +18,7 @@ fn chain(coords: Vec<Coordinate>, shafts: Vec<Shaft>, meshes: Vec<Mesh>, xi: f64
         coordinates: coords,
         shafts,
         meshes,
+        clutches: vec![],
         damping_ratios: vec![xi; n - 1],
         engine_coordinate: 0,
         harmonics: vec![],

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use crate::plant::clunk::ClunkSettings;
 use crate::plant::manoeuvre::ManoeuvreWindow;
 use crate::plant::model::forcing::PiecewiseLinear;
-use crate::plant::model::{LoadInputs, Loads, MeanTorqueProfile, Model, ThrottleMap};
+use crate::plant::model::{Clutch, LoadInputs, Loads, MeanTorqueProfile, Model, ThrottleMap};
 use crate::plant::solver::SolverSettings;
 
 /// The paper's baseline vehicle and scenario, embedded so that the binary runs without any file.
@@ -87,6 +87,9 @@ pub struct Scenario {
     pub brake: Option<BrakeProfile>,
     /// Grade over time, %; `None`: the config's `road_load.grade_pct`.
     pub grade_pct: Option<PiecewiseLinear>,
+    /// Each clutch's torque capacity over time (clutch order; empty or `None`:
+    /// the element's constant `capacity_nm`).
+    pub clutch_capacity: Vec<Option<PiecewiseLinear>>,
     /// The manoeuvres' windows, tiling `[0, duration_s)` in time order.
     pub manoeuvres: Vec<ManoeuvreWindow>,
 }
@@ -104,6 +107,19 @@ impl Scenario {
     /// True when the scenario changes a load input over time (brakes or grade).
     pub fn drives_loads(&self) -> bool {
         self.brake.is_some() || self.grade_pct.is_some()
+    }
+
+    /// True when the scenario gives a clutch's capacity over time.
+    pub fn drives_clutches(&self) -> bool {
+        self.clutch_capacity.iter().any(Option::is_some)
+    }
+
+    /// Clutch `i`'s torque capacity at `t_s`, N·m (its profile, else its constant).
+    pub fn clutch_capacity_at(&self, clutch: &Clutch, i: usize, t_s: f64) -> f64 {
+        match self.clutch_capacity.get(i) {
+            Some(Some(p)) => p.at(t_s),
+            _ => clutch.capacity_nm,
+        }
     }
 
     /// The load inputs at time `t_s`; allocation-free.

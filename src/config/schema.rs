@@ -172,6 +172,22 @@ pub enum ElementSpec {
         #[serde(default)]
         contact_damping_n_s_per_m: f64,
     },
+    /// A friction clutch between two coordinates at the same geared speed:
+    /// a spring while stuck, its torque capacity against the slip while slipping.
+    Clutch {
+        /// Input (driving) and output (driven) coordinates.
+        between: [String; 2],
+        /// Torsional stiffness while stuck (damper springs, pack compliance), N·m/rad.
+        stiffness_nm_per_rad: f64,
+        /// Torque capacity, N·m (a scenario's `clutch_capacity_nm` or a CAN command replaces it).
+        capacity_nm: f64,
+        /// Viscous torque across the clutch in every state, N·m·s/rad (default 0).
+        #[serde(default)]
+        viscous_nm_s_per_rad: f64,
+        /// Damping across the clutch while stuck, N·m·s/rad (default 0).
+        #[serde(default)]
+        stuck_damping_nm_s_per_rad: f64,
+    },
     /// One coordinate feeding several others through elastic shafts
     /// (e.g. a differential case driving left and right wheels).
     Branch {
@@ -293,6 +309,9 @@ pub struct RoadLoadSpec {
 pub struct InitialSpec {
     /// Engine-coordinate speed at t = 0, rpm; every other coordinate at its geared speed.
     pub engine_speed_rpm: f64,
+    /// Clutches slipping at t = 0, by name: slip speed (driving less driven), rpm.
+    #[serde(default)]
+    pub clutch_slip_rpm: IndexMap<String, f64>,
 }
 
 /// Solver settings.
@@ -360,6 +379,10 @@ pub struct ScenarioSpec {
     /// Road grade over time, `[[t_s, pct], …]` (replaces `road_load.grade_pct`).
     #[serde(default)]
     pub grade_pct: Option<Vec<[f64; 2]>>,
+    /// Clutch torque capacities over time by clutch name, `[[t_s, nm], …]`
+    /// (replacing the element's `capacity_nm`).
+    #[serde(default)]
+    pub clutch_capacity_nm: Option<IndexMap<String, Vec<[f64; 2]>>>,
     /// The manoeuvres' windows; without them, they follow from the mean
     /// torque (a rise starts a tip-in, a fall a tip-out).
     #[serde(default)]

@@ -9,8 +9,8 @@ use crate::plant::limits::MAX_BRAKES;
 use crate::plant::manoeuvre::{windows_from_profile, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::{
-    Brake, Coordinate, Harmonic, Loads, MeanTorqueProfile, Mesh, Model, ModelError, Powertrain,
-    Shaft, ThrottleMap,
+    Brake, Clutch, Coordinate, Harmonic, Loads, MeanTorqueProfile, Mesh, Model, ModelError,
+    Powertrain, Shaft, ThrottleMap,
 };
 use crate::plant::solver::{Scheme, SolverSettings};
 
@@ -181,6 +181,20 @@ mod element_fields {
     #[derive(Deserialize)]
     #[serde(deny_unknown_fields)]
     #[allow(dead_code)]
+    pub struct Clutch {
+        kind: String,
+        between: [String; 2],
+        stiffness_nm_per_rad: f64,
+        capacity_nm: f64,
+        #[serde(default)]
+        viscous_nm_s_per_rad: f64,
+        #[serde(default)]
+        stuck_damping_nm_s_per_rad: f64,
+    }
+
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
     pub struct Branch {
         kind: String,
         from: String,
@@ -237,6 +251,10 @@ fn check_element_fields(doc: &toml::Value, file: &Path) -> Result<(), ConfigErro
                 serde_path_to_error::deserialize::<_, element_fields::Branch>(el.clone())
                     .map_err(err)?;
             }
+            Some("clutch") => {
+                serde_path_to_error::deserialize::<_, element_fields::Clutch>(el.clone())
+                    .map_err(err)?;
+            }
             // An unknown or missing kind is the schema's own error to report.
             _ => {}
         }
@@ -270,6 +288,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
 
     let mut shafts = Vec::new();
     let mut meshes = Vec::new();
+    let mut clutches = Vec::new();
     for (name, el) in &spec.elements {
         let f = |k: &str| format!("elements.{name}.{k}");
         match el {
@@ -322,6 +341,34 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                     )?,
                 });
             }
+            ElementSpec::Clutch {
+                between,
+                stiffness_nm_per_rad,
+                capacity_nm,
+                viscous_nm_s_per_rad,
+                stuck_damping_nm_s_per_rad,
+            } => {
+                let a = ck.coordinate(&f("between"), &coordinates, &between[0])?;
+                let b = ck.coordinate(&f("between"), &coordinates, &between[1])?;
+                if a == b {
+                    return ck.fail(f("between"), "a clutch must join two different coordinates");
+                }
+                clutches.push(Clutch {
+                    name: name.clone(),
+                    driving: a,
+                    driven: b,
+                    stiffness_nm_per_rad: ck
+                        .positive(&f("stiffness_nm_per_rad"), *stiffness_nm_per_rad)?,
+                    capacity_nm: ck.non_negative(&f("capacity_nm"), *capacity_nm)?,
+                    viscous_nm_s_per_rad: ck
+                        .non_negative(&f("viscous_nm_s_per_rad"), *viscous_nm_s_per_rad)?,
+                    stuck_damping_nm_s_per_rad: ck.non_negative(
+                        &f("stuck_damping_nm_s_per_rad"),
+                        *stuck_damping_nm_s_per_rad,
+                    )?,
+                    initial_slip_rad_s: 0.0,
+                });
+            }
             ElementSpec::Branch {
                 from,
                 to,
@@ -369,6 +416,27 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                 crate::plant::limits::MAX_MESHES
             ),
         );
+    }
+
+    if clutches.len() > crate::plant::limits::MAX_CLUTCHES {
+        return ck.fail(
+            "elements",
+            format!(
+                "{} clutches; at most {} are supported",
+                clutches.len(),
+                crate::plant::limits::MAX_CLUTCHES
+            ),
+        );
+    }
+    for (name, &rpm) in &spec.initial.clutch_slip_rpm {
+        let field = format!("initial.clutch_slip_rpm.{name}");
+        let Some(c) = clutches.iter_mut().find(|c| &c.name == name) else {
+            return ck.fail(
+                field,
+                format!("no clutch named `{name}`{}", known_clutches(&clutches)),
+            );
+        };
+        c.initial_slip_rad_s = ck.finite(&field, rpm)? * std::f64::consts::PI / 30.0;
     }
 
     let flexible = coordinates.len() - 1;
@@ -609,10 +677,37 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         telemetry_steps: nd.telemetry_steps,
     };
 
+    let clutch_capacity = match &sc.clutch_capacity_nm {
+        None => Vec::new(),
+        Some(by_name) => {
+            let mut per = vec![None; clutches.len()];
+            for (name, points) in by_name {
+                let field = format!("scenario.clutch_capacity_nm.{name}");
+                let Some(i) = clutches.iter().position(|c| &c.name == name) else {
+                    return ck.fail(
+                        field,
+                        format!("no clutch named `{name}`{}", known_clutches(&clutches)),
+                    );
+                };
+                let p = ck.points(&field, points, "times")?;
+                for (k, &(_, v)) in p.points().iter().enumerate() {
+                    if v < 0.0 {
+                        return ck.fail(
+                            format!("{field}[{k}]"),
+                            format!("a torque capacity must be ≥ 0, got {v}"),
+                        );
+                    }
+                }
+                per[i] = Some(p);
+            }
+            per
+        }
+    };
     let powertrain = Powertrain {
         coordinates,
         shafts,
         meshes,
+        clutches,
         damping_ratios,
         engine_coordinate,
         harmonics,
@@ -643,6 +738,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         mean_torque,
         brake,
         grade_pct,
+        clutch_capacity,
         manoeuvres,
     };
     let inputs0 = scenario.load_inputs_at(&model.powertrain.loads, 0.0);
@@ -668,6 +764,16 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         initial_engine_speed_rad_s,
         node,
     })
+}
+
+/// `(known: …)` for an unknown clutch name, or that the config has none.
+fn known_clutches(clutches: &[Clutch]) -> String {
+    if clutches.is_empty() {
+        " (the config has no clutch elements)".into()
+    } else {
+        let names: Vec<&str> = clutches.iter().map(|c| c.name.as_str()).collect();
+        format!(" (known: {})", names.join(", "))
+    }
 }
 
 /// A grade in %: finite and below 100 % (45°) either way.

@@ -9,6 +9,8 @@
 
 /// Most meshes (geared pairs with lash) the solver steps.
 pub const MAX_MESHES: usize = 4;
+/// Most friction clutches the solver steps.
+pub const MAX_CLUTCHES: usize = 4;
 /// Most brakes (one per wheel) the solver applies.
 pub const MAX_BRAKES: usize = 4;
 /// Most coordinates (degrees of freedom) a telemetry sample carries.

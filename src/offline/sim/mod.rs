@@ -12,7 +12,7 @@ use std::time::Instant;
 use crate::config::RunConfig;
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
 use crate::plant::manoeuvre::{ManoeuvreKind, ManoeuvreWindow};
-use crate::plant::solver::{SolverCounts, SolverError, Stepper};
+use crate::plant::solver::{ClutchTransition, SolverCounts, SolverError, Stepper};
 
 /// Errors of an offline run.
 #[derive(Debug, thiserror::Error)]
@@ -65,6 +65,14 @@ pub struct Trace {
     pub x_rel_m: Vec<f64>,
     /// Mesh contact codes (−1 coast, 0 free, 1 drive), row-major.
     pub contact: Vec<i8>,
+    /// Clutch names.
+    pub clutches: Vec<String>,
+    /// Clutch slip speeds (driving less driven), row-major (rows × clutches), rad/s.
+    pub clutch_slip_rad_s: Vec<f64>,
+    /// Clutch torques, row-major, N·m.
+    pub clutch_torque_nm: Vec<f64>,
+    /// Clutch state codes (0 stuck, 1 slipping forward, −1 slipping backward), row-major.
+    pub clutch_state: Vec<i8>,
 }
 
 impl Trace {
@@ -108,6 +116,11 @@ impl Trace {
             self.x_rel_m.push(st.x_rel_m(m));
             self.contact.push(c.code());
         }
+        for c in 0..st.clutch_count() {
+            self.clutch_slip_rad_s.push(st.clutch_slip_rad_s(c));
+            self.clutch_torque_nm.push(st.clutch_torque_nm(c));
+            self.clutch_state.push(st.clutch_state(c).code());
+        }
     }
 }
 
@@ -138,6 +151,10 @@ pub struct SimResult {
     pub events: Vec<ClunkEvent>,
     /// Raw contact re-entries per mesh.
     pub raw_impacts: Vec<u64>,
+    /// Clutch names, in clutch index order.
+    pub clutch_names: Vec<String>,
+    /// Every clutch lock-up and break-away, in time order.
+    pub clutch_transitions: Vec<ClutchTransition>,
     /// Solver work counts.
     pub counts: SolverCounts,
     /// Simulated time, s.
@@ -229,7 +246,13 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let inputs0 = cfg.scenario.load_inputs_at(loads, 0.0);
     let (theta, omega) =
         model.steady_state_with(profile.at(0.0), cfg.initial_engine_speed_rad_s, &inputs0)?;
+    let clutches = &model.powertrain.clutches;
+    for (i, c) in clutches.iter().enumerate() {
+        st.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, 0.0));
+    }
     st.set_state(&theta, &omega, profile.at(0.0), 0)?;
+    let drives_clutches = cfg.scenario.drives_clutches();
+    let mut clutch_transitions = Vec::new();
     st.set_load_inputs(&inputs0);
     let drives_loads = cfg.scenario.drives_loads();
     let mut det = ClunkDetector::new(model, cfg.clunk);
@@ -264,6 +287,10 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             omega_rad_s: Vec::with_capacity(rows * n),
             x_rel_m: Vec::with_capacity(rows * m),
             contact: Vec::with_capacity(rows * m),
+            clutches: clutches.iter().map(|c| c.name.clone()).collect(),
+            clutch_slip_rad_s: Vec::with_capacity(rows * clutches.len()),
+            clutch_torque_nm: Vec::with_capacity(rows * clutches.len()),
+            clutch_state: Vec::with_capacity(rows * clutches.len()),
         }
     });
     if let Some(tr) = trace.as_mut() {
@@ -294,8 +321,15 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             // Held over the step from its start, as the loads themselves are.
             st.set_load_inputs(&cfg.scenario.load_inputs_at(loads, t_start));
         }
+        if drives_clutches {
+            // At the step's end, as the mean torque: the step ramps between.
+            for (i, c) in clutches.iter().enumerate() {
+                st.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, t_end));
+            }
+        }
         let report = st.step(profile.at(t_end));
         det.process(&report, st.time_s(), &mut collect);
+        clutch_transitions.extend(report.clutches.iter().flatten());
         if !st.is_finite() {
             return Err(SimError::NonFinite { t_s: t_end });
         }
@@ -323,6 +357,8 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             .collect(),
         events,
         raw_impacts: det.raw_impacts().to_vec(),
+        clutch_names: clutches.iter().map(|c| c.name.clone()).collect(),
+        clutch_transitions,
         counts: st.counts(),
         simulated_time_s: st.time_s(),
         wall_time_s,
@@ -373,6 +409,19 @@ pub fn describe(r: &SimResult) -> String {
             )
         })
         .collect();
+    for (i, name) in r.clutch_names.iter().enumerate() {
+        let mine = || r.clutch_transitions.iter().filter(move |c| c.clutch == i);
+        let locks = mine().filter(|c| c.kind() == "lock-up").count();
+        let _ = writeln!(
+            s,
+            "  {name}: {locks} lock-ups, {} break-aways{}",
+            mine().count() - locks,
+            mine()
+                .map(|c| format!(" | {} at {:.5} s ({:.1} N·m)", c.kind(), c.t_s, c.torque_nm))
+                .take(6)
+                .collect::<String>()
+        );
+    }
     let _ = writeln!(s, "  events by manoeuvre: {}", per.join(", "));
     for ev in &r.events {
         let _ = writeln!(

@@ -69,6 +69,9 @@ pub struct Summary {
     pub max_severity_j: f64,
     /// The scenario's manoeuvres with their events.
     pub manoeuvres: Vec<ManoeuvreSummary>,
+    /// Lock-ups and break-aways per clutch (absent without clutches).
+    #[serde(skip_serializing_if = "indexmap::IndexMap::is_empty")]
+    pub clutches: indexmap::IndexMap<String, ClutchSummary>,
     /// Shuffle amplitude (peak-to-peak wind-up rate), rad/s.
     pub shuffle_peak_to_peak_rad_s: f64,
     /// Simulated time, s.
@@ -83,6 +86,17 @@ pub struct Summary {
     pub step_s: f64,
     /// Solver work counts.
     pub solver: SolverCounts,
+}
+
+/// One clutch of `summary.json`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ClutchSummary {
+    /// Slipping → stuck transitions.
+    pub lock_ups: usize,
+    /// Stuck → slipping transitions.
+    pub break_aways: usize,
+    /// Time of the last lock-up, s.
+    pub last_lock_up_s: Option<f64>,
 }
 
 /// One manoeuvre of `summary.json`.
@@ -134,6 +148,23 @@ impl Summary {
                     max_severity_j: evs.iter().map(|e| e.severity_j).fold(0.0, f64::max),
                 })
                 .collect(),
+            clutches: r
+                .clutch_names
+                .iter()
+                .enumerate()
+                .map(|(i, name)| {
+                    let mut c = ClutchSummary::default();
+                    for t in r.clutch_transitions.iter().filter(|t| t.clutch == i) {
+                        if t.to == crate::plant::solver::ClutchState::Stuck {
+                            c.lock_ups += 1;
+                            c.last_lock_up_s = Some(t.t_s);
+                        } else {
+                            c.break_aways += 1;
+                        }
+                    }
+                    (name.clone(), c)
+                })
+                .collect(),
             shuffle_peak_to_peak_rad_s: r.shuffle_peak_to_peak_rad_s,
             simulated_time_s: r.simulated_time_s,
             wall_time_s: r.wall_time_s,
@@ -145,13 +176,17 @@ impl Summary {
     }
 }
 
-/// Writes `trace.csv`, `events.csv` and `summary.json` into `dir` (created if missing).
+/// Writes `trace.csv`, `events.csv`, `clutch_events.csv` (with clutches) and
+/// `summary.json` into `dir` (created if missing).
 pub fn write_run(dir: &Path, r: &SimResult, scheme: &str, step_s: f64) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     if let Some(tr) = &r.trace {
         write_trace(&dir.join("trace.csv"), tr)?;
     }
     write_events(&dir.join("events.csv"), r)?;
+    if !r.clutch_names.is_empty() {
+        write_clutch_events(&dir.join("clutch_events.csv"), r)?;
+    }
     let path = dir.join("summary.json");
     let json =
         serde_json::to_string_pretty(&Summary::new(r, scheme, step_s)).expect("summary serialises");
@@ -159,7 +194,8 @@ pub fn write_run(dir: &Path, r: &SimResult, scheme: &str, step_s: f64) -> Result
     Ok(())
 }
 
-/// `t_s,engine_torque_nm,mean_torque_nm,theta_<c>_rad…,omega_<c>_rad_s…,xrel_<m>_m,contact_<m>…`.
+/// `t_s,engine_torque_nm,mean_torque_nm,theta_<c>_rad…,omega_<c>_rad_s…,xrel_<m>_m,contact_<m>…,`
+/// then per clutch `slip_<k>_rad_s,torque_<k>_nm,state_<k>`.
 pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
     let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
     let mut header = vec![
@@ -173,6 +209,12 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
         header.push(format!("xrel_{m}_m"));
         header.push(format!("contact_{m}"));
     }
+    for c in &tr.clutches {
+        header.push(format!("slip_{c}_rad_s"));
+        header.push(format!("torque_{c}_nm"));
+        header.push(format!("state_{c}"));
+    }
+    let nc = tr.clutches.len();
     w.write_record(&header).map_err(csv_err(path))?;
     let (n, k) = (tr.coordinates.len(), tr.meshes.len());
     // Each field formatted into a reused buffer and written as it is: no
@@ -193,6 +235,12 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
         for m in 0..k {
             put(&mut w, tr.x_rel_m[row * k + m]).map_err(csv_err(path))?;
             w.write_field(ib.format(tr.contact[row * k + m]))
+                .map_err(csv_err(path))?;
+        }
+        for c in 0..nc {
+            put(&mut w, tr.clutch_slip_rad_s[row * nc + c]).map_err(csv_err(path))?;
+            put(&mut w, tr.clutch_torque_nm[row * nc + c]).map_err(csv_err(path))?;
+            w.write_field(ib.format(tr.clutch_state[row * nc + c]))
                 .map_err(csv_err(path))?;
         }
         w.write_record(None::<&[u8]>).map_err(csv_err(path))?;
@@ -227,6 +275,26 @@ pub fn write_events(path: &Path, r: &SimResult) -> Result<(), OutputError> {
             format!("{}", ev.severity_j),
             ev.manoeuvre.kind.name().to_owned(),
             format!("{}", ev.manoeuvre.start_s),
+        ])
+        .map_err(csv_err(path))?;
+    }
+    w.flush().map_err(io(path))?;
+    Ok(())
+}
+
+/// `t_s,clutch,kind,from,to,torque_nm`: every lock-up and break-away.
+pub fn write_clutch_events(path: &Path, r: &SimResult) -> Result<(), OutputError> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
+    w.write_record(["t_s", "clutch", "kind", "from", "to", "torque_nm"])
+        .map_err(csv_err(path))?;
+    for t in &r.clutch_transitions {
+        w.write_record([
+            format!("{}", t.t_s),
+            r.clutch_names[t.clutch].clone(),
+            t.kind().to_owned(),
+            t.from.name().to_owned(),
+            t.to.name().to_owned(),
+            format!("{}", t.torque_nm),
         ])
         .map_err(csv_err(path))?;
     }

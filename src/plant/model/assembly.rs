@@ -4,7 +4,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::loads::{brake_torque_nm, LoadInputs};
 use super::modes::ModalAnalysis;
-use super::{Mesh, Powertrain};
+use super::{Clutch, Mesh, Powertrain};
 
 /// Errors while assembling a model from a powertrain.
 #[derive(Debug, thiserror::Error)]
@@ -45,7 +45,7 @@ pub struct Model {
     pub inertia: DVector<f64>,
     /// Stiffness of the shafts alone (meshes excluded), N·m/rad.
     pub k_shafts: DMatrix<f64>,
-    /// Stiffness with every mesh in contact, N·m/rad (eq. 2).
+    /// Stiffness with every mesh in contact and every clutch stuck, N·m/rad (eq. 2).
     pub k_full: DMatrix<f64>,
     /// Modal damping matrix **C** = I ψ diag(2ξω) ψ⁻¹ (eq. 4), N·m·s/rad.
     pub damping: DMatrix<f64>,
@@ -72,6 +72,9 @@ impl Model {
         let mut k_full = k_shafts.clone();
         for m in &powertrain.meshes {
             add_mesh_stiffness(&mut k_full, m, 1.0);
+        }
+        for c in &powertrain.clutches {
+            add_clutch_stiffness(&mut k_full, c, 1.0);
         }
         let rigid_shape = rigid_shape(&powertrain)?;
         let modes = ModalAnalysis::new(&inertia, &k_full)?;
@@ -155,10 +158,9 @@ impl Model {
         engine_speed_rad_s: f64,
         inputs: &LoadInputs,
     ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
-        let n = self.dof();
         let p = &self.powertrain;
         let u = &self.rigid_shape;
-        let omega: Vec<f64> = (0..n).map(|i| u[i] * engine_speed_rad_s).collect();
+        let omega = self.initial_speeds(engine_speed_rad_s)?;
         let t = self.mean_forcing(mean_torque_nm, &omega, inputs);
         let iu = self.inertia.component_mul(u);
         let accel = u.dot(&t) / u.dot(&iu);
@@ -182,6 +184,98 @@ impl Model {
         }
         Ok((theta.as_slice().to_vec(), omega))
     }
+}
+
+impl Model {
+    /// Every coordinate's speed for an engine speed: its geared speed, less
+    /// the initial slip of every clutch between it and the engine, rad/s.
+    ///
+    /// The angles of [`Model::steady_state`] stay those of the stuck
+    /// operating point: a clutch that starts slipping carries its capacity
+    /// from the first step, and the shafts settle to it.
+    pub fn initial_speeds(&self, engine_speed_rad_s: f64) -> Result<Vec<f64>, ModelError> {
+        let p = &self.powertrain;
+        let u = &self.rigid_shape;
+        if p.clutches.iter().all(|c| c.initial_slip_rad_s == 0.0) {
+            return Ok((0..self.dof()).map(|i| u[i] * engine_speed_rad_s).collect());
+        }
+        // Each coordinate's speed as `ratio · ω_engine + offset`: a walk of the
+        // element graph like `rigid_shape`'s, a slipping clutch adding its slip.
+        let edges = graph_edges(p);
+        let n = self.dof();
+        let mut w: Vec<Option<f64>> = vec![None; n];
+        w[p.engine_coordinate] = Some(engine_speed_rad_s);
+        let mut stack = vec![p.engine_coordinate];
+        while let Some(a) = stack.pop() {
+            let wa = w[a].unwrap_or(0.0);
+            for e in edges.iter().filter(|e| e.from == a) {
+                let want = wa * e.ratio + e.offset;
+                match w[e.to] {
+                    None => {
+                        w[e.to] = Some(want);
+                        stack.push(e.to);
+                    }
+                    Some(have)
+                        if (have - want).abs() > 1e-9 * have.abs().max(want.abs()).max(1.0) =>
+                    {
+                        return Err(ModelError::InconsistentRatios(
+                            p.coordinates[e.to].name.clone(),
+                        ));
+                    }
+                    Some(_) => {}
+                }
+            }
+        }
+        Ok(w.into_iter().map(|v| v.unwrap_or(0.0)).collect())
+    }
+}
+
+/// One directed edge of the element graph: `ω_to = ratio · ω_from + offset`.
+struct Edge {
+    from: usize,
+    to: usize,
+    ratio: f64,
+    /// A slipping clutch's initial slip (driving less driven), signed for the direction walked.
+    offset: f64,
+}
+
+/// Every element as a pair of directed edges.
+fn graph_edges(p: &Powertrain) -> Vec<Edge> {
+    let mut edges = Vec::new();
+    let mut both = |a: usize, b: usize, ratio: f64, offset: f64| {
+        edges.push(Edge {
+            from: a,
+            to: b,
+            ratio,
+            offset,
+        });
+        edges.push(Edge {
+            from: b,
+            to: a,
+            ratio: 1.0 / ratio,
+            offset: -offset / ratio,
+        });
+    };
+    for s in &p.shafts {
+        both(s.a, s.b, 1.0, 0.0);
+    }
+    for m in &p.meshes {
+        both(m.driving, m.driven, m.r_driving_m / m.r_driven_m, 0.0);
+    }
+    for c in &p.clutches {
+        both(c.driving, c.driven, 1.0, -c.initial_slip_rad_s);
+    }
+    edges
+}
+
+/// Adds `scale · k [1, −1; −1, 1]` of one stuck clutch to a stiffness matrix.
+pub(crate) fn add_clutch_stiffness(k: &mut DMatrix<f64>, c: &Clutch, scale: f64) {
+    let kc = scale * c.stiffness_nm_per_rad;
+    let (i, j) = (c.driving, c.driven);
+    k[(i, i)] += kc;
+    k[(j, j)] += kc;
+    k[(i, j)] -= kc;
+    k[(j, i)] -= kc;
 }
 
 /// `sign(x)` with `sign(0) = 0`.
@@ -227,33 +321,22 @@ fn solve_pinned(
 /// Geared speed of every coordinate per unit engine speed, by walking the element graph.
 fn rigid_shape(p: &Powertrain) -> Result<DVector<f64>, ModelError> {
     let n = p.dof();
-    // Edges as (a, b, ratio) meaning u[b] = ratio · u[a].
-    let mut edges: Vec<(usize, usize, f64)> = Vec::new();
-    for s in &p.shafts {
-        edges.push((s.a, s.b, 1.0));
-        edges.push((s.b, s.a, 1.0));
-    }
-    for m in &p.meshes {
-        let r = m.r_driving_m / m.r_driven_m;
-        edges.push((m.driving, m.driven, r));
-        edges.push((m.driven, m.driving, 1.0 / r));
-    }
+    let edges = graph_edges(p);
     let mut u: Vec<Option<f64>> = vec![None; n];
     u[p.engine_coordinate] = Some(1.0);
     let mut stack = vec![p.engine_coordinate];
     while let Some(a) = stack.pop() {
         let ua = u[a].unwrap_or(1.0);
-        for &(from, to, ratio) in edges.iter().filter(|e| e.0 == a) {
-            let _ = from;
-            let want = ua * ratio;
-            match u[to] {
+        for e in edges.iter().filter(|e| e.from == a) {
+            let want = ua * e.ratio;
+            match u[e.to] {
                 None => {
-                    u[to] = Some(want);
-                    stack.push(to);
+                    u[e.to] = Some(want);
+                    stack.push(e.to);
                 }
                 Some(have) if (have - want).abs() > 1e-9 * have.abs().max(want.abs()) => {
                     return Err(ModelError::InconsistentRatios(
-                        p.coordinates[to].name.clone(),
+                        p.coordinates[e.to].name.clone(),
                     ));
                 }
                 Some(_) => {}

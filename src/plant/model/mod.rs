@@ -99,6 +99,47 @@ impl Mesh {
     }
 }
 
+/// A friction clutch between two coordinates at the same geared speed.
+///
+/// Stuck, it is a torsional spring (the clutch's damper springs and the
+/// compliance of the engaged pack) whose rest angle is set where it stuck;
+/// slipping, it carries its torque capacity against the slip. That is a
+/// spring in series with a Coulomb slider: the spring's torque never exceeds
+/// the capacity, and the slider moves while it is at the capacity (see
+/// `docs/solver.md`, "Friction clutches"). The torque acts as
+/// `+T` on `driven` and `−T` on `driving`, positive when `driving` is faster.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Clutch {
+    /// Element name.
+    pub name: String,
+    /// Input-side coordinate index.
+    pub driving: usize,
+    /// Output-side coordinate index.
+    pub driven: usize,
+    /// Torsional stiffness while stuck, N·m/rad.
+    pub stiffness_nm_per_rad: f64,
+    /// Torque capacity when no scenario or command gives one, N·m.
+    pub capacity_nm: f64,
+    /// Viscous torque across the clutch in every state (oil shear), N·m·s/rad.
+    pub viscous_nm_s_per_rad: f64,
+    /// Damping across the clutch while stuck (its damper's friction), N·m·s/rad.
+    ///
+    /// The modal damping acts across a slipping clutch too, as a damper on
+    /// the slip speed: give the modes that twist a clutch little modal
+    /// damping and damp its stuck ringing here instead (`docs/solver.md`).
+    pub stuck_damping_nm_s_per_rad: f64,
+    /// Slip speed at t = 0, driving less driven, rad/s (0: stuck at the operating point).
+    pub initial_slip_rad_s: f64,
+}
+
+impl Clutch {
+    /// Relative angle, driving less driven, rad.
+    #[inline]
+    pub fn x_rel_rad(&self, theta: &[f64]) -> f64 {
+        theta[self.driving] - theta[self.driven]
+    }
+}
+
 /// A checked powertrain description, ready to assemble.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Powertrain {
@@ -108,6 +149,8 @@ pub struct Powertrain {
     pub shafts: Vec<Shaft>,
     /// Gear meshes with backlash.
     pub meshes: Vec<Mesh>,
+    /// Friction clutches (in the assembled stiffness while stuck).
+    pub clutches: Vec<Clutch>,
     /// Damping ratio of each flexible mode, ascending in frequency.
     pub damping_ratios: Vec<f64>,
     /// Coordinate the engine torque acts on.

@@ -68,17 +68,23 @@
 // iterator chains over three parallel arrays would hide them.
 #![allow(clippy::needless_range_loop)]
 
+mod clutch;
 mod contact;
 
+pub use clutch::{ClutchState, ClutchTransition};
 pub use contact::{Contact, RawImpact};
 
-use crate::plant::limits::MAX_BRAKES;
+use crate::plant::limits::{MAX_BRAKES, MAX_CLUTCHES};
 use crate::plant::model::forcing::{EngineHarmonics, SinCosTracker};
 use crate::plant::model::loads::{LoadInputs, Loads, RoadTorque};
 use crate::plant::model::Model;
+use clutch::zero_crossing;
 use contact::{free_flight_crossing, hermite_crossing};
 
 pub use crate::plant::limits::MAX_MESHES;
+
+/// Rows of the piecewise-linear elements: the meshes, then the clutches.
+const MAX_ROWS: usize = MAX_MESHES + MAX_CLUTCHES;
 
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
 
@@ -141,6 +147,9 @@ pub enum SolverError {
     /// More meshes than the fixed per-step buffers hold.
     #[error("the model has {0} meshes; the solver supports at most {MAX_MESHES}")]
     TooManyMeshes(usize),
+    /// More clutches than the fixed per-step buffers hold.
+    #[error("the model has {0} clutches; the solver supports at most {MAX_CLUTCHES}")]
+    TooManyClutches(usize),
     /// A step matrix was not positive definite (a negative inertia or stiffness slipped through).
     #[error("step matrix for contact set {0:#b} is not positive definite")]
     NotPositiveDefinite(usize),
@@ -167,41 +176,108 @@ pub struct SolverCounts {
     pub active_set_fallbacks: u64,
     /// Steps taken at order 1 by BDF2 (start and after contact changes).
     pub order_one_steps: u64,
+    /// Clutch lock-ups and break-aways.
+    pub clutch_transitions: u64,
 }
 
 /// What one step did, as a small `Copy` value.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepReport {
-    /// A mesh changed its contact state in this step.
+    /// A mesh changed its contact state, or a clutch its stick/slip state, in this step.
     pub switched: bool,
     /// Contact re-entries in this step, at most one per mesh.
     pub impacts: [Option<RawImpact>; MAX_MESHES],
+    /// Clutch lock-ups and break-aways in this step, at most one per clutch.
+    pub clutches: [Option<ClutchTransition>; MAX_CLUTCHES],
 }
 
+/// One piecewise-linear element row: a mesh or a clutch.
+///
+/// Both are a spring along their direction `ĝ` in the base model. Each row
+/// has three states, classified from its end-of-step displacement against the
+/// band `[lo, hi]`: `Coast` below, `Free` inside, `Drive` above. For a mesh
+/// the band is the lash, and the spring is engaged outside it; for a clutch
+/// the band is where the spring's torque `k (x − rest)` is within the
+/// capacity, and the spring is engaged inside it (`Free` = stuck, `Drive` =
+/// slipping forward, `Coast` = slipping backward).
 #[derive(Debug, Clone, Copy)]
-struct MeshK {
+struct RowK {
     k: f64,
     half_lash: f64,
-    /// Contact damping, N·s/m (0: none).
+    /// Mesh: contact damping while touching; clutch: viscous term in every state (0: none).
     c: f64,
+    /// Clutch: damping while stuck (0: none).
+    c_stuck: f64,
+    clutch: bool,
+    /// Clutch: capacity at the end of the step and at its start, N·m.
+    cap: f64,
+    cap0: f64,
+    /// Clutch: the spring's rest displacement (where it stuck), rad.
+    rest: f64,
+    lo: f64,
+    hi: f64,
 }
 
-impl MeshK {
+impl RowK {
+    fn mesh(k: f64, lash: f64, c: f64) -> Self {
+        let half_lash = 0.5 * lash;
+        Self {
+            k,
+            half_lash,
+            c,
+            c_stuck: 0.0,
+            clutch: false,
+            cap: 0.0,
+            cap0: 0.0,
+            rest: 0.0,
+            lo: -half_lash,
+            hi: half_lash,
+        }
+    }
+
+    fn clutch(k: f64, capacity: f64, c: f64, c_stuck: f64) -> Self {
+        Self {
+            k,
+            half_lash: 0.0,
+            c,
+            c_stuck,
+            clutch: true,
+            cap: capacity,
+            cap0: capacity,
+            rest: 0.0,
+            lo: -capacity / k,
+            hi: capacity / k,
+        }
+    }
+
     #[inline]
     fn classify(&self, x: f64) -> Contact {
-        if x >= self.half_lash {
+        if x >= self.hi {
             Contact::Drive
-        } else if x <= -self.half_lash {
+        } else if x <= self.lo {
             Contact::Coast
         } else {
             Contact::Free
         }
     }
 
-    /// `r` of the step equation: `−f̃` for the state's linearisation, with the
-    /// free mesh's `k x̂` part (its `−k β ĝᵀω` part is in the Woodbury matrix).
+    /// True when the row's spring acts in state `s` (a mesh on a flank, a clutch stuck).
+    #[inline]
+    fn engaged(&self, s: Contact) -> bool {
+        (s != Contact::Free) != self.clutch
+    }
+
+    /// `r` of the step equation: `−f̃` for the state's linearisation, with a
+    /// disengaged spring's `k x̂` part (its `−k β ĝᵀω` part is in the Woodbury matrix).
     #[inline]
     fn r(&self, s: Contact, x_hat: f64) -> f64 {
+        if self.clutch {
+            return match s {
+                Contact::Free => self.k * self.rest,
+                Contact::Drive => self.k * x_hat - self.cap,
+                Contact::Coast => self.k * x_hat + self.cap,
+            };
+        }
         match s {
             Contact::Free => self.k * x_hat,
             Contact::Drive => self.k * self.half_lash,
@@ -209,10 +285,79 @@ impl MeshK {
         }
     }
 
-    /// The defect `f̃(x) = F(x) − k x` at the actual displacement.
+    /// The defect `f̃(x) = F(x) − k x` of a mesh at the actual displacement.
     #[inline]
     fn defect(&self, x: f64) -> f64 {
         -self.r(self.classify(x), x)
+    }
+
+    /// A clutch's defect at the start of the step, from its state then and the
+    /// capacity it had (its torque is the one the last step ended with).
+    #[inline]
+    fn clutch_defect0(&self, s: Contact, x0: f64) -> f64 {
+        match s {
+            Contact::Free => -self.k * self.rest,
+            Contact::Drive => self.cap0 - self.k * x0,
+            Contact::Coast => -self.cap0 - self.k * x0,
+        }
+    }
+
+    /// A clutch's band for the coming step from its state and displacement at
+    /// the start: stuck, around the rest; slipping, with the slider where the
+    /// motion has carried it (the spring at the new capacity), so that the
+    /// clutch goes on slipping while the relative motion goes on.
+    #[inline]
+    fn set_clutch_band(&mut self, s: Contact, x0: f64) {
+        let span = self.cap / self.k;
+        match s {
+            Contact::Free => {}
+            Contact::Drive => self.rest = x0 - span,
+            Contact::Coast => self.rest = x0 + span,
+        }
+        match s {
+            Contact::Free => {
+                self.lo = self.rest - span;
+                self.hi = self.rest + span;
+            }
+            Contact::Drive => {
+                self.lo = x0 - 2.0 * span;
+                self.hi = x0;
+            }
+            Contact::Coast => {
+                self.lo = x0;
+                self.hi = x0 + 2.0 * span;
+            }
+        }
+    }
+
+    /// A clutch's torque at displacement `x` and relative speed `v` in state `s`, N·m.
+    #[inline]
+    fn clutch_torque(&self, s: Contact, x: f64, v: f64, cap: f64) -> f64 {
+        let spring = match s {
+            Contact::Free => self.k * (x - self.rest) + self.c_stuck * v,
+            Contact::Drive => cap,
+            Contact::Coast => -cap,
+        };
+        spring + self.c * v
+    }
+
+    /// A clutch's damping coefficient across it in state `s`.
+    #[inline]
+    fn clutch_damping(&self, s: Contact) -> f64 {
+        if s == Contact::Free {
+            self.c + self.c_stuck
+        } else {
+            self.c
+        }
+    }
+}
+
+/// The public name of a clutch row's state.
+fn clutch_state(s: Contact) -> ClutchState {
+    match s {
+        Contact::Free => ClutchState::Stuck,
+        Contact::Drive => ClutchState::SlipForward,
+        Contact::Coast => ClutchState::SlipBackward,
     }
 }
 
@@ -222,9 +367,10 @@ struct Variant {
     beta: f64,
     /// In blocks, zero in the padding.
     inv_d: Vec<Block>,
-    h: [[f64; MAX_MESHES]; MAX_MESHES],
-    /// Per contact-bit pattern (bit set = in contact): W over the free meshes, zero elsewhere.
-    w: Vec<[[f64; MAX_MESHES]; MAX_MESHES]>,
+    h: [[f64; MAX_ROWS]; MAX_ROWS],
+    /// Per spring-bit pattern (bit set = the row's spring engaged): W over the
+    /// rows the pattern changes, zero elsewhere.
+    w: Vec<[[f64; MAX_ROWS]; MAX_ROWS]>,
 }
 
 /// `Σ a b` with four independent partial sums (a single sum is one long dependency chain).
@@ -272,17 +418,21 @@ fn lane_sum(b: &Block) -> f64 {
     b[0] + b[1]
 }
 
-/// Rows of the projection matrix: the meshes, then the engine and road coordinates.
-const PROJ: usize = MAX_MESHES + 2;
-const ROW_ENGINE: usize = MAX_MESHES;
-const ROW_ROAD: usize = MAX_MESHES + 1;
+/// Rows of the projection matrix: the meshes and clutches, then the engine and road coordinates.
+const PROJ: usize = MAX_ROWS + 2;
+const ROW_ENGINE: usize = MAX_ROWS;
+const ROW_ROAD: usize = MAX_ROWS + 1;
 
 /// The fixed-step integrator with its state. Sized entirely in [`Stepper::new`].
 #[derive(Debug, Clone)]
 pub struct Stepper {
     settings: SolverSettings,
     n: usize,
-    meshes: Vec<MeshK>,
+    /// The meshes' rows, then the clutches'.
+    rows: Vec<RowK>,
+    n_meshes: usize,
+    /// Each clutch's driving and driven coordinate.
+    clutch_coords: Vec<(usize, usize)>,
     /// ψ, row-major (row i: coordinate i's participation in every mode).
     psi: Vec<f64>,
     /// `ψᵀ I` row-major (modal projection of a physical state).
@@ -292,7 +442,7 @@ pub struct Stepper {
     /// Modal damping `2ξω` and stiffness `ω²`.
     d: Vec<Block>,
     lambda: Vec<Block>,
-    /// The mesh directions `ĝ`, row `r` at blocks `r·nb..(r+1)·nb` (zero rows where no mesh).
+    /// The mesh and clutch directions `ĝ`, row `r` at blocks `r·nb..(r+1)·nb` (zero rows where none).
     g_rows: Vec<Block>,
     /// ψ's engine and road rows (the engine angle and the road speed in modal coordinates).
     engine_row: Vec<Block>,
@@ -329,11 +479,11 @@ pub struct Stepper {
     q_prev: Vec<Block>,
     w_prev: Vec<Block>,
     have_history: bool,
-    contact: [Contact; MAX_MESHES],
-    left_flank: [Contact; MAX_MESHES],
+    contact: [Contact; MAX_ROWS],
+    left_flank: [Contact; MAX_ROWS],
     /// Mesh relative velocity at the start of the previous step, and whether that step started free.
-    v_rel_prev: [f64; MAX_MESHES],
-    prev_started_free: [bool; MAX_MESHES],
+    v_rel_prev: [f64; MAX_ROWS],
+    prev_started_free: [bool; MAX_ROWS],
     step_index: u64,
     turns: i64,
     mean_torque_nm: f64,
@@ -359,6 +509,12 @@ impl Stepper {
         if m > MAX_MESHES {
             return Err(SolverError::TooManyMeshes(m));
         }
+        if p.clutches.len() > MAX_CLUTCHES {
+            return Err(SolverError::TooManyClutches(p.clutches.len()));
+        }
+        let n_meshes = m;
+        // From here on `m` counts rows: the meshes, then the clutches.
+        let m = m + p.clutches.len();
         let mut psi_m = model.modes.shapes(&model.inertia);
         let omega = model.modes.omega_rad_s();
         let rigid = model.modes.rigid_body_modes;
@@ -375,14 +531,24 @@ impl Stepper {
         let psi_inv: Vec<f64> = (0..n * n)
             .map(|k| psi_m[(k % n, k / n)] * model.inertia[k % n])
             .collect();
-        let meshes: Vec<MeshK> = p
+        let meshes: Vec<RowK> = p
             .meshes
             .iter()
-            .map(|me| MeshK {
-                k: me.stiffness_n_per_m,
-                half_lash: 0.5 * me.lash_m,
-                c: me.contact_damping_n_s_per_m,
+            .map(|me| {
+                RowK::mesh(
+                    me.stiffness_n_per_m,
+                    me.lash_m,
+                    me.contact_damping_n_s_per_m,
+                )
             })
+            .chain(p.clutches.iter().map(|c| {
+                RowK::clutch(
+                    c.stiffness_nm_per_rad,
+                    c.capacity_nm,
+                    c.viscous_nm_s_per_rad,
+                    c.stuck_damping_nm_s_per_rad,
+                )
+            }))
             .collect();
         let rigid_mode = 0;
         let mut g = vec![0.0; m * n];
@@ -391,12 +557,21 @@ impl Stepper {
                 g[im * n + c] =
                     me.r_driving_m * psi_m[(me.driving, c)] - me.r_driven_m * psi_m[(me.driven, c)];
             }
-            // Rigid motion moves no mesh (r₁u₁ = r₂u₂); make that exact rather than 1e-17,
-            // so that removing engine turns leaves every mesh displacement bit for bit.
-            g[im * n + rigid_mode] = 0.0;
+        }
+        for (ic, cl) in p.clutches.iter().enumerate() {
+            let r = n_meshes + ic;
+            for c in 0..n {
+                g[r * n + c] = psi_m[(cl.driving, c)] - psi_m[(cl.driven, c)];
+            }
+        }
+        for r in 0..m {
+            // Rigid motion moves no mesh (r₁u₁ = r₂u₂) and slips no stuck clutch;
+            // make that exact rather than 1e-17, so that removing engine turns
+            // leaves every row's displacement bit for bit.
+            g[r * n + rigid_mode] = 0.0;
         }
         let nb = n.div_ceil(LANES);
-        let mut g_rows = vec![[0.0; LANES]; MAX_MESHES * nb];
+        let mut g_rows = vec![[0.0; LANES]; MAX_ROWS * nb];
         for im in 0..m {
             g_rows[im * nb..(im + 1) * nb].copy_from_slice(&blocks(&g[im * n..(im + 1) * n]));
         }
@@ -428,7 +603,7 @@ impl Stepper {
             for k in 0..m * n {
                 u[k] = inv_d[k % n] * g[k];
             }
-            let mut hm = [[0.0; MAX_MESHES]; MAX_MESHES];
+            let mut hm = [[0.0; MAX_ROWS]; MAX_ROWS];
             for a in 0..m {
                 for b in 0..m {
                     hm[a][b] = dot(&g[a * n..(a + 1) * n], &u[b * n..(b + 1) * n]);
@@ -436,27 +611,40 @@ impl Stepper {
             }
             let mut w = Vec::with_capacity(1 << m);
             for bits in 0..(1usize << m) {
+                // Rows whose spring the pattern removes: free meshes, slipping clutches.
                 let free: Vec<usize> = (0..m).filter(|&i| bits & (1 << i) == 0).collect();
                 let f = free.len();
-                let mut out = [[0.0; MAX_MESHES]; MAX_MESHES];
-                // Meshes in contact with contact damping add `β c ĝĝᵀ` to the
-                // step matrix, as the free ones add `−β² k ĝĝᵀ`: one Woodbury
-                // correction over both, `W = −(S⁻¹ + H)⁻¹` with `S` their
-                // coefficients (for free meshes alone this is the positive
-                // definite `((β²k)⁻¹ − H)⁻¹` below, kept as it was).
-                let damped: Vec<usize> = (0..m)
-                    .filter(|&i| bits & (1 << i) != 0 && meshes[i].c > 0.0)
-                    .collect();
-                if !damped.is_empty() {
-                    let active: Vec<usize> = free.iter().chain(&damped).copied().collect();
-                    let a = active.len();
-                    let s_inv = |i: usize| {
-                        if bits & (1 << i) == 0 {
-                            -1.0 / (beta * beta * meshes[i].k)
-                        } else {
-                            1.0 / (beta * meshes[i].c)
-                        }
+                let mut out = [[0.0; MAX_ROWS]; MAX_ROWS];
+                // Meshes in contact with contact damping, and clutches with a
+                // viscous term in any state, add `β c ĝĝᵀ` to the step
+                // matrix, as removed springs add `−β² k ĝĝᵀ`: one Woodbury
+                // correction over all of them, `W = −(S⁻¹ + H)⁻¹` with `S`
+                // their coefficients (for removed springs alone this is the
+                // positive definite `((β²k)⁻¹ − H)⁻¹` below, kept as it was).
+                let damping = |i: usize| {
+                    let engaged = bits & (1 << i) != 0;
+                    let row = &meshes[i];
+                    match (row.clutch, engaged) {
+                        (true, true) => row.c + row.c_stuck,
+                        (true, false) => row.c,
+                        (false, true) => row.c,
+                        (false, false) => 0.0,
+                    }
+                };
+                let s_coef = |i: usize| {
+                    let engaged = bits & (1 << i) != 0;
+                    let spring = if engaged {
+                        0.0
+                    } else {
+                        -beta * beta * meshes[i].k
                     };
+                    beta * damping(i) + spring
+                };
+                let damped: Vec<usize> = (0..m).filter(|&i| damping(i) > 0.0).collect();
+                if !damped.is_empty() {
+                    let active: Vec<usize> = (0..m).filter(|&i| s_coef(i) != 0.0).collect();
+                    let a = active.len();
+                    let s_inv = |i: usize| 1.0 / s_coef(i);
                     let mat = nalgebra::DMatrix::from_fn(a, a, |r, c| {
                         let diag = if r == c { s_inv(active[r]) } else { 0.0 };
                         diag + hm[active[r]][active[c]]
@@ -503,7 +691,9 @@ impl Stepper {
         Ok(Self {
             settings,
             n,
-            meshes,
+            rows: meshes,
+            n_meshes,
+            clutch_coords: p.clutches.iter().map(|c| (c.driving, c.driven)).collect(),
             psi,
             psi_inv,
             nb,
@@ -540,10 +730,10 @@ impl Stepper {
             q_prev: vec![[0.0; LANES]; nb],
             w_prev: vec![[0.0; LANES]; nb],
             have_history: false,
-            contact: [Contact::Free; MAX_MESHES],
-            left_flank: [Contact::Drive; MAX_MESHES],
-            v_rel_prev: [0.0; MAX_MESHES],
-            prev_started_free: [false; MAX_MESHES],
+            contact: [Contact::Free; MAX_ROWS],
+            left_flank: [Contact::Drive; MAX_ROWS],
+            v_rel_prev: [0.0; MAX_ROWS],
+            prev_started_free: [false; MAX_ROWS],
             step_index: 0,
             turns: 0,
             mean_torque_nm: 0.0,
@@ -645,19 +835,44 @@ impl Stepper {
         self.rebase();
         self.pq_prev = self.pq;
         self.have_history = false;
-        self.prev_started_free = [false; MAX_MESHES];
+        self.prev_started_free = [false; MAX_ROWS];
         self.step_index = step_index;
         self.mean_torque_nm = mean_torque_nm;
         self.engine_torque_end_nm = self.engine_torque_nm();
         self.brake_sign = [0.0; MAX_BRAKES];
         self.brake_dirty = true;
-        for im in 0..self.meshes.len() {
-            let me = self.meshes[im];
+        for im in 0..self.n_meshes {
+            let me = self.rows[im];
             self.contact[im] = me.classify(self.x_rel_m(im));
             self.left_flank[im] = match self.contact[im] {
                 Contact::Free => Contact::Drive,
                 s => s,
             };
+        }
+        // A clutch whose sides turn at different speeds slips that way; one
+        // whose sides turn together is stuck with its spring at rest at zero
+        // twist (the operating point's twist then carries the torque), unless
+        // that torque is beyond the capacity.
+        for (ic, &(a, b)) in self.clutch_coords.iter().enumerate() {
+            let r = self.n_meshes + ic;
+            let x = self.pq[r];
+            let row = &mut self.rows[r];
+            row.cap0 = row.cap;
+            row.rest = 0.0;
+            let span = row.cap / row.k;
+            row.lo = -span;
+            row.hi = span;
+            let slip = omega[a] - omega[b];
+            self.contact[r] = if slip > 0.0 {
+                Contact::Drive
+            } else if slip < 0.0 {
+                Contact::Coast
+            } else {
+                row.classify(x)
+            };
+            if self.contact[r] != Contact::Free {
+                row.set_clutch_band(self.contact[r], x);
+            }
         }
         Ok(())
     }
@@ -691,12 +906,14 @@ impl Stepper {
     pub fn step(&mut self, mean_torque_nm: f64) -> StepReport {
         // Monomorphised per mesh count, so that every per-coordinate loop over
         // the meshes has its exact, constant length.
-        match self.meshes.len() {
+        match self.rows.len() {
             0 => self.step_m::<0>(mean_torque_nm),
             1 => self.step_m::<1>(mean_torque_nm),
             2 => self.step_m::<2>(mean_torque_nm),
             3 => self.step_m::<3>(mean_torque_nm),
-            _ => self.step_m::<MAX_MESHES>(mean_torque_nm),
+            4 => self.step_m::<4>(mean_torque_nm),
+            5 => self.step_m::<5>(mean_torque_nm),
+            _ => self.step_m::<MAX_ROWS>(mean_torque_nm),
         }
     }
 
@@ -719,8 +936,12 @@ impl Stepper {
         let braking = self.braking;
         // Start of the step, from the projections kept from the last one.
         let (x0, v0) = (self.pq, self.pw);
+        let n_meshes = self.n_meshes;
+        for r in n_meshes..m {
+            self.rows[r].set_clutch_band(self.contact[r], x0[r]);
+        }
         // Cut once to the constant length, so that the mesh loops carry no bounds checks.
-        let meshes = &self.meshes[..M];
+        let meshes = &self.rows[..M];
         let theta_e = self.pq[ROW_ENGINE];
         let road_t = self.road.at(self.pw[ROW_ROAD]);
         // Engine torque at the end: harmonics at the predicted engine angle, so
@@ -732,7 +953,7 @@ impl Stepper {
             theta_e + h * self.pw[ROW_ENGINE],
         ) + self.loads.engine_drag_nm(self.pw[ROW_ENGINE]);
         // x̂ = ĝᵀ q̂, exactly linear in the kept projections.
-        let mut x_hat = [0.0; MAX_MESHES];
+        let mut x_hat = [0.0; MAX_ROWS];
         for im in 0..m {
             x_hat[im] = match (scheme, bdf2_full) {
                 (Scheme::Bdf2, true) => (4.0 * x0[im] - self.pq_prev[im]) / 3.0,
@@ -747,7 +968,7 @@ impl Stepper {
         let (pe, pr) = (&self.engine_row[..nb], &self.road_row[..nb]);
 
         // Pass 1: q̂, a, and y = D⁻¹ (a + β (ψᵀT_end − λ q̂)), with z = ĝᵀ y.
-        let mut z = [0.0; MAX_MESHES];
+        let mut z = [0.0; MAX_ROWS];
         {
             let var = &self.variants[vi];
             let (q, w, qp, wp) = (
@@ -764,13 +985,20 @@ impl Stepper {
             // predicted angle, which differs from the reached one by O(h²)): one
             // harmonic evaluation per step instead of two, and the order is kept.
             let te0 = self.engine_torque_end_nm;
-            let mut defect = [0.0; MAX_MESHES];
+            let mut defect = [0.0; MAX_ROWS];
             for im in 0..m {
-                defect[im] = meshes[im].defect(x0[im]);
+                let row = &meshes[im];
+                if row.clutch {
+                    // A clutch's torque at the start is the one the last step ended with.
+                    let s0 = self.contact[im];
+                    defect[im] = row.clutch_defect0(s0, x0[im]) + row.clutch_damping(s0) * v0[im];
+                    continue;
+                }
+                defect[im] = row.defect(x0[im]);
                 // The contact damping's force at the start, `c v₀` while
                 // touching (classified again only for a damped mesh).
-                if meshes[im].c > 0.0 && meshes[im].classify(x0[im]) != Contact::Free {
-                    defect[im] += meshes[im].c * v0[im];
+                if row.c > 0.0 && row.classify(x0[im]) != Contact::Free {
+                    defect[im] += row.c * v0[im];
                 }
             }
             // One loop per scheme (the branch outside it), each ending in the
@@ -844,7 +1072,7 @@ impl Stepper {
         }
 
         // Active-set iteration on the end-of-step contact states.
-        let mut guess = [Contact::Free; MAX_MESHES];
+        let mut guess = [Contact::Free; MAX_ROWS];
         for im in 0..m {
             guess[im] = meshes[im].classify(x0[im] + h * v0[im]);
         }
@@ -924,7 +1152,7 @@ impl Stepper {
 
         // Contact changes and raw impacts.
         let mut report = StepReport::default();
-        for im in 0..m {
+        for im in 0..n_meshes {
             let (old, new) = (self.contact[im], guess[im]);
             // Whether the previous step, too, started free (then the free-flight
             // acceleration of the teeth follows from its start velocity).
@@ -945,7 +1173,7 @@ impl Stepper {
                 } else {
                     old
                 };
-                let edge = new.sign() * self.meshes[im].half_lash;
+                let edge = new.sign() * self.rows[im].half_lash;
                 let (tau, v) = if old == Contact::Free {
                     let a0 = if prev_free {
                         (v0[im] - v_prev) / h
@@ -970,6 +1198,46 @@ impl Stepper {
             }
             self.contact[im] = new;
         }
+        // Clutch lock-ups and break-aways, located inside the step.
+        for r in n_meshes..m {
+            let (old, new) = (self.contact[r], guess[r]);
+            let row = self.rows[r];
+            self.rows[r].cap0 = row.cap;
+            if old == new {
+                continue;
+            }
+            report.switched = true;
+            self.contact[r] = new;
+            // A direct reversal (an open clutch, or one slipping at almost no
+            // capacity) passes no stuck state: not a transition.
+            if old != Contact::Free && new != Contact::Free {
+                continue;
+            }
+            let tau = if old == Contact::Free {
+                // Break-away: the spring's torque reaches the capacity, both
+                // taken linear over the step.
+                let sign = new.sign();
+                let g0 = sign * row.k * (x0[r] - row.rest) - row.cap0;
+                let g1 = sign * row.k * (self.pq[r] - row.rest) - row.cap;
+                zero_crossing(g0, g1)
+            } else {
+                // Lock-up: the slip speed reaches zero.
+                zero_crossing(v0[r], self.pw[r])
+            };
+            let torque = row.cap0 + tau * (row.cap - row.cap0);
+            self.counts.clutch_transitions += 1;
+            report.clutches[r - n_meshes] = Some(ClutchTransition {
+                clutch: r - n_meshes,
+                t_s: t0 + tau * h,
+                from: clutch_state(old),
+                to: clutch_state(new),
+                torque_nm: if old == Contact::Free {
+                    new.sign()
+                } else {
+                    old.sign()
+                } * torque,
+            });
+        }
         // BDF2 lowers its order right after a contact change: the history spans a kink.
         self.have_history = scheme == Scheme::Bdf2 && !report.switched;
         self.rebase();
@@ -981,22 +1249,22 @@ impl Stepper {
     fn end_state<const M: usize>(
         &self,
         vi: usize,
-        guess: &[Contact; MAX_MESHES],
-        x_hat: &[f64; MAX_MESHES],
-        z: &[f64; MAX_MESHES],
+        guess: &[Contact; MAX_ROWS],
+        x_hat: &[f64; MAX_ROWS],
+        z: &[f64; MAX_ROWS],
     ) -> EndState {
         let m = M;
         let var = &self.variants[vi];
         let beta = var.beta;
-        let w = &var.w[Self::bits(guess, m)];
+        let w = &var.w[self.bits(guess, m)];
         // Cut once to the constant length, so that the mesh loops carry no bounds checks.
-        let meshes = &self.meshes[..M];
-        let mut br = [0.0; MAX_MESHES];
+        let meshes = &self.rows[..M];
+        let mut br = [0.0; MAX_ROWS];
         for im in 0..m {
             br[im] = beta * meshes[im].r(guess[im], x_hat[im]);
         }
         // v = ĝᵀ D⁻¹ RHS = z + H β r.
-        let mut v = [0.0; MAX_MESHES];
+        let mut v = [0.0; MAX_ROWS];
         for a in 0..m {
             v[a] = z[a];
             for b in 0..m {
@@ -1028,13 +1296,13 @@ impl Stepper {
     fn exhaustive<const M: usize>(
         &self,
         vi: usize,
-        x_hat: &[f64; MAX_MESHES],
-        z: &[f64; MAX_MESHES],
-    ) -> Option<([Contact; MAX_MESHES], EndState)> {
+        x_hat: &[f64; MAX_ROWS],
+        z: &[f64; MAX_ROWS],
+    ) -> Option<([Contact; MAX_ROWS], EndState)> {
         let m = M;
         let total = 3usize.pow(m as u32);
         (0..total).find_map(|mut code| {
-            let mut g = [Contact::Free; MAX_MESHES];
+            let mut g = [Contact::Free; MAX_ROWS];
             for gi in g.iter_mut().take(m) {
                 *gi = [Contact::Coast, Contact::Free, Contact::Drive][code % 3];
                 code /= 3;
@@ -1044,10 +1312,11 @@ impl Stepper {
         })
     }
 
+    /// The spring-bit pattern of a set of states (bit set = the row's spring engaged).
     #[inline]
-    fn bits(s: &[Contact; MAX_MESHES], m: usize) -> usize {
+    fn bits(&self, s: &[Contact; MAX_ROWS], m: usize) -> usize {
         (0..m)
-            .filter(|&i| s[i] != Contact::Free)
+            .filter(|&i| self.rows[i].engaged(s[i]))
             .fold(0, |acc, i| acc | (1 << i))
     }
 
@@ -1120,7 +1389,41 @@ impl Stepper {
 
     /// Current contact state of each mesh.
     pub fn contact(&self) -> &[Contact] {
-        &self.contact[..self.meshes.len()]
+        &self.contact[..self.n_meshes]
+    }
+
+    /// Number of clutches.
+    pub fn clutch_count(&self) -> usize {
+        self.rows.len() - self.n_meshes
+    }
+
+    /// Clutch `i`'s state.
+    pub fn clutch_state(&self, i: usize) -> ClutchState {
+        clutch_state(self.contact[self.n_meshes + i])
+    }
+
+    /// Clutch `i`'s slip speed, driving less driven, rad/s.
+    pub fn clutch_slip_rad_s(&self, i: usize) -> f64 {
+        self.pw[self.n_meshes + i]
+    }
+
+    /// The torque clutch `i` carries, N·m (positive from driving to driven).
+    pub fn clutch_torque_nm(&self, i: usize) -> f64 {
+        let r = self.n_meshes + i;
+        let row = &self.rows[r];
+        row.clutch_torque(self.contact[r], self.pq[r], self.pw[r], row.cap0)
+    }
+
+    /// Clutch `i`'s torque capacity in force, N·m.
+    pub fn clutch_capacity_nm(&self, i: usize) -> f64 {
+        self.rows[self.n_meshes + i].cap
+    }
+
+    /// Sets clutch `i`'s torque capacity at the end of the next step (and on,
+    /// until set again), N·m; the step ramps from the capacity at its start.
+    /// Negative values count as 0. Allocation-free; no matrix changes.
+    pub fn set_clutch_capacity(&mut self, i: usize, capacity_nm: f64) {
+        self.rows[self.n_meshes + i].cap = capacity_nm.max(0.0);
     }
 
     /// Mesh relative displacement, m.
@@ -1272,10 +1575,10 @@ fn exact_rigid_mode(
 #[derive(Debug, Clone, Copy, Default)]
 struct EndState {
     /// Weight of `U_m` in ω_end.
-    coef: [f64; MAX_MESHES],
+    coef: [f64; MAX_ROWS],
     /// Mesh displacement and velocity at the end.
-    x: [f64; MAX_MESHES],
-    v: [f64; MAX_MESHES],
+    x: [f64; MAX_ROWS],
+    v: [f64; MAX_ROWS],
     /// Contact states they imply.
-    next: [Contact; MAX_MESHES],
+    next: [Contact; MAX_ROWS],
 }

@@ -1,0 +1,253 @@
+//! The friction clutch element (issue 15 item 1) against closed-form solutions.
+//!
+//! Two rigid inertias joined only by a clutch: the engine `J₁` under a
+//! constant torque `T₁`, the load `J₂` under a constant road torque `T_L`.
+//! While the clutch slips it carries its capacity `T_c(t)`, so
+//! `J₁ω₁' = T₁ − T_c`, `J₂ω₂' = T_c − T_L` exactly; while it is stuck both
+//! turn together and the momentum `J₁ω₁ + J₂ω₂` grows at `T₁ − T_L` whatever
+//! the clutch's spring does. With no modal damping and no viscous term these
+//! are the whole dynamics, and the fixed-step trapezoidal rule integrates
+//! constant and linearly varying torques exactly: so the slip phase, the
+//! lock-up time and the break-away time are checked to near rounding, not to
+//! a loose tolerance.
+
+use std::path::Path;
+
+use driveline_hil::config::{self, RunConfig};
+use driveline_hil::offline::sim::{self, SimOptions};
+use driveline_hil::plant::solver::ClutchState;
+
+const J1: f64 = 0.2;
+const J2: f64 = 1.0;
+const T1: f64 = 50.0;
+const TL: f64 = 20.0;
+const K: f64 = 2.0e4;
+const RPM: f64 = std::f64::consts::PI / 30.0;
+
+/// The two-inertia clutch with `extra` TOML (scenario tables, initial slip, overrides).
+fn two_inertia(capacity_nm: f64, extra: &str) -> RunConfig {
+    config::load_str(
+        &two_inertia_text(capacity_nm, extra),
+        Path::new("two-inertia.toml"),
+        &[],
+    )
+    .unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn two_inertia_text(capacity_nm: f64, extra: &str) -> String {
+    // Its stuck ringing damped at 5 % of critical by the clutch alone: no
+    // modal damping, which would also act on the slip.
+    let c_stuck = 2.0 * 0.05 * (K * J1 * J2 / (J1 + J2)).sqrt();
+    format!(
+        r#"
+name = "two-inertia clutch"
+[coordinates.engine]
+inertia_kg_m2 = {J1}
+[coordinates.load]
+inertia_kg_m2 = {J2}
+[elements.clutch]
+kind = "clutch"
+between = ["engine", "load"]
+stiffness_nm_per_rad = {K}
+capacity_nm = {capacity_nm}
+stuck_damping_nm_s_per_rad = {c_stuck}
+[damping]
+first_mode = 0.0
+other_modes = 0.0
+[engine]
+coordinate = "engine"
+throttle = {{ map = [[0.0, 0.0], [100.0, 100.0]], lag_s = 0.0 }}
+[road_load]
+coordinate = "load"
+torque_nm = {TL}
+[node.speeds]
+turbine = "engine"
+output_shaft = "load"
+propshaft = "load"
+wheel = "load"
+vehicle = "load"
+{extra}
+"#
+    )
+}
+
+#[test]
+fn a_slipping_clutch_locks_up_when_the_closed_form_says() {
+    // Engine at 2000 rpm, load 1000 rpm slower; 150 N·m of capacity.
+    let tc = 150.0;
+    let cfg = two_inertia(
+        tc,
+        r#"
+[initial]
+engine_speed_rpm = 2000.0
+clutch_slip_rpm = { clutch = 1000.0 }
+[scenario]
+duration_s = 0.4
+mean_torque_nm = [[0.0, 50.0]]
+"#,
+    );
+    let r = sim::run(&cfg, SimOptions { decimate: 1 }).unwrap();
+    let (w10, w20) = (2000.0 * RPM, 1000.0 * RPM);
+    let (a1, a2) = ((T1 - tc) / J1, (tc - TL) / J2);
+    let t_lock = (w10 - w20) / (a2 - a1);
+    assert_eq!(r.clutch_transitions.len(), 1, "{:?}", r.clutch_transitions);
+    let lock = r.clutch_transitions[0];
+    assert_eq!(
+        (lock.from, lock.to),
+        (ClutchState::SlipForward, ClutchState::Stuck)
+    );
+    assert!(
+        (lock.t_s - t_lock).abs() < 1e-9,
+        "lock-up at {} s, closed form {t_lock} s",
+        lock.t_s
+    );
+    assert!((lock.torque_nm - tc).abs() < 1e-9, "{}", lock.torque_nm);
+    let tr = r.trace.as_ref().unwrap();
+    let (w1, w2): (Vec<f64>, Vec<f64>) = (tr.omega_of(0).collect(), tr.omega_of(1).collect());
+    let mut worst_slip: f64 = 0.0;
+    let mut worst_momentum: f64 = 0.0;
+    let p0 = J1 * w10 + J2 * w20;
+    for (row, &t) in tr.t_s.iter().enumerate() {
+        // The momentum is exact in every state.
+        let p = J1 * w1[row] + J2 * w2[row];
+        worst_momentum = worst_momentum.max((p - (p0 + (T1 - TL) * t)).abs() / p0);
+        // Each speed on its own line up to the lock-up's step.
+        if t + 1e-5 <= t_lock {
+            worst_slip = worst_slip
+                .max((w1[row] - (w10 + a1 * t)).abs())
+                .max((w2[row] - (w20 + a2 * t)).abs());
+            assert_eq!(tr.clutch_state[row], ClutchState::SlipForward.code());
+        }
+    }
+    assert!(worst_slip < 1e-9, "slip phase off by {worst_slip} rad/s");
+    assert!(worst_momentum < 1e-10, "momentum off by {worst_momentum}");
+    // Stuck from then on: the spring starts at the capacity (150 N·m) and
+    // rings, decaying, about the torque that gives both sides the same
+    // acceleration (45 N·m), so it never reaches the capacity again.
+    let last = tr.len() - 1;
+    assert_eq!(tr.clutch_state[last], ClutchState::Stuck.code());
+    let needed = T1 - J1 * (T1 - TL) / (J1 + J2);
+    let after = &tr.clutch_torque_nm[(t_lock / 1e-5) as usize + 2..];
+    let (lo, hi) = after
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    assert!(
+        hi < tc && lo > 2.0 * needed - tc - 1.0,
+        "stuck torque rings between {lo} and {hi} N·m, expected within {} to {tc}",
+        2.0 * needed - tc
+    );
+    assert!(
+        (tr.clutch_torque_nm[last] - needed).abs() < 2.0,
+        "{} N·m at the end, {needed} to hold both together",
+        tr.clutch_torque_nm[last]
+    );
+}
+
+#[test]
+fn a_stuck_clutch_breaks_away_when_its_capacity_falls_below_the_torque_it_carries() {
+    // Stuck at the operating point (45 N·m through the clutch), the capacity
+    // ramps from 100 N·m at 0 s to 0 at 1 s: it reaches 45 N·m at 0.55 s.
+    let cfg = two_inertia(
+        100.0,
+        r#"
+[initial]
+engine_speed_rpm = 2000.0
+[scenario]
+duration_s = 0.8
+mean_torque_nm = [[0.0, 50.0]]
+clutch_capacity_nm = { clutch = [[0.0, 100.0], [1.0, 0.0]] }
+"#,
+    );
+    let r = sim::run(&cfg, SimOptions { decimate: 1 }).unwrap();
+    let needed = T1 - J1 * (T1 - TL) / (J1 + J2);
+    let t_break = (100.0 - needed) / 100.0;
+    assert_eq!(r.clutch_transitions.len(), 1, "{:?}", r.clutch_transitions);
+    let b = r.clutch_transitions[0];
+    assert_eq!(
+        (b.from, b.to),
+        (ClutchState::Stuck, ClutchState::SlipForward)
+    );
+    assert!(
+        (b.t_s - t_break).abs() < 1e-9,
+        "break-away at {} s, closed form {t_break} s",
+        b.t_s
+    );
+    assert!((b.torque_nm - needed).abs() < 1e-6, "{}", b.torque_nm);
+    // After it, each side on its own parabola: ω' = (T₁ − T_c(t))/J₁ with T_c linear.
+    let tr = r.trace.as_ref().unwrap();
+    let w0 = 2000.0 * RPM;
+    let a_common = (T1 - TL) / (J1 + J2);
+    let wb = w0 + a_common * t_break;
+    let cap = |t: f64| 100.0 * (1.0 - t);
+    // ∫ T_c from t_break to t, exactly (T_c linear).
+    let int_cap = |t: f64| 0.5 * (cap(t_break) + cap(t)) * (t - t_break);
+    let mut worst: f64 = 0.0;
+    for (row, &t) in tr.t_s.iter().enumerate() {
+        if t < t_break + 2e-5 {
+            continue;
+        }
+        let w1 = wb + (T1 * (t - t_break) - int_cap(t)) / J1;
+        let w2 = wb + (int_cap(t) - TL * (t - t_break)) / J2;
+        worst = worst
+            .max((tr.omega_rad_s[row * 2] - w1).abs())
+            .max((tr.omega_rad_s[row * 2 + 1] - w2).abs());
+    }
+    // The break-away step itself mixes the stuck and slipping laws over one
+    // step: a velocity error of order (T jump rate) h², carried unchanged after.
+    assert!(worst < 1e-6, "slip phase off by {worst} rad/s");
+}
+
+#[test]
+fn an_open_clutch_carries_nothing_and_reports_no_transitions() {
+    let cfg = two_inertia(
+        0.0,
+        r#"
+[initial]
+engine_speed_rpm = 2000.0
+clutch_slip_rpm = { clutch = 500.0 }
+[scenario]
+duration_s = 0.2
+mean_torque_nm = [[0.0, 50.0]]
+"#,
+    );
+    let r = sim::run(&cfg, SimOptions { decimate: 100 }).unwrap();
+    assert!(r.clutch_transitions.is_empty());
+    let tr = r.trace.as_ref().unwrap();
+    let t = tr.t_s[tr.len() - 1];
+    let w1 = 2000.0 * RPM + T1 / J1 * t;
+    let w2 = 1500.0 * RPM - TL / J2 * t;
+    assert!((tr.omega_rad_s[(tr.len() - 1) * 2] - w1).abs() < 1e-9);
+    assert!((tr.omega_rad_s[(tr.len() - 1) * 2 + 1] - w2).abs() < 1e-9);
+}
+
+#[test]
+fn a_clutch_named_where_there_is_none_is_refused_with_the_reason() {
+    // The two-inertia text with its clutch swapped for a shaft.
+    let text = |extra: &str| {
+        let cfg = two_inertia_text(100.0, extra)
+            .replace("kind = \"clutch\"", "kind = \"shaft\"")
+            .replace("capacity_nm = 100\n", "");
+        let cut = cfg.find("stuck_damping").unwrap();
+        let end = cut + cfg[cut..].find('\n').unwrap() + 1;
+        format!("{}{}", &cfg[..cut], &cfg[end..])
+    };
+    let ok = "[initial]\nengine_speed_rpm = 1000.0\n[scenario]\nduration_s = 0.1\nmean_torque_nm = [[0.0, 50.0]]\n";
+    config::load_str(&text(ok), Path::new("x.toml"), &[]).unwrap_or_else(|e| panic!("{e}"));
+    for (extra, field) in [
+        (
+            "[initial]\nengine_speed_rpm = 1000.0\nclutch_slip_rpm = { clutch = 10.0 }\n[scenario]\nduration_s = 0.1\nmean_torque_nm = [[0.0, 50.0]]\n",
+            "initial.clutch_slip_rpm.clutch",
+        ),
+        (
+            "[initial]\nengine_speed_rpm = 1000.0\n[scenario]\nduration_s = 0.1\nmean_torque_nm = [[0.0, 50.0]]\nclutch_capacity_nm = { clutch = [[0.0, 1.0]] }\n",
+            "scenario.clutch_capacity_nm.clutch",
+        ),
+    ] {
+        let e = config::load_str(&text(extra), Path::new("x.toml"), &[]).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains(field), "{msg}");
+        assert!(msg.contains("the config has no clutch elements"), "{msg}");
+    }
+}
