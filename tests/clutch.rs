@@ -11,6 +11,9 @@
 //! lock-up time and the break-away time are checked to near rounding, not to
 //! a loose tolerance.
 
+#[path = "support/reference.rs"]
+mod reference;
+
 use std::path::Path;
 
 use driveline_hil::config::{self, RunConfig};
@@ -249,5 +252,85 @@ fn a_clutch_named_where_there_is_none_is_refused_with_the_reason() {
         let msg = e.to_string();
         assert!(msg.contains(field), "{msg}");
         assert!(msg.contains("the config has no clutch elements"), "{msg}");
+    }
+}
+
+/// The lock-up clutch on the paper's vehicle against the diffsol reference:
+/// the same lock-ups and break-aways at the same times, the same clunks.
+#[test]
+fn the_lock_up_clutch_matches_the_reference() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/vehicle/lock-up-clutch.toml");
+    let cfg = config::load(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
+    let settings = reference::ReferenceSettings::default();
+    let refr = reference::run(&cfg, &settings).expect("reference run");
+    let decimate = reference::decimation_for(cfg.solver.step_s, settings.sample_dt_s);
+    let run = sim::run(&cfg, SimOptions { decimate }).unwrap();
+    let engine = cfg.model.powertrain.coordinate_index("engine").unwrap();
+    let turbine = cfg.model.powertrain.coordinate_index("turbine").unwrap();
+    let c = reference::compare(
+        &reference::RunView::of_sim(&run),
+        &reference::RunView::of_reference(&refr),
+        &[engine, turbine],
+    );
+    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
+        eprintln!(
+            "{} {:.7} s (reference {:.7}): dt {:+.3} µs, torque {:.3} N·m (reference {:.3})",
+            a.kind(),
+            a.t_s,
+            b.t_s,
+            (a.t_s - b.t_s) * 1e6,
+            a.torque_nm,
+            b.torque_nm
+        );
+    }
+    eprintln!(
+        "events equal {}, max event dt {:.3} µs, max dv/v {:.2e}, speed errors engine/turbine {:.2e}/{:.2e} rad/s",
+        c.counts_equal,
+        c.max_event_dt_s * 1e6,
+        c.max_velocity_rel_err,
+        c.max_speed_err_rad_s[0],
+        c.max_speed_err_rad_s[1]
+    );
+    // Measured: every transition within 0.44 µs, its torque within 0.003 N·m;
+    // the clunks equal, within 0.57 µs and 6.8e-5 in velocity; speeds within
+    // 4.4e-4 (engine) and 1.2e-3 rad/s (turbine), as the baseline's.
+    assert_eq!(
+        run.clutch_transitions.len(),
+        refr.clutch_transitions.len(),
+        "{:?}",
+        run.clutch_transitions
+    );
+    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
+        assert_eq!((a.from, a.to), (b.from, b.to));
+        assert!((a.t_s - b.t_s).abs() < 2e-6, "{a:?} against {b:?}");
+        assert!(
+            (a.torque_nm - b.torque_nm).abs() < 0.05,
+            "{a:?} against {b:?}"
+        );
+    }
+    assert!(c.counts_equal, "{c:?}");
+    assert!(c.max_event_dt_s < 10e-6, "{c:?}");
+    assert!(c.max_velocity_rel_err < 0.0025, "{c:?}");
+    assert!(c.max_speed_err_rad_s.iter().all(|&e| e < 2.5e-3), "{c:?}");
+    // The reference's clutch handling, checked by another method family:
+    // explicit Runge–Kutta with the same hybrid driver.
+    let rk = reference::run(
+        &cfg,
+        &reference::ReferenceSettings {
+            method: reference::Method::Tsit45,
+            rtol: 1e-11,
+            atol: 1e-11,
+            ..settings
+        },
+    )
+    .expect("Tsit45 run");
+    assert_eq!(rk.clutch_transitions.len(), refr.clutch_transitions.len());
+    for (a, b) in rk.clutch_transitions.iter().zip(&refr.clutch_transitions) {
+        assert_eq!((a.from, a.to), (b.from, b.to));
+        assert!(
+            (a.t_s - b.t_s).abs() < 1e-8,
+            "Tsit45 {a:?} against BDF {b:?}"
+        );
     }
 }

@@ -4,7 +4,12 @@
 //! `I θ̈ + C θ̇ + K_shafts θ = T`, each mesh adding `F = k (x_rel − sign(x_rel) lash/2)`
 //! for `|x_rel| ≥ lash/2` (else 0), `x_rel = r_driving θ_driving − r_driven θ_driven`,
 //! torque `−r_driving F` on the driving and `+r_driven F` on the driven coordinate;
-//! `stiffness_nm_per_rad` is `K_shafts` plus every mesh in contact.
+//! each clutch adds `T = k (x − rest) + (c + c_stuck) ẋ` while stuck (`rest` set
+//! where it stuck, `x = θ_driving − θ_driven`) and `T = ±capacity(t) + c ẋ`
+//! while slipping, sticking where the slip speed reaches zero and breaking
+//! away where `|k (x − rest)|` reaches the capacity, torque `−T` on the
+//! driving and `+T` on the driven coordinate; `stiffness_nm_per_rad` is
+//! `K_shafts` plus every mesh in contact and every clutch stuck.
 
 use serde::Serialize;
 
@@ -30,6 +35,25 @@ pub struct MeshExport {
     pub lash_m: f64,
     /// Damping across the mesh while its teeth touch, N·s/m.
     pub contact_damping_n_s_per_m: f64,
+}
+
+/// One friction clutch of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClutchExport {
+    /// Name.
+    pub name: String,
+    /// Driving coordinate, 0-based.
+    pub driving: usize,
+    /// Driven coordinate, 0-based.
+    pub driven: usize,
+    /// Stiffness while stuck, N·m/rad.
+    pub stiffness_nm_per_rad: f64,
+    /// Torque capacity over time, `[[t_s, nm], …]`, linear between, constant outside.
+    pub capacity_profile_nm: Vec<[f64; 2]>,
+    /// Viscous coefficient in every state, N·m·s/rad.
+    pub viscous_nm_s_per_rad: f64,
+    /// Damping while stuck, N·m·s/rad.
+    pub stuck_damping_nm_s_per_rad: f64,
 }
 
 /// One harmonic of the export.
@@ -117,6 +141,8 @@ pub struct ModelExport {
     pub damping_nms_per_rad: Vec<Vec<f64>>,
     /// Meshes.
     pub meshes: Vec<MeshExport>,
+    /// Friction clutches (stuck at t = 0 unless their sides' speeds differ).
+    pub clutches: Vec<ClutchExport>,
     /// Engine.
     pub engine: EngineExport,
     /// `[[t_s, torque_nm], …]`, linear between points, constant after the last.
@@ -181,6 +207,23 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
                 stiffness_n_per_m: me.stiffness_n_per_m,
                 lash_m: me.lash_m,
                 contact_damping_n_s_per_m: me.contact_damping_n_s_per_m,
+            })
+            .collect(),
+        clutches: p
+            .clutches
+            .iter()
+            .enumerate()
+            .map(|(i, c)| ClutchExport {
+                name: c.name.clone(),
+                driving: c.driving,
+                driven: c.driven,
+                stiffness_nm_per_rad: c.stiffness_nm_per_rad,
+                capacity_profile_nm: match cfg.scenario.clutch_capacity.get(i) {
+                    Some(Some(p)) => pts(p),
+                    _ => vec![[0.0, c.capacity_nm]],
+                },
+                viscous_nm_s_per_rad: c.viscous_nm_s_per_rad,
+                stuck_damping_nm_s_per_rad: c.stuck_damping_nm_s_per_rad,
             })
             .collect(),
         engine: EngineExport {

@@ -36,6 +36,15 @@
 //! [`StepReport`], fed through the crate's own [`ClunkDetector`], so clunk
 //! events are formed by exactly the logic the real-time node uses.
 //!
+//! Friction clutches get the same hybrid treatment: each carries a branch
+//! (stuck, slipping forward, slipping backward) and, while stuck, the rest
+//! angle of its spring. Stuck, the torque is the spring and its damping; the
+//! roots `k (x − rest) ∓ capacity(t)` locate the break-away. Slipping, the
+//! torque is `±capacity(t)`; the root `ẋ = 0` locates the lock-up, where the
+//! rest is set so that the spring carries the capacity (continuous torque).
+//! Each becomes a [`ClutchTransition`] at the root's time, and the solver
+//! also stops at every kink of a capacity profile.
+//!
 //! Explicit Runge–Kutta (diffsol's Tsitouras 5(4)) with the same hybrid driver
 //! is available as [`Method::Tsit45`]: an independent method family, used to
 //! check the reference itself (BDF and RK agreeing at tight tolerance leaves
@@ -52,9 +61,12 @@ use diffsol::{
 use driveline_hil::config::RunConfig;
 use driveline_hil::offline::sim::SimResult;
 use driveline_hil::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
+use driveline_hil::plant::limits::MAX_CLUTCHES;
 use driveline_hil::plant::model::forcing::PiecewiseLinear;
 use driveline_hil::plant::model::Harmonic;
-use driveline_hil::plant::solver::{Contact, RawImpact, StepReport, MAX_MESHES};
+use driveline_hil::plant::solver::{
+    ClutchState, ClutchTransition, Contact, RawImpact, StepReport, MAX_MESHES,
+};
 
 /// Which adaptive method integrates the segments.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -143,6 +155,8 @@ pub struct ReferenceResult {
     pub events: Vec<ClunkEvent>,
     /// Every contact re-entry, in time order.
     pub impacts: Vec<RawImpact>,
+    /// Every clutch lock-up and break-away, in time order.
+    pub clutch_transitions: Vec<ClutchTransition>,
     /// Raw contact re-entries per mesh (as the detector counts them).
     pub raw_impacts: Vec<u64>,
     /// Sampled speeds.
@@ -215,6 +229,38 @@ impl MeshEq {
     }
 }
 
+#[derive(Debug, Clone)]
+struct ClutchEq {
+    a: usize,
+    b: usize,
+    k: f64,
+    c: f64,
+    c_stuck: f64,
+    capacity: PiecewiseLinear,
+}
+
+impl ClutchEq {
+    fn x(&self, v: &[f64]) -> f64 {
+        v[self.a] - v[self.b]
+    }
+    /// Torque in branch `s` (rest `rest`) at time `t`.
+    fn torque(&self, s: ClutchState, rest: f64, t: f64, x: f64, v: f64) -> f64 {
+        match s {
+            ClutchState::Stuck => self.k * (x - rest) + (self.c + self.c_stuck) * v,
+            ClutchState::SlipForward => self.capacity.at(t) + self.c * v,
+            ClutchState::SlipBackward => -self.capacity.at(t) + self.c * v,
+        }
+    }
+}
+
+/// The discrete state of every piecewise element: the integration branch.
+#[derive(Debug, Clone, Copy)]
+struct Mode {
+    mesh: [Contact; MAX_MESHES],
+    clutch: [ClutchState; MAX_CLUTCHES],
+    rest: [f64; MAX_CLUTCHES],
+}
+
 /// The equations of `export`, in the form the integrator needs.
 struct Equations {
     n: usize,
@@ -224,6 +270,7 @@ struct Equations {
     /// K_shafts (the export's full stiffness less every mesh), row-major.
     k_shafts: Vec<f64>,
     meshes: Vec<MeshEq>,
+    clutches: Vec<ClutchEq>,
     harmonics: Vec<Harmonic>,
     engine: usize,
     road: usize,
@@ -254,6 +301,26 @@ impl Equations {
             k_shafts[m.i * n + m.j] += m.k * m.ri * m.rj;
             k_shafts[m.j * n + m.i] += m.k * m.ri * m.rj;
         }
+        let clutches: Vec<ClutchEq> = e
+            .clutches
+            .iter()
+            .map(|c| ClutchEq {
+                a: c.driving,
+                b: c.driven,
+                k: c.stiffness_nm_per_rad,
+                c: c.viscous_nm_s_per_rad,
+                c_stuck: c.stuck_damping_nm_s_per_rad,
+                capacity: PiecewiseLinear::new(
+                    c.capacity_profile_nm.iter().map(|p| (p[0], p[1])).collect(),
+                ),
+            })
+            .collect();
+        for c in &clutches {
+            k_shafts[c.a * n + c.a] -= c.k;
+            k_shafts[c.b * n + c.b] -= c.k;
+            k_shafts[c.a * n + c.b] += c.k;
+            k_shafts[c.b * n + c.a] += c.k;
+        }
         let road = e.road_load.coordinate;
         let w0 = e.initial_state.omega_rad_s[road];
         Self {
@@ -262,6 +329,7 @@ impl Equations {
             c: e.damping_nms_per_rad.iter().flatten().copied().collect(),
             k_shafts,
             meshes,
+            clutches,
             harmonics: e
                 .engine
                 .harmonics
@@ -291,7 +359,7 @@ impl Equations {
     }
 
     /// `ẏ = f(t, y)` with the meshes on the branches `mode`.
-    fn rhs(&self, mode: &[Contact; MAX_MESHES], t: f64, y: &[f64], dy: &mut [f64]) {
+    fn rhs(&self, mode: &Mode, t: f64, y: &[f64], dy: &mut [f64]) {
         let n = self.n;
         let (theta, omega) = y.split_at(n);
         dy[..n].copy_from_slice(omega);
@@ -315,9 +383,14 @@ impl Equations {
         acc[self.engine] += te;
         acc[self.road] -= self.road_sign * self.road_nm;
         for (m, me) in self.meshes.iter().enumerate() {
-            let f = me.force(mode[m], me.x(theta));
+            let f = me.force(mode.mesh[m], me.x(theta));
             acc[me.i] -= me.ri * f;
             acc[me.j] += me.rj * f;
+        }
+        for (k, c) in self.clutches.iter().enumerate() {
+            let tq = c.torque(mode.clutch[k], mode.rest[k], t, c.x(theta), c.x(omega));
+            acc[c.a] -= tq;
+            acc[c.b] += tq;
         }
         for (a, ii) in acc.iter_mut().zip(&self.inv_inertia) {
             *a *= ii;
@@ -325,7 +398,7 @@ impl Equations {
     }
 
     /// `J v` of [`Self::rhs`].
-    fn jac_v(&self, mode: &[Contact; MAX_MESHES], t: f64, y: &[f64], v: &[f64], out: &mut [f64]) {
+    fn jac_v(&self, mode: &Mode, t: f64, y: &[f64], v: &[f64], out: &mut [f64]) {
         let n = self.n;
         let theta = &y[..n];
         let (vt, vw) = v.split_at(n);
@@ -348,21 +421,43 @@ impl Equations {
                 .sum::<f64>();
         acc[self.engine] += dte * vt[self.engine];
         for (m, me) in self.meshes.iter().enumerate() {
-            let df = me.k_of(mode[m]) * me.x(vt);
+            let df = me.k_of(mode.mesh[m]) * me.x(vt);
             acc[me.i] -= me.ri * df;
             acc[me.j] += me.rj * df;
+        }
+        for (k, c) in self.clutches.iter().enumerate() {
+            let dt = match mode.clutch[k] {
+                ClutchState::Stuck => c.k * c.x(vt) + (c.c + c.c_stuck) * c.x(vw),
+                _ => c.c * c.x(vw),
+            };
+            acc[c.a] -= dt;
+            acc[c.b] += dt;
         }
         for (a, ii) in acc.iter_mut().zip(&self.inv_inertia) {
             *a *= ii;
         }
     }
 
-    /// Two roots per mesh: `x − lash/2` and `x + lash/2`.
-    fn roots(&self, y: &[f64], g: &mut [f64]) {
+    /// Two roots per mesh: `x − lash/2` and `x + lash/2`; two per clutch:
+    /// stuck, the spring's torque less and plus the capacity; slipping, the
+    /// slip speed (and a constant).
+    fn roots(&self, mode: &Mode, t: f64, y: &[f64], g: &mut [f64]) {
         for (m, me) in self.meshes.iter().enumerate() {
             let x = me.x(&y[..self.n]);
             g[2 * m] = x - me.half;
             g[2 * m + 1] = x + me.half;
+        }
+        let base = 2 * self.meshes.len();
+        for (k, c) in self.clutches.iter().enumerate() {
+            if mode.clutch[k] == ClutchState::Stuck {
+                let spring = c.k * (c.x(&y[..self.n]) - mode.rest[k]);
+                let cap = c.capacity.at(t);
+                g[base + 2 * k] = spring - cap;
+                g[base + 2 * k + 1] = spring + cap;
+            } else {
+                g[base + 2 * k] = c.x(&y[self.n..]);
+                g[base + 2 * k + 1] = 1.0;
+            }
         }
     }
 
@@ -386,7 +481,11 @@ pub fn run(cfg: &RunConfig, s: &ReferenceSettings) -> Result<ReferenceResult, Re
         return Err(ReferenceError::TooManyMeshes(eq.meshes.len()));
     }
     let n = eq.n;
-    let mode = Cell::new([Contact::Free; MAX_MESHES]);
+    let mode = Cell::new(Mode {
+        mesh: [Contact::Free; MAX_MESHES],
+        clutch: [ClutchState::Stuck; MAX_CLUTCHES],
+        rest: [0.0; MAX_CLUTCHES],
+    });
     let mut y0: Vec<f64> = ex.initial_state.theta_rad.clone();
     y0.extend_from_slice(&ex.initial_state.omega_rad_s);
     let problem = OdeBuilder::<NalgebraMat<f64>>::new()
@@ -405,11 +504,18 @@ pub fn run(cfg: &RunConfig, s: &ReferenceSettings) -> Result<ReferenceResult, Re
             2 * n,
         )
         .root(
-            |y: &[f64], _p: &[f64], _t: f64, g: &mut [f64]| eq.roots(y, g),
-            2 * eq.meshes.len(),
+            |y: &[f64], _p: &[f64], t: f64, g: &mut [f64]| eq.roots(&mode.get(), t, y, g),
+            2 * eq.meshes.len() + 2 * eq.clutches.len(),
         )
         .build()?;
-    let driver = Driver::new(cfg, &eq, &mode, &ex.initial_state.theta_rad, s);
+    let driver = Driver::new(
+        cfg,
+        &eq,
+        &mode,
+        &ex.initial_state.theta_rad,
+        &ex.initial_state.omega_rad_s,
+        s,
+    );
     match s.method {
         Method::Bdf => driver.drive(problem.bdf::<NalgebraLU<f64>>()?),
         Method::Tsit45 => driver.drive(problem.tsit45()?),
@@ -419,8 +525,9 @@ pub fn run(cfg: &RunConfig, s: &ReferenceSettings) -> Result<ReferenceResult, Re
 /// The hybrid loop around any diffsol method.
 struct Driver<'e> {
     eq: &'e Equations,
-    mode: &'e Cell<[Contact; MAX_MESHES]>,
+    mode: &'e Cell<Mode>,
     left: [Contact; MAX_MESHES],
+    clutch_transitions: Vec<ClutchTransition>,
     detector: ClunkDetector,
     mesh_names: Vec<String>,
     t_end: f64,
@@ -437,8 +544,9 @@ impl<'e> Driver<'e> {
     fn new(
         cfg: &RunConfig,
         eq: &'e Equations,
-        mode: &'e Cell<[Contact; MAX_MESHES]>,
+        mode: &'e Cell<Mode>,
         theta0: &[f64],
+        omega0: &[f64],
         s: &ReferenceSettings,
     ) -> Self {
         let mut m0 = [Contact::Free; MAX_MESHES];
@@ -450,19 +558,49 @@ impl<'e> Driver<'e> {
                 left[m] = m0[m];
             }
         }
-        mode.set(m0);
+        // Clutches as the stepper starts them: slipping the way their sides'
+        // speeds differ, else stuck with the spring at rest at zero twist
+        // unless the operating point's torque exceeds the capacity.
+        let mut clutch = [ClutchState::Stuck; MAX_CLUTCHES];
+        let mut rest = [0.0; MAX_CLUTCHES];
+        for (k, c) in eq.clutches.iter().enumerate() {
+            let slip = omega0[c.a] - omega0[c.b];
+            let spring = c.k * c.x(theta0);
+            let cap = c.capacity.at(0.0);
+            clutch[k] = if slip > 0.0 || (slip == 0.0 && spring >= cap) {
+                ClutchState::SlipForward
+            } else if slip < 0.0 || (slip == 0.0 && spring <= -cap) {
+                ClutchState::SlipBackward
+            } else {
+                ClutchState::Stuck
+            };
+            rest[k] = 0.0;
+        }
+        mode.set(Mode {
+            mesh: m0,
+            clutch,
+            rest,
+        });
         let t_end = cfg.scenario.duration_s;
-        let kinks = eq
+        let mut kinks: Vec<f64> = eq
             .profile
             .points()
             .iter()
             .map(|p| p.0)
+            .chain(
+                eq.clutches
+                    .iter()
+                    .flat_map(|c| c.capacity.points().iter().map(|p| p.0)),
+            )
             .filter(|&t| t > 0.0 && t < t_end)
             .collect();
+        kinks.sort_by(f64::total_cmp);
+        kinks.dedup();
         Self {
             eq,
             mode,
             left,
+            clutch_transitions: Vec::new(),
             detector: ClunkDetector::new(&cfg.model, cfg.clunk),
             mesh_names: cfg
                 .model
@@ -569,6 +707,7 @@ impl<'e> Driver<'e> {
             mesh_names: self.mesh_names,
             events,
             impacts: self.impacts,
+            clutch_transitions: self.clutch_transitions,
             raw_impacts: self.detector.raw_impacts().to_vec(),
             samples: self.samples,
             counts: self.counts,
@@ -581,6 +720,53 @@ impl<'e> Driver<'e> {
         let n = self.eq.n;
         let mut mode = self.mode.get();
         let mut report = StepReport::default();
+        for (k, c) in self.eq.clutches.iter().enumerate() {
+            let (x, v) = (c.x(&y[..n]), c.x(&y[n..]));
+            let cap = c.capacity.at(t);
+            let old = mode.clutch[k];
+            let new = match old {
+                ClutchState::Stuck => {
+                    let spring = c.k * (x - mode.rest[k]);
+                    if spring >= cap * (1.0 - 1e-9) && v >= 0.0 {
+                        ClutchState::SlipForward
+                    } else if spring <= -cap * (1.0 - 1e-9) && v <= 0.0 {
+                        ClutchState::SlipBackward
+                    } else {
+                        old
+                    }
+                }
+                ClutchState::SlipForward if v <= 0.0 => ClutchState::Stuck,
+                ClutchState::SlipBackward if v >= 0.0 => ClutchState::Stuck,
+                s => s,
+            };
+            if new == old {
+                continue;
+            }
+            self.counts.roots += 1;
+            report.switched = true;
+            if new == ClutchState::Stuck {
+                // The spring takes over the capacity (a hair inside it, so
+                // that its own root does not fire at once).
+                let sign = if old == ClutchState::SlipForward {
+                    1.0
+                } else {
+                    -1.0
+                };
+                mode.rest[k] = x - sign * cap * (1.0 - 1e-12) / c.k;
+            }
+            self.clutch_transitions.push(ClutchTransition {
+                clutch: k,
+                t_s: t,
+                from: old,
+                to: new,
+                torque_nm: if new == ClutchState::SlipForward || old == ClutchState::SlipForward {
+                    cap
+                } else {
+                    -cap
+                },
+            });
+            mode.clutch[k] = new;
+        }
         for (m, me) in self.eq.meshes.iter().enumerate() {
             let x = me.x(&y[..n]);
             let v = me.x(&y[n..]);
@@ -591,7 +777,7 @@ impl<'e> Driver<'e> {
             } else {
                 Equations::classify(me, x)
             };
-            let old = mode[m];
+            let old = mode.mesh[m];
             if new == old {
                 continue;
             }
@@ -616,7 +802,7 @@ impl<'e> Driver<'e> {
                 self.impacts.push(imp);
                 self.left[m] = new;
             }
-            mode[m] = new;
+            mode.mesh[m] = new;
         }
         self.mode.set(mode);
         let events = &mut self.events;

@@ -873,6 +873,7 @@ impl Stepper {
             if self.contact[r] != Contact::Free {
                 row.set_clutch_band(self.contact[r], x);
             }
+            self.v_rel_prev[r] = self.pw[r];
         }
         Ok(())
     }
@@ -1203,6 +1204,8 @@ impl Stepper {
             let (old, new) = (self.contact[r], guess[r]);
             let row = self.rows[r];
             self.rows[r].cap0 = row.cap;
+            let v_prev = self.v_rel_prev[r];
+            self.v_rel_prev[r] = v0[r];
             if old == new {
                 continue;
             }
@@ -1220,9 +1223,14 @@ impl Stepper {
                 let g0 = sign * row.k * (x0[r] - row.rest) - row.cap0;
                 let g1 = sign * row.k * (self.pq[r] - row.rest) - row.cap;
                 zero_crossing(g0, g1)
-            } else {
-                // Lock-up: the slip speed reaches zero.
+            } else if old.sign() * v0[r] > 0.0 {
+                // Lock-up: the slip speed reaches zero in this step.
                 zero_crossing(v0[r], self.pw[r])
+            } else {
+                // The slider goes on while the step's mean slip is forward, so
+                // a slip speed that reached zero late in the last step locks
+                // up in this one: the crossing lies in the last step.
+                zero_crossing(v_prev, v0[r]) - 1.0
             };
             let torque = row.cap0 + tau * (row.cap - row.cap0);
             self.counts.clutch_transitions += 1;
