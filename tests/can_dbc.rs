@@ -49,6 +49,7 @@ fn dbc_loads_with_can_dbc_and_declares_what_the_node_needs() {
         names,
         [
             "TCU_ThrottleCmd",
+            "TCU_ClutchCmd",
             "HIL_LoadCmd",
             "HIL_ShaftSpeeds",
             "HIL_ClunkEvent",

@@ -41,15 +41,31 @@ fn frame_of(m: &map::TxMessage, page: usize, v: &QuantityValues, counter: u32) -
 #[test]
 fn the_builtin_map_compiles_to_our_interface() {
     let map = builtin();
-    assert_eq!(map.rx.len(), 2);
+    assert_eq!(map.rx.len(), 3);
     let rx = &map.rx[0];
     assert_eq!(
         (rx.name.as_str(), rx.id.id, rx.len, rx.optional),
         ("TCU_ThrottleCmd", 0x100, 4, false)
     );
     assert_eq!(rx.timeout_ms, 100.0, "GenSigTimeoutTime of ThrottleReq");
+    // The clutch capacity from the controller: optional, held on a timeout.
+    let clutch = &map.rx[1];
+    assert_eq!(
+        (
+            clutch.name.as_str(),
+            clutch.id.id,
+            clutch.len,
+            clutch.optional
+        ),
+        ("TCU_ClutchCmd", 0x102, 4, true)
+    );
+    assert_eq!(
+        clutch.timeout_ms, 100.0,
+        "GenSigTimeoutTime of ClutchCapacity"
+    );
+    assert_eq!(clutch.on_timeout, map::TimeoutReaction::Hold);
     // The loads from a test automation: optional, held on a timeout.
-    let loads = &map.rx[1];
+    let loads = &map.rx[2];
     assert_eq!(
         (loads.name.as_str(), loads.id.id, loads.len, loads.optional),
         ("HIL_LoadCmd", 0x110, 6, true)

@@ -334,3 +334,88 @@ fn the_lock_up_clutch_matches_the_reference() {
         );
     }
 }
+
+struct Quiet;
+impl driveline_hil::node::NodeSink for Quiet {
+    fn send(&mut self, _: driveline_hil::can::CanFrame) {}
+}
+
+/// The clutch capacity from CAN (`TCU_ClutchCmd` of our own interface, the
+/// `clutch_capacity` command): the node keeps the element's capacity until
+/// the first frame, takes each one at the next frame, and holds the last.
+#[test]
+fn the_clutch_capacity_from_can_opens_and_closes_the_lock_up_clutch() {
+    use driveline_hil::can::map::CompiledMap;
+    use driveline_hil::can::NodeState;
+    use driveline_hil::node::{NodeCore, RxOutcome};
+    use driveline_hil::quantity::{Command, CommandValues};
+    use driveline_hil::tools::tcu::{scenario_throttle, FaultPlan, TcuStandIn};
+
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/vehicle/lock-up-clutch.toml");
+    let cfg = config::load(&path, &[]).unwrap();
+    assert_eq!(cfg.node.commanded_clutch, Some(0));
+    let map = || CompiledMap::for_config(&cfg).unwrap().map;
+    let msg = map()
+        .rx
+        .iter()
+        .find(|r| r.name == "TCU_ClutchCmd")
+        .unwrap()
+        .clone();
+    let mut core = NodeCore::new(&cfg, map()).unwrap();
+    let mut tcu = TcuStandIn::new(map(), scenario_throttle(&cfg), FaultPlan::default());
+    let mut values = CommandValues::default();
+    let mut counter = 0;
+    let mut trace = Vec::new();
+    for k in 0..2500u64 {
+        if k % 10 == 0 {
+            tcu.frames_at(k as f64 * 1e-3, &mut |f| {
+                core.receive(&f, &mut Quiet);
+            });
+            // Open from 0.5 s, closed again from 1.2 s to 2.0 s, then silent.
+            let cap = match k {
+                500..1200 => Some(0.0),
+                1200..2000 => Some(250.0),
+                _ => None,
+            };
+            if let Some(cap) = cap {
+                values.set(Command::ClutchCapacityNm, cap);
+                let f = msg.frame(&values, counter);
+                counter = (counter + 1) % 15;
+                assert!(matches!(
+                    core.receive(&f, &mut Quiet),
+                    RxOutcome::Accepted(_)
+                ));
+            }
+        }
+        core.run_frame(true, &mut Quiet);
+        let st = core.stepper();
+        trace.push((
+            core.state(),
+            st.clutch_capacity_nm(0),
+            st.clutch_state(0),
+            st.clutch_slip_rad_s(0),
+        ));
+    }
+    // The element's 300 N·m before the first frame: the initial 50 rpm of slip locks up.
+    let (s, cap, state, _) = trace[400];
+    assert_eq!(
+        (s, cap, state),
+        (NodeState::Running, 300.0, ClutchState::Stuck)
+    );
+    // Open: the engine, with the cruise torque and nothing to drive, runs away from the turbine.
+    let (_, cap, state, slip) = trace[1150];
+    assert_eq!((cap, state), (0.0, ClutchState::SlipForward));
+    assert!(slip > 20.0, "slip {slip} rad/s with the clutch open");
+    // Closed again: it locks up.
+    let (s, cap, state, _) = trace[1990];
+    assert_eq!(
+        (s, cap, state),
+        (NodeState::Running, 250.0, ClutchState::Stuck)
+    );
+    // Silent past its timeout (100 ms): command timeout, the last capacity held.
+    let (s, cap, state, slip) = trace[2400];
+    assert_eq!(s, NodeState::CommandTimeout);
+    assert_eq!((cap, state), (250.0, ClutchState::Stuck));
+    assert!(slip.abs() < 1.0, "slip {slip} rad/s stuck");
+}

@@ -350,6 +350,13 @@ fn cases() -> Vec<Case> {
             "≥ 0",
         ),
         case(
+            "node.commanded_clutch",
+            "node.commanded_clutch",
+            "\"nope\"",
+            "node.commanded_clutch",
+            "no clutch named `nope` (known: spare_clutch)",
+        ),
+        case(
             "initial.clutch_slip_rpm",
             "initial.clutch_slip_rpm",
             "{ nope = 1.0 }",

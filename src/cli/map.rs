@@ -266,5 +266,6 @@ fn sample_command(c: Command) -> f64 {
         Command::RequestActive | Command::GearRequest => 1.0,
         Command::BrakeTorqueNm => 500.0,
         Command::GradePct => 4.0,
+        Command::ClutchCapacityNm => 200.0,
     }
 }

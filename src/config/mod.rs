@@ -182,6 +182,9 @@ pub struct NodeSettings {
     pub can_map: Option<PathBuf>,
     /// The driven axle.
     pub driven_axle: Axle,
+    /// The clutch a `clutch_capacity` command drives (an index into the
+    /// model's clutches); `None` without clutches.
+    pub commanded_clutch: Option<usize>,
     /// Command timeout, s, for every received message; `None`: the map's.
     pub command_timeout_s: Option<f64>,
     /// Throttle ramp to zero in command timeout, %/s.

@@ -66,6 +66,8 @@ pub struct NodeSpec {
     /// The driven axle, `rear` or `front`: its wheel speeds come from the
     /// wheel coordinate, the other axle's from the vehicle speed.
     pub driven_axle: String,
+    /// The clutch a `clutch_capacity` command drives; empty: the model's only clutch.
+    pub commanded_clutch: String,
     /// Command timeout, s, for every received message; 0 takes the map's
     /// (its `timeout_ms`, else `GenSigTimeoutTime` of the DBC, else 5 cycles).
     pub command_timeout_s: f64,
@@ -92,6 +94,7 @@ impl Default for NodeSpec {
             dbc: String::new(),
             can_map: String::new(),
             driven_axle: "rear".into(),
+            commanded_clutch: String::new(),
             command_timeout_s: 0.0,
             timeout_ramp_pct_per_s: 100.0,
             record_dir: String::new(),

@@ -659,6 +659,34 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             )
         }
     };
+    let commanded_clutch = if nd.commanded_clutch.is_empty() {
+        match clutches.len() {
+            0 => None,
+            1 => Some(0),
+            _ => return ck.fail(
+                "node.commanded_clutch",
+                format!(
+                    "the model has {} clutches: name the one a `clutch_capacity` command drives{}",
+                    clutches.len(),
+                    known_clutches(&clutches)
+                ),
+            ),
+        }
+    } else {
+        match clutches.iter().position(|c| c.name == nd.commanded_clutch) {
+            Some(i) => Some(i),
+            None => {
+                return ck.fail(
+                    "node.commanded_clutch",
+                    format!(
+                        "no clutch named `{}`{}",
+                        nd.commanded_clutch,
+                        known_clutches(&clutches)
+                    ),
+                )
+            }
+        }
+    };
     let node = NodeSettings {
         instance: nd.instance.clone(),
         can: (!nd.can.is_empty()).then(|| nd.can.clone()),
@@ -667,6 +695,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         dbc: (!nd.dbc.is_empty()).then(|| resolve(&nd.dbc)),
         can_map: (!nd.can_map.is_empty()).then(|| resolve(&nd.can_map)),
         driven_axle,
+        commanded_clutch,
         command_timeout_s,
         timeout_ramp_pct_per_s: ck
             .positive("node.timeout_ramp_pct_per_s", nd.timeout_ramp_pct_per_s)?,

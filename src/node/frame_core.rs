@@ -183,6 +183,8 @@ pub struct NodeCore {
     manoeuvres: ManoeuvreTracker,
     /// Whether the map receives brake torque or grade.
     drives_loads: bool,
+    /// The clutch a `clutch_capacity` command drives, when the map receives one.
+    commanded_clutch: Option<usize>,
     throttle_map: ThrottleMap,
     steps_per_frame: u32,
     lag_alpha: f64,
@@ -217,6 +219,12 @@ impl NodeCore {
                 .iter()
                 .any(|s| matches!(s.command, Command::BrakeTorqueNm | Command::GradePct))
         });
+        // A model without a clutch ignores the command (our own interface
+        // carries it in an optional message for the vehicles that have one).
+        let commanded_clutch = cfg
+            .node
+            .commanded_clutch
+            .filter(|_| map.receives(Command::ClutchCapacityNm));
         let mut stepper = Stepper::new(model, cfg.solver)?;
         let (theta, omega) = model.steady_state(cruise_nm, cfg.initial_engine_speed_rad_s)?;
         stepper.set_state(&theta, &omega, cruise_nm, 0)?;
@@ -256,6 +264,7 @@ impl NodeCore {
             detector: ClunkDetector::new(model, cfg.clunk),
             manoeuvres: ManoeuvreTracker::new(cfg.clunk.manoeuvre_threshold_nm, 0.0, cruise_nm),
             drives_loads,
+            commanded_clutch,
             throttle_map: cfg.throttle.clone(),
             steps_per_frame: node.steps_per_frame,
             lag_alpha,
@@ -406,6 +415,12 @@ impl NodeCore {
                     inputs.grade_pct = g.clamp(-99.0, 99.0);
                 }
                 self.stepper.set_load_inputs(&inputs);
+            }
+            if let Some(i) = self.commanded_clutch {
+                // Held between frames; the element's capacity until the first one.
+                if let Some(cap) = self.io.commands().get(Command::ClutchCapacityNm) {
+                    self.stepper.set_clutch_capacity(i, cap.max(0.0));
+                }
             }
             let steps = sink.wants_steps();
             for _ in 0..self.steps_per_frame {

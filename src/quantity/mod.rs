@@ -294,11 +294,13 @@ pub enum Command {
     BrakeTorqueNm,
     /// Road grade, % (uphill positive).
     GradePct,
+    /// Torque capacity of the commanded clutch (`node.commanded_clutch`), N·m.
+    ClutchCapacityNm,
 }
 
 impl Command {
     /// Every command, in table order.
-    pub const ALL: [Command; 7] = [
+    pub const ALL: [Command; 8] = [
         Command::ThrottlePct,
         Command::TorqueRequestNm,
         Command::TorqueRequestPct,
@@ -306,6 +308,7 @@ impl Command {
         Command::GearRequest,
         Command::BrakeTorqueNm,
         Command::GradePct,
+        Command::ClutchCapacityNm,
     ];
 
     /// How many there are: the length of a [`CommandValues`] table.
@@ -320,7 +323,9 @@ impl Command {
     pub const fn dimension(self) -> Dimension {
         match self {
             Self::ThrottlePct | Self::TorqueRequestPct | Self::GradePct => Dimension::Ratio,
-            Self::TorqueRequestNm | Self::BrakeTorqueNm => Dimension::Torque,
+            Self::TorqueRequestNm | Self::BrakeTorqueNm | Self::ClutchCapacityNm => {
+                Dimension::Torque
+            }
             Self::RequestActive | Self::GearRequest => Dimension::Number,
         }
     }
@@ -335,6 +340,7 @@ impl Command {
             Self::GearRequest => "gear_request",
             Self::BrakeTorqueNm => "brake_torque",
             Self::GradePct => "grade",
+            Self::ClutchCapacityNm => "clutch_capacity",
         }
     }
 
