@@ -663,14 +663,16 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         match clutches.len() {
             0 => None,
             1 => Some(0),
-            _ => return ck.fail(
-                "node.commanded_clutch",
-                format!(
+            _ => {
+                return ck.fail(
+                    "node.commanded_clutch",
+                    format!(
                     "the model has {} clutches: name the one a `clutch_capacity` command drives{}",
                     clutches.len(),
                     known_clutches(&clutches)
                 ),
-            ),
+                )
+            }
         }
     } else {
         match clutches.iter().position(|c| c.name == nd.commanded_clutch) {

@@ -261,17 +261,12 @@ impl RowK {
         }
     }
 
-    /// True when the row's spring acts in state `s` (a mesh on a flank, a clutch stuck).
-    #[inline]
-    fn engaged(&self, s: Contact) -> bool {
-        (s != Contact::Free) != self.clutch
-    }
-
     /// `r` of the step equation: `−f̃` for the state's linearisation, with a
     /// disengaged spring's `k x̂` part (its `−k β ĝᵀω` part is in the Woodbury matrix).
+    /// `CLUTCHES = false` says the row is certainly a mesh.
     #[inline]
-    fn r(&self, s: Contact, x_hat: f64) -> f64 {
-        if self.clutch {
+    fn r<const CLUTCHES: bool>(&self, s: Contact, x_hat: f64) -> f64 {
+        if CLUTCHES && self.clutch {
             return match s {
                 Contact::Free => self.k * self.rest,
                 Contact::Drive => self.k * x_hat - self.cap,
@@ -288,7 +283,7 @@ impl RowK {
     /// The defect `f̃(x) = F(x) − k x` of a mesh at the actual displacement.
     #[inline]
     fn defect(&self, x: f64) -> f64 {
-        -self.r(self.classify(x), x)
+        -self.r::<false>(self.classify(x), x)
     }
 
     /// A clutch's defect at the start of the step, from its state then and the
@@ -433,6 +428,8 @@ pub struct Stepper {
     n_meshes: usize,
     /// Each clutch's driving and driven coordinate.
     clutch_coords: Vec<(usize, usize)>,
+    /// The clutch rows' bits (see [`Stepper::bits`]).
+    clutch_bits: usize,
     /// ψ, row-major (row i: coordinate i's participation in every mode).
     psi: Vec<f64>,
     /// `ψᵀ I` row-major (modal projection of a physical state).
@@ -694,6 +691,7 @@ impl Stepper {
             rows: meshes,
             n_meshes,
             clutch_coords: p.clutches.iter().map(|c| (c.driving, c.driven)).collect(),
+            clutch_bits: ((1usize << m) - 1) & !((1usize << n_meshes) - 1),
             psi,
             psi_inv,
             nb,
@@ -907,19 +905,26 @@ impl Stepper {
     pub fn step(&mut self, mean_torque_nm: f64) -> StepReport {
         // Monomorphised per mesh count, so that every per-coordinate loop over
         // the meshes has its exact, constant length.
-        match self.rows.len() {
-            0 => self.step_m::<0>(mean_torque_nm),
-            1 => self.step_m::<1>(mean_torque_nm),
-            2 => self.step_m::<2>(mean_torque_nm),
-            3 => self.step_m::<3>(mean_torque_nm),
-            4 => self.step_m::<4>(mean_torque_nm),
-            5 => self.step_m::<5>(mean_torque_nm),
-            _ => self.step_m::<MAX_ROWS>(mean_torque_nm),
+        // Without clutches every row is a mesh, and the row loops keep their
+        // constant length (`CLUTCHES = false` compiles the clutch code out).
+        match (self.rows.len(), self.n_meshes == self.rows.len()) {
+            (0, _) => self.step_m::<0, false>(mean_torque_nm),
+            (1, true) => self.step_m::<1, false>(mean_torque_nm),
+            (2, true) => self.step_m::<2, false>(mean_torque_nm),
+            (3, true) => self.step_m::<3, false>(mean_torque_nm),
+            (_, true) => self.step_m::<MAX_MESHES, false>(mean_torque_nm),
+            (1, false) => self.step_m::<1, true>(mean_torque_nm),
+            (2, false) => self.step_m::<2, true>(mean_torque_nm),
+            (3, false) => self.step_m::<3, true>(mean_torque_nm),
+            (4, false) => self.step_m::<4, true>(mean_torque_nm),
+            (5, false) => self.step_m::<5, true>(mean_torque_nm),
+            (6, false) => self.step_m::<6, true>(mean_torque_nm),
+            (_, false) => self.step_m::<MAX_ROWS, true>(mean_torque_nm),
         }
     }
 
     #[inline(always)]
-    fn step_m<const M: usize>(&mut self, mean_torque_nm: f64) -> StepReport {
+    fn step_m<const M: usize, const CLUTCHES: bool>(&mut self, mean_torque_nm: f64) -> StepReport {
         let nb = self.nb;
         let m = M;
         let h = self.settings.step_s;
@@ -937,7 +942,7 @@ impl Stepper {
         let braking = self.braking;
         // Start of the step, from the projections kept from the last one.
         let (x0, v0) = (self.pq, self.pw);
-        let n_meshes = self.n_meshes;
+        let n_meshes = if CLUTCHES { self.n_meshes } else { M };
         for r in n_meshes..m {
             self.rows[r].set_clutch_band(self.contact[r], x0[r]);
         }
@@ -989,7 +994,7 @@ impl Stepper {
             let mut defect = [0.0; MAX_ROWS];
             for im in 0..m {
                 let row = &meshes[im];
-                if row.clutch {
+                if CLUTCHES && row.clutch {
                     // A clutch's torque at the start is the one the last step ended with.
                     let s0 = self.contact[im];
                     defect[im] = row.clutch_defect0(s0, x0[im]) + row.clutch_damping(s0) * v0[im];
@@ -1081,7 +1086,7 @@ impl Stepper {
         let mut end = EndState::default();
         for _ in 0..self.settings.max_active_set_iterations.max(1) {
             self.counts.active_set_iterations += 1;
-            end = self.end_state::<M>(vi, &guess, &x_hat, &z);
+            end = self.end_state::<M, CLUTCHES>(vi, &guess, &x_hat, &z);
             if end.next[..m] == guess[..m] {
                 settled = true;
                 break;
@@ -1090,11 +1095,11 @@ impl Stepper {
         }
         if !settled {
             self.counts.active_set_fallbacks += 1;
-            if let Some((g, e)) = self.exhaustive::<M>(vi, &x_hat, &z) {
+            if let Some((g, e)) = self.exhaustive::<M, CLUTCHES>(vi, &x_hat, &z) {
                 guess = g;
                 end = e;
             } else {
-                end = self.end_state::<M>(vi, &guess, &x_hat, &z);
+                end = self.end_state::<M, CLUTCHES>(vi, &guess, &x_hat, &z);
             }
         }
 
@@ -1254,7 +1259,7 @@ impl Stepper {
 
     /// End-of-step mesh states implied by a guess, with M×M products only.
     #[inline]
-    fn end_state<const M: usize>(
+    fn end_state<const M: usize, const CLUTCHES: bool>(
         &self,
         vi: usize,
         guess: &[Contact; MAX_ROWS],
@@ -1269,7 +1274,7 @@ impl Stepper {
         let meshes = &self.rows[..M];
         let mut br = [0.0; MAX_ROWS];
         for im in 0..m {
-            br[im] = beta * meshes[im].r(guess[im], x_hat[im]);
+            br[im] = beta * meshes[im].r::<CLUTCHES>(guess[im], x_hat[im]);
         }
         // v = ĝᵀ D⁻¹ RHS = z + H β r.
         let mut v = [0.0; MAX_ROWS];
@@ -1301,7 +1306,7 @@ impl Stepper {
     }
 
     /// The unique self-consistent contact set, by trying all 3^M.
-    fn exhaustive<const M: usize>(
+    fn exhaustive<const M: usize, const CLUTCHES: bool>(
         &self,
         vi: usize,
         x_hat: &[f64; MAX_ROWS],
@@ -1315,17 +1320,20 @@ impl Stepper {
                 *gi = [Contact::Coast, Contact::Free, Contact::Drive][code % 3];
                 code /= 3;
             }
-            let e = self.end_state::<M>(vi, &g, x_hat, z);
+            let e = self.end_state::<M, CLUTCHES>(vi, &g, x_hat, z);
             (e.next[..m] == g[..m]).then_some((g, e))
         })
     }
 
-    /// The spring-bit pattern of a set of states (bit set = the row's spring engaged).
+    /// The spring-bit pattern of a set of states (bit set = the row's spring
+    /// engaged): a bit per row off its middle state, with the clutches' bits
+    /// flipped (a clutch's spring acts in its middle state, stuck).
     #[inline]
     fn bits(&self, s: &[Contact; MAX_ROWS], m: usize) -> usize {
         (0..m)
-            .filter(|&i| self.rows[i].engaged(s[i]))
+            .filter(|&i| s[i] != Contact::Free)
             .fold(0, |acc, i| acc | (1 << i))
+            ^ self.clutch_bits
     }
 
     /// Removes whole engine turns from the rigid-body coordinate (see the module docs).
