@@ -34,6 +34,7 @@ fn gear_pair() -> Model {
             contact_damping_n_s_per_m: 0.0,
         }],
         clutches: vec![],
+        converters: vec![],
         damping_ratios: vec![0.0],
         engine_coordinate: 0,
         harmonics: vec![],

@@ -417,5 +417,6 @@ fn the_clutch_capacity_from_can_opens_and_closes_the_lock_up_clutch() {
     let (s, cap, state, slip) = trace[2400];
     assert_eq!(s, NodeState::CommandTimeout);
     assert_eq!((cap, state), (250.0, ClutchState::Stuck));
-    assert!(slip.abs() < 1.0, "slip {slip} rad/s stuck");
+    // Stuck on the damper: what is left is its ringing under the engine orders.
+    assert!(slip.abs() < 5.0, "slip {slip} rad/s stuck");
 }

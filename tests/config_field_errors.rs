@@ -37,6 +37,14 @@ fn baseline_doc() -> toml::Value {
         .as_table_mut()
         .unwrap()
         .insert("spare_clutch".into(), toml::Value::Table(clutch));
+    // And a converter beside it (at equal speeds it carries nothing).
+    let converter: toml::Table = "kind = \"torque_converter\"\npump = \"turbine\"\nturbine = \"input_hub\"\ncapacity_factor = [[0.0, 140.0], [0.9, 230.0]]\ntorque_ratio = [[0.0, 2.0], [0.85, 1.0]]\n"
+        .parse()
+        .unwrap();
+    doc["elements"]
+        .as_table_mut()
+        .unwrap()
+        .insert("spare_converter".into(), toml::Value::Table(converter));
     doc
 }
 
@@ -348,6 +356,41 @@ fn cases() -> Vec<Case> {
             "-1.0",
             "elements.spare_clutch.stuck_damping_nm_s_per_rad",
             "≥ 0",
+        ),
+        case(
+            "elements.<torque_converter>.kind",
+            "elements.spare_converter.kind",
+            "\"\"",
+            "elements.spare_converter.kind",
+            "unknown variant",
+        ),
+        case(
+            "elements.<torque_converter>.pump",
+            "elements.spare_converter.pump",
+            "\"nowhere\"",
+            "elements.spare_converter.pump",
+            "no coordinate named `nowhere`",
+        ),
+        case(
+            "elements.<torque_converter>.turbine",
+            "elements.spare_converter.turbine",
+            "\"turbine\"",
+            "elements.spare_converter.turbine",
+            "must differ from the pump",
+        ),
+        case(
+            "elements.<torque_converter>.capacity_factor",
+            "elements.spare_converter.capacity_factor",
+            "[[0.0, 140.0], [1.5, 230.0]]",
+            "elements.spare_converter.capacity_factor[1]",
+            "speed ratio in [0, 1]",
+        ),
+        case(
+            "elements.<torque_converter>.torque_ratio",
+            "elements.spare_converter.torque_ratio",
+            "[[0.0, -2.0]]",
+            "elements.spare_converter.torque_ratio[0]",
+            "torque ratio > 0",
         ),
         case(
             "node.commanded_clutch",

@@ -19,6 +19,7 @@ fn chain(coords: Vec<Coordinate>, shafts: Vec<Shaft>, meshes: Vec<Mesh>, xi: f64
         shafts,
         meshes,
         clutches: vec![],
+        converters: vec![],
         damping_ratios: vec![xi; n - 1],
         engine_coordinate: 0,
         harmonics: vec![],

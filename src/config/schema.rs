@@ -191,6 +191,19 @@ pub enum ElementSpec {
         #[serde(default)]
         stuck_damping_nm_s_per_rad: f64,
     },
+    /// A hydrodynamic torque converter: pump to turbine through the fluid,
+    /// beside a lock-up clutch element between the same two coordinates.
+    TorqueConverter {
+        /// Pump (impeller) coordinate, the engine side.
+        pump: String,
+        /// Turbine coordinate, the transmission input.
+        turbine: String,
+        /// Capacity factor `K = N_pump / √T_pump` over speed ratio, `[[SR, K], …]`
+        /// in rpm/√(N·m), SR strictly ascending in [0, 1].
+        capacity_factor: Vec<[f64; 2]>,
+        /// Torque ratio `T_turbine / T_pump` over speed ratio, `[[SR, TR], …]`.
+        torque_ratio: Vec<[f64; 2]>,
+    },
     /// One coordinate feeding several others through elastic shafts
     /// (e.g. a differential case driving left and right wheels).
     Branch {

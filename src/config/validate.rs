@@ -10,7 +10,7 @@ use crate::plant::manoeuvre::{windows_from_profile, Manoeuvre, ManoeuvreKind, Ma
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::{
     Brake, Clutch, Coordinate, Harmonic, Loads, MeanTorqueProfile, Mesh, Model, ModelError,
-    Powertrain, Shaft, ThrottleMap,
+    Powertrain, Shaft, ThrottleMap, TorqueConverter,
 };
 use crate::plant::solver::{Scheme, SolverSettings};
 
@@ -195,6 +195,17 @@ mod element_fields {
     #[derive(Deserialize)]
     #[serde(deny_unknown_fields)]
     #[allow(dead_code)]
+    pub struct TorqueConverter {
+        kind: String,
+        pump: String,
+        turbine: String,
+        capacity_factor: Vec<[f64; 2]>,
+        torque_ratio: Vec<[f64; 2]>,
+    }
+
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
     pub struct Branch {
         kind: String,
         from: String,
@@ -255,6 +266,10 @@ fn check_element_fields(doc: &toml::Value, file: &Path) -> Result<(), ConfigErro
                 serde_path_to_error::deserialize::<_, element_fields::Clutch>(el.clone())
                     .map_err(err)?;
             }
+            Some("torque_converter") => {
+                serde_path_to_error::deserialize::<_, element_fields::TorqueConverter>(el.clone())
+                    .map_err(err)?;
+            }
             // An unknown or missing kind is the schema's own error to report.
             _ => {}
         }
@@ -289,6 +304,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     let mut shafts = Vec::new();
     let mut meshes = Vec::new();
     let mut clutches = Vec::new();
+    let mut converters = Vec::new();
     for (name, el) in &spec.elements {
         let f = |k: &str| format!("elements.{name}.{k}");
         match el {
@@ -369,6 +385,45 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                     initial_slip_rad_s: 0.0,
                 });
             }
+            ElementSpec::TorqueConverter {
+                pump,
+                turbine,
+                capacity_factor,
+                torque_ratio,
+            } => {
+                let a = ck.coordinate(&f("pump"), &coordinates, pump)?;
+                let b = ck.coordinate(&f("turbine"), &coordinates, turbine)?;
+                if a == b {
+                    return ck.fail(f("turbine"), "the turbine must differ from the pump");
+                }
+                let k = ck.points(&f("capacity_factor"), capacity_factor, "speed ratios")?;
+                for (i, &(sr, kf)) in k.points().iter().enumerate() {
+                    if !(0.0..=1.0).contains(&sr) || kf <= 0.0 {
+                        return ck.fail(
+                            format!("{}[{i}]", f("capacity_factor")),
+                            format!("needs a speed ratio in [0, 1] and K > 0, got [{sr}, {kf}]"),
+                        );
+                    }
+                }
+                let tr = ck.points(&f("torque_ratio"), torque_ratio, "speed ratios")?;
+                for (i, &(sr, r)) in tr.points().iter().enumerate() {
+                    if !(0.0..=1.0).contains(&sr) || r <= 0.0 {
+                        return ck.fail(
+                            format!("{}[{i}]", f("torque_ratio")),
+                            format!(
+                                "needs a speed ratio in [0, 1] and a torque ratio > 0, got [{sr}, {r}]"
+                            ),
+                        );
+                    }
+                }
+                converters.push(TorqueConverter::new(
+                    name.clone(),
+                    a,
+                    b,
+                    k.points().to_vec(),
+                    tr.points().to_vec(),
+                ));
+            }
             ElementSpec::Branch {
                 from,
                 to,
@@ -427,6 +482,31 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                 crate::plant::limits::MAX_CLUTCHES
             ),
         );
+    }
+    if converters.len() > crate::plant::limits::MAX_CONVERTERS {
+        return ck.fail(
+            "elements",
+            format!(
+                "{} torque converters; at most {} is supported",
+                converters.len(),
+                crate::plant::limits::MAX_CONVERTERS
+            ),
+        );
+    }
+    for tc in &converters {
+        // The base model needs its spring: the converter's fluid path is a
+        // forcing, and without a lock-up clutch the engine would be joined
+        // to the driveline by no stiffness at all.
+        let joined = |c: &Clutch| {
+            (c.driving, c.driven) == (tc.pump, tc.turbine)
+                || (c.driving, c.driven) == (tc.turbine, tc.pump)
+        };
+        if !clutches.iter().any(joined) {
+            return ck.fail(
+                format!("elements.{}", tc.name),
+                "a torque converter needs a lock-up clutch element between its pump and turbine (`kind = \"clutch\"`; `capacity_nm = 0` keeps it open)",
+            );
+        }
     }
     for (name, &rpm) in &spec.initial.clutch_slip_rpm {
         let field = format!("initial.clutch_slip_rpm.{name}");
@@ -739,6 +819,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         shafts,
         meshes,
         clutches,
+        converters,
         damping_ratios,
         engine_coordinate,
         harmonics,

@@ -8,7 +8,9 @@
 //! where it stuck, `x = θ_driving − θ_driven`) and `T = ±capacity(t) + c ẋ`
 //! while slipping, sticking where the slip speed reaches zero and breaking
 //! away where `|k (x − rest)|` reaches the capacity, torque `−T` on the
-//! driving and `+T` on the driven coordinate; `stiffness_nm_per_rad` is
+//! driving and `+T` on the driven coordinate, and while it slips the damping
+//! matrix is `QᵀCQ` with `Q` the projection off its `slip_shape`;
+//! `stiffness_nm_per_rad` is
 //! `K_shafts` plus every mesh in contact and every clutch stuck.
 
 use serde::Serialize;
@@ -54,6 +56,27 @@ pub struct ClutchExport {
     pub viscous_nm_s_per_rad: f64,
     /// Damping while stuck, N·m·s/rad.
     pub stuck_damping_nm_s_per_rad: f64,
+    /// The motion `u` its slip is (the geared rotation of the side without
+    /// the road load; empty for a clutch in a loop). While the clutch slips
+    /// the damping matrix is `QᵀCQ`, `Q = 1 − u gᵀ/(gᵀu)` with `g` the
+    /// clutch's direction (+1 driving, −1 driven), so that the modal damping
+    /// does not act on the slip.
+    pub slip_shape: Vec<f64>,
+}
+
+/// One torque converter of the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConverterExport {
+    /// Name.
+    pub name: String,
+    /// Pump coordinate, 0-based.
+    pub pump: usize,
+    /// Turbine coordinate, 0-based.
+    pub turbine: usize,
+    /// `[[SR, K], …]`, K in rpm/√(N·m).
+    pub capacity_factor: Vec<[f64; 2]>,
+    /// `[[SR, TR], …]`.
+    pub torque_ratio: Vec<[f64; 2]>,
 }
 
 /// One harmonic of the export.
@@ -143,6 +166,11 @@ pub struct ModelExport {
     pub meshes: Vec<MeshExport>,
     /// Friction clutches (stuck at t = 0 unless their sides' speeds differ).
     pub clutches: Vec<ClutchExport>,
+    /// Torque converters: torque `−T_p` on the pump and `T_t` on the
+    /// turbine, `T_p = (N_p/K(SR))²` (`N_p` rpm, `1/K²` linear in SR, 0 at
+    /// SR = 1), `T_t = TR(SR) T_p`; a plain coupling with the roles swapped
+    /// when the turbine is faster.
+    pub torque_converters: Vec<ConverterExport>,
     /// Engine.
     pub engine: EngineExport,
     /// `[[t_s, torque_nm], …]`, linear between points, constant after the last.
@@ -224,6 +252,21 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
                 },
                 viscous_nm_s_per_rad: c.viscous_nm_s_per_rad,
                 stuck_damping_nm_s_per_rad: c.stuck_damping_nm_s_per_rad,
+                slip_shape: m.clutch_slip_shapes[i]
+                    .as_ref()
+                    .map(|u| u.iter().copied().collect())
+                    .unwrap_or_default(),
+            })
+            .collect(),
+        torque_converters: p
+            .converters
+            .iter()
+            .map(|c| ConverterExport {
+                name: c.name.clone(),
+                pump: c.pump,
+                turbine: c.turbine,
+                capacity_factor: c.capacity_factor.iter().map(|&(a, b)| [a, b]).collect(),
+                torque_ratio: c.torque_ratio_points.iter().map(|&(a, b)| [a, b]).collect(),
             })
             .collect(),
         engine: EngineExport {

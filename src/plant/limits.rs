@@ -11,6 +11,8 @@
 pub const MAX_MESHES: usize = 4;
 /// Most friction clutches the solver steps.
 pub const MAX_CLUTCHES: usize = 4;
+/// Most torque converters the solver applies.
+pub const MAX_CONVERTERS: usize = 1;
 /// Most brakes (one per wheel) the solver applies.
 pub const MAX_BRAKES: usize = 4;
 /// Most coordinates (degrees of freedom) a telemetry sample carries.

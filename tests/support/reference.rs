@@ -63,7 +63,7 @@ use driveline_hil::offline::sim::SimResult;
 use driveline_hil::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
 use driveline_hil::plant::limits::MAX_CLUTCHES;
 use driveline_hil::plant::model::forcing::PiecewiseLinear;
-use driveline_hil::plant::model::Harmonic;
+use driveline_hil::plant::model::{Harmonic, TorqueConverter};
 use driveline_hil::plant::solver::{
     ClutchState, ClutchTransition, Contact, RawImpact, StepReport, MAX_MESHES,
 };
@@ -237,6 +237,56 @@ struct ClutchEq {
     c: f64,
     c_stuck: f64,
     capacity: PiecewiseLinear,
+    /// The slip motion `u`, `C u` and `s = uᵀCu` (empty `u`: none).
+    u: Vec<f64>,
+    cu: Vec<f64>,
+    s: f64,
+}
+
+impl ClutchEq {
+    /// Adds `−(C' − C) v` of this clutch while it slips to `acc`
+    /// (`C' = QᵀCQ`, `Q = 1 − u g̃ᵀ`, `g̃ = g/(gᵀu)`: the export's `slip_shape`).
+    fn slip_damping(&self, v: &[f64], acc: &mut [f64]) {
+        if self.u.is_empty() {
+            return;
+        }
+        let av: f64 = self.cu.iter().zip(v).map(|(a, x)| a * x).sum();
+        let gu = self.u[self.a] - self.u[self.b];
+        let gv = (v[self.a] - v[self.b]) / gu;
+        let coef_g = av - self.s * gv;
+        acc[self.a] += coef_g / gu;
+        acc[self.b] -= coef_g / gu;
+        for (a, cu) in acc.iter_mut().zip(&self.cu) {
+            *a += cu * gv;
+        }
+    }
+}
+
+impl ClutchEq {
+    fn new(c: &driveline_hil::offline::export::ClutchExport, cm: &[f64], n: usize) -> Self {
+        let u = c.slip_shape.clone();
+        let a: Vec<f64> = if u.is_empty() {
+            Vec::new()
+        } else {
+            (0..n)
+                .map(|i| (0..n).map(|j| cm[i * n + j] * u[j]).sum())
+                .collect()
+        };
+        let s = u.iter().zip(&a).map(|(x, y)| x * y).sum();
+        Self {
+            a: c.driving,
+            b: c.driven,
+            k: c.stiffness_nm_per_rad,
+            c: c.viscous_nm_s_per_rad,
+            c_stuck: c.stuck_damping_nm_s_per_rad,
+            capacity: PiecewiseLinear::new(
+                c.capacity_profile_nm.iter().map(|p| (p[0], p[1])).collect(),
+            ),
+            u,
+            cu: a,
+            s,
+        }
+    }
 }
 
 impl ClutchEq {
@@ -271,6 +321,7 @@ struct Equations {
     k_shafts: Vec<f64>,
     meshes: Vec<MeshEq>,
     clutches: Vec<ClutchEq>,
+    converters: Vec<TorqueConverter>,
     harmonics: Vec<Harmonic>,
     engine: usize,
     road: usize,
@@ -301,19 +352,11 @@ impl Equations {
             k_shafts[m.i * n + m.j] += m.k * m.ri * m.rj;
             k_shafts[m.j * n + m.i] += m.k * m.ri * m.rj;
         }
+        let cmat: Vec<f64> = e.damping_nms_per_rad.iter().flatten().copied().collect();
         let clutches: Vec<ClutchEq> = e
             .clutches
             .iter()
-            .map(|c| ClutchEq {
-                a: c.driving,
-                b: c.driven,
-                k: c.stiffness_nm_per_rad,
-                c: c.viscous_nm_s_per_rad,
-                c_stuck: c.stuck_damping_nm_s_per_rad,
-                capacity: PiecewiseLinear::new(
-                    c.capacity_profile_nm.iter().map(|p| (p[0], p[1])).collect(),
-                ),
-            })
+            .map(|c| ClutchEq::new(c, &cmat, n))
             .collect();
         for c in &clutches {
             k_shafts[c.a * n + c.a] -= c.k;
@@ -330,6 +373,19 @@ impl Equations {
             k_shafts,
             meshes,
             clutches,
+            converters: e
+                .torque_converters
+                .iter()
+                .map(|c| {
+                    TorqueConverter::new(
+                        c.name.clone(),
+                        c.pump,
+                        c.turbine,
+                        c.capacity_factor.iter().map(|p| (p[0], p[1])).collect(),
+                        c.torque_ratio.iter().map(|p| (p[0], p[1])).collect(),
+                    )
+                })
+                .collect(),
             harmonics: e
                 .engine
                 .harmonics
@@ -391,6 +447,14 @@ impl Equations {
             let tq = c.torque(mode.clutch[k], mode.rest[k], t, c.x(theta), c.x(omega));
             acc[c.a] -= tq;
             acc[c.b] += tq;
+            if mode.clutch[k] != ClutchState::Stuck {
+                c.slip_damping(omega, acc);
+            }
+        }
+        for tc in &self.converters {
+            let t = tc.torques(omega[tc.pump], omega[tc.turbine]);
+            acc[tc.pump] += t.pump_nm;
+            acc[tc.turbine] += t.turbine_nm;
         }
         for (a, ii) in acc.iter_mut().zip(&self.inv_inertia) {
             *a *= ii;
@@ -432,6 +496,16 @@ impl Equations {
             };
             acc[c.a] -= dt;
             acc[c.b] += dt;
+            if mode.clutch[k] != ClutchState::Stuck {
+                c.slip_damping(vw, acc);
+            }
+        }
+        let omega = &y[n..];
+        for tc in &self.converters {
+            let j = tc.jacobian(omega[tc.pump], omega[tc.turbine]);
+            let (dp, dt) = (vw[tc.pump], vw[tc.turbine]);
+            acc[tc.pump] += j[0][0] * dp + j[0][1] * dt;
+            acc[tc.turbine] += j[1][0] * dp + j[1][1] * dt;
         }
         for (a, ii) in acc.iter_mut().zip(&self.inv_inertia) {
             *a *= ii;

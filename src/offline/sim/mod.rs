@@ -73,6 +73,14 @@ pub struct Trace {
     pub clutch_torque_nm: Vec<f64>,
     /// Clutch state codes (0 stuck, 1 slipping forward, −1 slipping backward), row-major.
     pub clutch_state: Vec<i8>,
+    /// The torque converter's name, when the model has one.
+    pub converter: Option<String>,
+    /// Its speed ratio (turbine over pump), pump torque and turbine torque, N·m, one row each.
+    pub converter_sr: Vec<f64>,
+    /// Pump torque (negative: absorbed), N·m.
+    pub converter_pump_nm: Vec<f64>,
+    /// Turbine torque, N·m.
+    pub converter_turbine_nm: Vec<f64>,
 }
 
 impl Trace {
@@ -120,6 +128,11 @@ impl Trace {
             self.clutch_slip_rad_s.push(st.clutch_slip_rad_s(c));
             self.clutch_torque_nm.push(st.clutch_torque_nm(c));
             self.clutch_state.push(st.clutch_state(c).code());
+        }
+        if let Some(t) = st.converter_torques() {
+            self.converter_sr.push(t.speed_ratio);
+            self.converter_pump_nm.push(t.pump_nm);
+            self.converter_turbine_nm.push(t.turbine_nm);
         }
     }
 }
@@ -291,6 +304,10 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             clutch_slip_rad_s: Vec::with_capacity(rows * clutches.len()),
             clutch_torque_nm: Vec::with_capacity(rows * clutches.len()),
             clutch_state: Vec::with_capacity(rows * clutches.len()),
+            converter: model.powertrain.converters.first().map(|c| c.name.clone()),
+            converter_sr: Vec::new(),
+            converter_pump_nm: Vec::new(),
+            converter_turbine_nm: Vec::new(),
         }
     });
     if let Some(tr) = trace.as_mut() {

@@ -195,7 +195,8 @@ pub fn write_run(dir: &Path, r: &SimResult, scheme: &str, step_s: f64) -> Result
 }
 
 /// `t_s,engine_torque_nm,mean_torque_nm,theta_<c>_rad…,omega_<c>_rad_s…,xrel_<m>_m,contact_<m>…,`
-/// then per clutch `slip_<k>_rad_s,torque_<k>_nm,state_<k>`.
+/// then per clutch `slip_<k>_rad_s,torque_<k>_nm,state_<k>`, then with a converter
+/// `sr_<c>,pump_torque_<c>_nm,turbine_torque_<c>_nm`.
 pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
     let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
     let mut header = vec![
@@ -215,6 +216,11 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
         header.push(format!("state_{c}"));
     }
     let nc = tr.clutches.len();
+    if let Some(c) = &tr.converter {
+        header.push(format!("sr_{c}"));
+        header.push(format!("pump_torque_{c}_nm"));
+        header.push(format!("turbine_torque_{c}_nm"));
+    }
     w.write_record(&header).map_err(csv_err(path))?;
     let (n, k) = (tr.coordinates.len(), tr.meshes.len());
     // Each field formatted into a reused buffer and written as it is: no
@@ -242,6 +248,11 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
             put(&mut w, tr.clutch_torque_nm[row * nc + c]).map_err(csv_err(path))?;
             w.write_field(ib.format(tr.clutch_state[row * nc + c]))
                 .map_err(csv_err(path))?;
+        }
+        if tr.converter.is_some() {
+            put(&mut w, tr.converter_sr[row]).map_err(csv_err(path))?;
+            put(&mut w, tr.converter_pump_nm[row]).map_err(csv_err(path))?;
+            put(&mut w, tr.converter_turbine_nm[row]).map_err(csv_err(path))?;
         }
         w.write_record(None::<&[u8]>).map_err(csv_err(path))?;
     }

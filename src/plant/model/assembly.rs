@@ -53,6 +53,12 @@ pub struct Model {
     pub modes: ModalAnalysis,
     /// Rigid-body shape: each coordinate's geared speed per unit engine speed.
     pub rigid_shape: DVector<f64>,
+    /// Per clutch, the motion its slip is: the geared rigid rotation of the
+    /// side that does not carry the road load (the engine side of a lock-up
+    /// clutch), zero elsewhere; `None` when both sides reach the road (a
+    /// clutch in a closed loop). The solver keeps the modal damping from
+    /// acting on this motion while the clutch slips.
+    pub clutch_slip_shapes: Vec<Option<DVector<f64>>>,
 }
 
 impl Model {
@@ -90,6 +96,9 @@ impl Model {
         }
         let damping = modes.damping_matrix(&inertia, &powertrain.damping_ratios);
         let modes = modes.with_damping(&inertia, &k_full, &damping);
+        let clutch_slip_shapes = (0..powertrain.clutches.len())
+            .map(|i| slip_shape(&powertrain, i, &rigid_shape))
+            .collect();
         Ok(Self {
             powertrain,
             inertia,
@@ -98,6 +107,7 @@ impl Model {
             damping,
             modes,
             rigid_shape,
+            clutch_slip_shapes,
         })
     }
 
@@ -266,6 +276,56 @@ fn graph_edges(p: &Powertrain) -> Vec<Edge> {
         both(c.driving, c.driven, 1.0, -c.initial_slip_rad_s);
     }
     edges
+}
+
+/// The slip motion of clutch `i` (see [`Model::clutch_slip_shapes`]).
+fn slip_shape(p: &Powertrain, i: usize, u: &DVector<f64>) -> Option<DVector<f64>> {
+    let c = &p.clutches[i];
+    // Every stiff element but this clutch (a converter is no stiffness).
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); p.dof()];
+    let mut join = |a: usize, b: usize| {
+        adj[a].push(b);
+        adj[b].push(a);
+    };
+    for s in &p.shafts {
+        join(s.a, s.b);
+    }
+    for m in &p.meshes {
+        join(m.driving, m.driven);
+    }
+    for (k, o) in p.clutches.iter().enumerate() {
+        if k != i {
+            join(o.driving, o.driven);
+        }
+    }
+    let side = |start: usize| {
+        let mut seen = vec![false; p.dof()];
+        let mut stack = vec![start];
+        seen[start] = true;
+        while let Some(a) = stack.pop() {
+            for &b in &adj[a] {
+                if !seen[b] {
+                    seen[b] = true;
+                    stack.push(b);
+                }
+            }
+        }
+        seen
+    };
+    let road = p.road_coordinates();
+    let carries_road = |s: &[bool]| road.iter().any(|&r| s[r]);
+    let (a, b) = (side(c.driving), side(c.driven));
+    let free = if !carries_road(&a) {
+        a
+    } else if !carries_road(&b) {
+        b
+    } else {
+        return None;
+    };
+    Some(DVector::from_fn(
+        p.dof(),
+        |k, _| if free[k] { u[k] } else { 0.0 },
+    ))
 }
 
 /// Adds `scale · k [1, −1; −1, 1]` of one stuck clutch to a stiffness matrix.

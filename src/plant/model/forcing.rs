@@ -409,6 +409,22 @@ impl PiecewiseLinear {
             }
         }
     }
+
+    /// Slope at `x` (the right-hand one at a point; 0 outside); allocation-free.
+    pub fn slope_at(&self, x: f64) -> f64 {
+        let p = &self.points;
+        match p.len() {
+            0 | 1 => 0.0,
+            _ if x < p[0].0 => 0.0,
+            n if x >= p[n - 1].0 => 0.0,
+            _ => {
+                let i = p.partition_point(|q| q.0 <= x);
+                let (x0, y0) = p[i - 1];
+                let (x1, y1) = p[i];
+                (y1 - y0) / (x1 - x0)
+            }
+        }
+    }
 }
 
 /// The scenario's mean engine torque over time, N·m.

@@ -8,11 +8,13 @@
 //! CAN or files.
 
 pub mod assembly;
+pub mod converter;
 pub mod forcing;
 pub mod loads;
 pub mod modes;
 
 pub use assembly::{Model, ModelError};
+pub use converter::{ConverterTorques, TorqueConverter};
 pub use forcing::{Harmonic, MeanTorqueProfile, ThrottleMap};
 pub use loads::{Brake, LoadInputs, Loads};
 pub use modes::{ModalAnalysis, Mode};
@@ -151,6 +153,8 @@ pub struct Powertrain {
     pub meshes: Vec<Mesh>,
     /// Friction clutches (in the assembled stiffness while stuck).
     pub clutches: Vec<Clutch>,
+    /// Torque converters (a forcing from the speeds; each beside a lock-up clutch).
+    pub converters: Vec<TorqueConverter>,
     /// Damping ratio of each flexible mode, ascending in frequency.
     pub damping_ratios: Vec<f64>,
     /// Coordinate the engine torque acts on.

@@ -147,6 +147,11 @@ pub enum SolverError {
     /// More meshes than the fixed per-step buffers hold.
     #[error("the model has {0} meshes; the solver supports at most {MAX_MESHES}")]
     TooManyMeshes(usize),
+    /// More than one torque converter, or one without a clutch beside it.
+    #[error(
+        "the model has {0} torque converters; the solver applies one, beside a lock-up clutch"
+    )]
+    Converters(usize),
     /// More clutches than the fixed per-step buffers hold.
     #[error("the model has {0} clutches; the solver supports at most {MAX_CLUTCHES}")]
     TooManyClutches(usize),
@@ -347,6 +352,45 @@ impl RowK {
     }
 }
 
+/// A torque converter as the stepper applies it: its tables and ψ's pump and turbine rows.
+#[derive(Debug, Clone)]
+struct ConverterK {
+    tc: crate::plant::model::TorqueConverter,
+    pump_row: Vec<Block>,
+    turbine_row: Vec<Block>,
+    /// Pump and turbine speeds at the start of the last step (for the extrapolation).
+    w_prev: (f64, f64),
+}
+
+/// What keeps the modal damping off a clutch's slip.
+///
+/// The modal damping is a fixed matrix `C` of the base model (clutches
+/// stuck), so it would damp a slipping clutch's slip like a damper across
+/// it. While the clutch slips the damping is `C' = QᵀCQ` instead, with
+/// `Q = 1 − u g̃ᵀ`: `u` the slip motion (the free side's rotation), `g` the
+/// clutch's direction, `g̃ = g/(gᵀu)`. `Qω` is the motion with the slip taken
+/// out (the free side turning with the other), and `Qᵀ` moves the free
+/// side's share of the damping force across the clutch: the slip is not
+/// damped, a rigid rotation still is not, and a motion without slip is
+/// damped as by `C`. The difference `C' − C = −(g̃aᵀ + ag̃ᵀ) + s g̃g̃ᵀ`
+/// (`a = Cu`, `s = uᵀCu`) is rank two and acts on the slip speed and on
+/// `aᵀω`, both small; it enters as a forcing from the speeds, like the
+/// converter's torques (`docs/solver.md`).
+#[derive(Debug, Clone)]
+struct SlipDampingK {
+    /// `D ψᵀ I u`: modal `ψᵀ C u`.
+    du_tilde: Vec<Block>,
+    /// `gᵀu`: the slip speed per unit of the free side's speed.
+    gu: f64,
+    /// `uᵀ C u`.
+    s: f64,
+    /// `(aᵀω, g̃ᵀω)` now, extrapolated to the step's end, and at the last step's start.
+    now: (f64, f64),
+    end: (f64, f64),
+    prev: (f64, f64),
+    was_slipping: bool,
+}
+
 /// The public name of a clutch row's state.
 fn clutch_state(s: Contact) -> ClutchState {
     match s {
@@ -430,6 +474,13 @@ pub struct Stepper {
     clutch_coords: Vec<(usize, usize)>,
     /// The clutch rows' bits (see [`Stepper::bits`]).
     clutch_bits: usize,
+    /// The torque converter, when the model has one.
+    converter: Option<ConverterK>,
+    /// Per clutch, what keeps the modal damping off its slip (`None`: a clutch in a loop).
+    slip_damping: Vec<Option<SlipDampingK>>,
+    /// Modal forcing of the converter and the brakes at the start and end of the step.
+    xf0: Vec<Block>,
+    xf1: Vec<Block>,
     /// ψ, row-major (row i: coordinate i's participation in every mode).
     psi: Vec<f64>,
     /// `ψᵀ I` row-major (modal projection of a physical state).
@@ -508,6 +559,9 @@ impl Stepper {
         }
         if p.clutches.len() > MAX_CLUTCHES {
             return Err(SolverError::TooManyClutches(p.clutches.len()));
+        }
+        if p.converters.len() > 1 || (!p.converters.is_empty() && p.clutches.is_empty()) {
+            return Err(SolverError::Converters(p.converters.len()));
         }
         let n_meshes = m;
         // From here on `m` counts rows: the meshes, then the clutches.
@@ -692,6 +746,43 @@ impl Stepper {
             n_meshes,
             clutch_coords: p.clutches.iter().map(|c| (c.driving, c.driven)).collect(),
             clutch_bits: ((1usize << m) - 1) & !((1usize << n_meshes) - 1),
+            converter: p.converters.first().map(|tc| {
+                let row = |c: usize| blocks(&(0..n).map(|k| psi_m[(c, k)]).collect::<Vec<_>>());
+                ConverterK {
+                    pump_row: row(tc.pump),
+                    turbine_row: row(tc.turbine),
+                    tc: tc.clone(),
+                    w_prev: (0.0, 0.0),
+                }
+            }),
+            slip_damping: model
+                .clutch_slip_shapes
+                .iter()
+                .zip(&p.clutches)
+                .map(|(u, cl)| {
+                    let u = u.as_ref()?;
+                    // ũ = ψᵀIu, Dũ, gᵀu, s = uᵀCu = ũᵀDũ.
+                    let u_tilde: Vec<f64> = (0..n)
+                        .map(|k| {
+                            (0..n)
+                                .map(|i| psi_m[(i, k)] * model.inertia[i] * u[i])
+                                .sum()
+                        })
+                        .collect();
+                    let du: Vec<f64> = (0..n).map(|k| d[k] * u_tilde[k]).collect();
+                    Some(SlipDampingK {
+                        du_tilde: blocks(&du),
+                        gu: u[cl.driving] - u[cl.driven],
+                        s: (0..n).map(|k| u_tilde[k] * du[k]).sum(),
+                        now: (0.0, 0.0),
+                        end: (0.0, 0.0),
+                        prev: (0.0, 0.0),
+                        was_slipping: false,
+                    })
+                })
+                .collect(),
+            xf0: vec![[0.0; LANES]; nb],
+            xf1: vec![[0.0; LANES]; nb],
             psi,
             psi_inv,
             nb,
@@ -873,6 +964,9 @@ impl Stepper {
             }
             self.v_rel_prev[r] = self.pw[r];
         }
+        if let Some(cv) = self.converter.as_mut() {
+            cv.w_prev = (omega[cv.tc.pump], omega[cv.tc.turbine]);
+        }
         Ok(())
     }
 
@@ -940,6 +1034,7 @@ impl Stepper {
             self.update_brake_force();
         }
         let braking = self.braking;
+        let extra = CLUTCHES && self.update_extra_force();
         // Start of the step, from the projections kept from the last one.
         let (x0, v0) = (self.pq, self.pw);
         let n_meshes = if CLUTCHES { self.n_meshes } else { M };
@@ -1038,7 +1133,7 @@ impl Stepper {
             // where the term is `−0.0` (`x + (−0.0)` is `x` for every `x`, so the
             // compiler drops it): the unbraked path does not pay for the brakes.
             macro_rules! schemes {
-                (|$c:ident, $l:ident| $bf:expr) => {
+                (|$c:ident, $l:ident| $bf0:expr, $bf:expr) => {
                     match (scheme, bdf2_full) {
                         (Scheme::Bdf2, true) => pass1!(
                             |$c, $l| {
@@ -1055,7 +1150,7 @@ impl Stepper {
                                 for r in 0..M {
                                     mesh += g[r][$c][$l] * defect[r];
                                 }
-                                let r = te0 * pe[$c][$l] + rt * pr[$c][$l] + $bf
+                                let r = te0 * pe[$c][$l] + rt * pr[$c][$l] + $bf0
                                     - d[$c][$l] * w[$c][$l]
                                     - lambda[$c][$l] * q[$c][$l]
                                     - mesh;
@@ -1067,10 +1162,16 @@ impl Stepper {
                     }
                 };
             }
-            if braking {
-                schemes!(|c, l| bf[c][l]);
+            if extra {
+                // The converter's forcing and the slip-damping corrections
+                // differ at the start and the end of the step (both with the
+                // brakes' in them).
+                let (xf0, xf1) = (&self.xf0[..nb], &self.xf1[..nb]);
+                schemes!(|c, l| xf0[c][l], xf1[c][l]);
+            } else if braking {
+                schemes!(|c, l| bf[c][l], bf[c][l]);
             } else {
-                schemes!(|c, l| -0.0);
+                schemes!(|c, l| -0.0, -0.0);
             }
             for r in 0..M {
                 z[r] = lane_sum(&zl[r]);
@@ -1492,6 +1593,90 @@ impl Stepper {
             brake_nm: self.brake_nm,
             grade_pct: self.grade_pct,
         }
+    }
+
+    /// The forcings evaluated from the speeds, at the start of the step
+    /// (from the speeds now) and at its end (from speeds extrapolated
+    /// linearly from the last step, second order like the harmonics'
+    /// predicted angle), with the brakes' added: the converter's torques, and
+    /// for each slipping clutch the correction that keeps the modal damping
+    /// off its slip. Returns whether there is any (else the step takes the
+    /// brakes' forcing alone). Allocation-free.
+    fn update_extra_force(&mut self) -> bool {
+        let n = self.n;
+        let nb = self.nb;
+        let w = &self.w.as_flattened()[..n];
+        let mut any = false;
+        for (ic, sd) in self.slip_damping.iter_mut().enumerate() {
+            let Some(sd) = sd.as_mut() else { continue };
+            let slipping = self.contact[self.n_meshes + ic] != Contact::Free;
+            if !slipping {
+                sd.was_slipping = false;
+                continue;
+            }
+            let now = (
+                dot(&sd.du_tilde.as_flattened()[..n], w),
+                self.pw[self.n_meshes + ic] / sd.gu,
+            );
+            if !sd.was_slipping {
+                sd.prev = now;
+            }
+            sd.end = (2.0 * now.0 - sd.prev.0, 2.0 * now.1 - sd.prev.1);
+            sd.now = now;
+            sd.prev = now;
+            sd.was_slipping = true;
+            any = true;
+        }
+        if self.converter.is_none() && !any {
+            return false;
+        }
+        self.xf0.copy_from_slice(&self.brake_force);
+        self.xf1.copy_from_slice(&self.brake_force);
+        if let Some(cv) = self.converter.as_mut() {
+            let (wp, wt) = (
+                dot(&cv.pump_row.as_flattened()[..n], w),
+                dot(&cv.turbine_row.as_flattened()[..n], w),
+            );
+            let (wp_prev, wt_prev) = cv.w_prev;
+            cv.w_prev = (wp, wt);
+            let t0 = cv.tc.torques(wp, wt);
+            let t1 = cv.tc.torques(2.0 * wp - wp_prev, 2.0 * wt - wt_prev);
+            for c in 0..nb {
+                for l in 0..LANES {
+                    let (p, t) = (cv.pump_row[c][l], cv.turbine_row[c][l]);
+                    self.xf0[c][l] += t0.pump_nm * p + t0.turbine_nm * t;
+                    self.xf1[c][l] += t1.pump_nm * p + t1.turbine_nm * t;
+                }
+            }
+        }
+        for (ic, sd) in self.slip_damping.iter().enumerate() {
+            let Some(sd) = sd.as_ref().filter(|sd| sd.was_slipping) else {
+                continue;
+            };
+            // −ΔC ω = g̃ aᵀω + a g̃ᵀω − s g̃ g̃ᵀω (a = C u), in modal coordinates.
+            let coef = |(pa, pg): (f64, f64)| (pa - sd.s * pg, pg);
+            let ((cg0, ca0), (cg1, ca1)) = (coef(sd.now), coef(sd.end));
+            let r = self.n_meshes + ic;
+            let g = &self.g_rows[r * nb..(r + 1) * nb];
+            for c in 0..nb {
+                for l in 0..LANES {
+                    let (gt, a) = (g[c][l] / sd.gu, sd.du_tilde[c][l]);
+                    self.xf0[c][l] += cg0 * gt + ca0 * a;
+                    self.xf1[c][l] += cg1 * gt + ca1 * a;
+                }
+            }
+        }
+        true
+    }
+
+    /// The converter's torques and speed ratio at the current state (`None` without one).
+    pub fn converter_torques(&self) -> Option<crate::plant::model::ConverterTorques> {
+        let cv = self.converter.as_ref()?;
+        let w = &self.w.as_flattened()[..self.n];
+        Some(cv.tc.torques(
+            dot(&cv.pump_row.as_flattened()[..self.n], w),
+            dot(&cv.turbine_row.as_flattened()[..self.n], w),
+        ))
     }
 
     /// Recomputes the brakes' modal forcing when a torque or the sign of a
