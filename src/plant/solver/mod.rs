@@ -1630,8 +1630,12 @@ impl Stepper {
         if self.converter.is_none() && !any {
             return false;
         }
-        self.xf0.copy_from_slice(&self.brake_force);
-        self.xf1.copy_from_slice(&self.brake_force);
+        // Every term as (modal direction, coefficient at the start, at the
+        // end), then one fused pass over the coordinates.
+        const TERMS: usize = 2 + 2 * MAX_CLUTCHES;
+        let empty: &[Block] = &[];
+        let mut terms: [(&[Block], f64, f64); TERMS] = [(empty, 0.0, 0.0); TERMS];
+        let mut k = 0;
         if let Some(cv) = self.converter.as_mut() {
             let (wp, wt) = (
                 dot(&cv.pump_row.as_flattened()[..n], w),
@@ -1641,30 +1645,36 @@ impl Stepper {
             cv.w_prev = (wp, wt);
             let t0 = cv.tc.torques(wp, wt);
             let t1 = cv.tc.torques(2.0 * wp - wp_prev, 2.0 * wt - wt_prev);
-            for c in 0..nb {
-                for l in 0..LANES {
-                    let (p, t) = (cv.pump_row[c][l], cv.turbine_row[c][l]);
-                    self.xf0[c][l] += t0.pump_nm * p + t0.turbine_nm * t;
-                    self.xf1[c][l] += t1.pump_nm * p + t1.turbine_nm * t;
-                }
-            }
+            terms[0] = (&cv.pump_row[..nb], t0.pump_nm, t1.pump_nm);
+            terms[1] = (&cv.turbine_row[..nb], t0.turbine_nm, t1.turbine_nm);
+            k = 2;
         }
         for (ic, sd) in self.slip_damping.iter().enumerate() {
             let Some(sd) = sd.as_ref().filter(|sd| sd.was_slipping) else {
                 continue;
             };
-            // −ΔC ω = g̃ aᵀω + a g̃ᵀω − s g̃ g̃ᵀω (a = C u), in modal coordinates.
-            let coef = |(pa, pg): (f64, f64)| (pa - sd.s * pg, pg);
+            // −ΔC ω = g̃ aᵀω + a g̃ᵀω − s g̃ g̃ᵀω (a = C u), in modal coordinates,
+            // with g̃'s coefficient divided by gᵀu to use the row's own ĝ.
+            let coef = |(pa, pg): (f64, f64)| ((pa - sd.s * pg) / sd.gu, pg);
             let ((cg0, ca0), (cg1, ca1)) = (coef(sd.now), coef(sd.end));
             let r = self.n_meshes + ic;
-            let g = &self.g_rows[r * nb..(r + 1) * nb];
-            for c in 0..nb {
+            terms[k] = (&self.g_rows[r * nb..(r + 1) * nb], cg0, cg1);
+            terms[k + 1] = (&sd.du_tilde[..nb], ca0, ca1);
+            k += 2;
+        }
+        let terms = &terms[..k];
+        let bf = &self.brake_force[..nb];
+        let (xf0, xf1) = (&mut self.xf0[..nb], &mut self.xf1[..nb]);
+        for c in 0..nb {
+            let (mut a0, mut a1) = (bf[c], bf[c]);
+            for &(row, c0, c1) in terms {
                 for l in 0..LANES {
-                    let (gt, a) = (g[c][l] / sd.gu, sd.du_tilde[c][l]);
-                    self.xf0[c][l] += cg0 * gt + ca0 * a;
-                    self.xf1[c][l] += cg1 * gt + ca1 * a;
+                    a0[l] += c0 * row[c][l];
+                    a1[l] += c1 * row[c][l];
                 }
             }
+            xf0[c] = a0;
+            xf1[c] = a1;
         }
         true
     }
