@@ -43,3 +43,46 @@ fn stepping_through_clunks_allocates_nothing() {
         );
     }
 }
+
+/// The same for the clutch and converter vehicles: stick/slip transitions,
+/// capacity changes every step, the converter's forcing, the slip-damping
+/// correction, all without allocating.
+#[test]
+fn stepping_clutches_and_the_converter_allocates_nothing() {
+    use std::path::Path;
+    for file in ["lock-up-clutch.toml", "torque-converter.toml"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("hil-configs/vehicle")
+            .join(file);
+        let cfg = driveline_hil::config::load(&path, &[]).unwrap();
+        let p = &cfg.scenario.mean_torque;
+        let clutch = &cfg.model.powertrain.clutches[0];
+        let mut st = Stepper::new(&cfg.model, cfg.solver).unwrap();
+        let (th, w) = cfg
+            .model
+            .steady_state(p.at(0.0), cfg.initial_engine_speed_rad_s)
+            .unwrap();
+        st.set_clutch_capacity(0, cfg.scenario.clutch_capacity_at(clutch, 0, 0.0));
+        st.set_state(&th, &w, p.at(0.0), 0).unwrap();
+        let ((), allocations) = counting_alloc::allocations_in(|| {
+            for k in 1..=60_000u64 {
+                let t = k as f64 * 1e-5;
+                st.set_clutch_capacity(0, cfg.scenario.clutch_capacity_at(clutch, 0, t));
+                st.step(p.at(t));
+            }
+        });
+        assert!(st.is_finite());
+        if file == "lock-up-clutch.toml" {
+            assert!(
+                st.counts().clutch_transitions >= 2,
+                "{file}: the run must pass through lock-ups and break-aways"
+            );
+        } else {
+            assert!(st.converter_torques().is_some());
+        }
+        assert_eq!(
+            allocations, 0,
+            "{file}: {allocations} allocations in the step loop"
+        );
+    }
+}
