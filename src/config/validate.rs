@@ -63,6 +63,17 @@ impl Check<'_> {
         }
     }
 
+    /// `elements` holds at most `max` elements of a kind (the solver's fixed buffers).
+    fn at_most(&self, what: &str, n: usize, max: usize) -> Result<(), ConfigError> {
+        if n > max {
+            return self.fail(
+                "elements",
+                format!("{n} {what}; at most {max} are supported"),
+            );
+        }
+        Ok(())
+    }
+
     fn coordinate(
         &self,
         field: &str,
@@ -462,37 +473,10 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             }
         }
     }
-    if meshes.len() > crate::plant::limits::MAX_MESHES {
-        return ck.fail(
-            "elements",
-            format!(
-                "{} gear pairs; at most {} are supported",
-                meshes.len(),
-                crate::plant::limits::MAX_MESHES
-            ),
-        );
-    }
-
-    if clutches.len() > crate::plant::limits::MAX_CLUTCHES {
-        return ck.fail(
-            "elements",
-            format!(
-                "{} clutches; at most {} are supported",
-                clutches.len(),
-                crate::plant::limits::MAX_CLUTCHES
-            ),
-        );
-    }
-    if converters.len() > crate::plant::limits::MAX_CONVERTERS {
-        return ck.fail(
-            "elements",
-            format!(
-                "{} torque converters; at most {} is supported",
-                converters.len(),
-                crate::plant::limits::MAX_CONVERTERS
-            ),
-        );
-    }
+    use crate::plant::limits::{MAX_CLUTCHES, MAX_CONVERTERS, MAX_MESHES};
+    ck.at_most("gear pairs", meshes.len(), MAX_MESHES)?;
+    ck.at_most("clutches", clutches.len(), MAX_CLUTCHES)?;
+    ck.at_most("torque converters", converters.len(), MAX_CONVERTERS)?;
     for tc in &converters {
         // The base model needs its spring: the converter's fluid path is a
         // forcing, and without a lock-up clutch the engine would be joined
