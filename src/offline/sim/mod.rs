@@ -181,6 +181,9 @@ pub struct SimResult {
     /// Shuffle amplitude: peak-to-peak, after the first change of the mean torque,
     /// of the engine speed less the vehicle speed referred to the engine
     /// (the driveline's wind-up rate, in which the rigid-body acceleration cancels), rad/s.
+    /// With the engine behind a clutch (a lock-up clutch), the speed of the
+    /// clutch's other side (the turbine) stands for the engine's, so that a
+    /// slip is not counted as shuffle.
     pub shuffle_peak_to_peak_rad_s: f64,
 }
 
@@ -319,9 +322,9 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             events.push(ev);
         }
     };
-    let e = model.powertrain.engine_coordinate;
+    let e = shuffle_coordinate(model);
     let road = model.powertrain.road_load_coordinate;
-    let road_ratio = model.rigid_shape[road];
+    let road_ratio = model.rigid_shape[road] / model.rigid_shape[e];
     let shuffle_from = profile.points().get(1).map_or(0.0, |p| p.0);
     let (mut w_min, mut w_max) = (f64::INFINITY, f64::NEG_INFINITY);
     let started = Instant::now();
@@ -383,6 +386,26 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         manoeuvres: windows.clone(),
         shuffle_peak_to_peak_rad_s: if w_max >= w_min { w_max - w_min } else { 0.0 },
     })
+}
+
+/// The coordinate whose wind-up against the vehicle measures the shuffle:
+/// the engine, or, when a clutch's free side holds the engine, that
+/// clutch's other side (see [`SimResult::shuffle_peak_to_peak_rad_s`]).
+fn shuffle_coordinate(model: &crate::plant::model::Model) -> usize {
+    let p = &model.powertrain;
+    let e = p.engine_coordinate;
+    for (c, u) in p.clutches.iter().zip(&model.clutch_slip_shapes) {
+        if let Some(u) = u {
+            if u[e] != 0.0 {
+                return if u[c.driving] != 0.0 {
+                    c.driven
+                } else {
+                    c.driving
+                };
+            }
+        }
+    }
+    e
 }
 
 /// A short human summary of a run: events and speed.
