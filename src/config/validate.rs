@@ -74,6 +74,19 @@ impl Check<'_> {
         Ok(())
     }
 
+    /// The index of the clutch named `name`, or the field's error naming the known ones.
+    fn clutch(&self, field: &str, clutches: &[Clutch], name: &str) -> Result<usize, ConfigError> {
+        clutches.iter().position(|c| c.name == name).map_or_else(
+            || {
+                self.fail(
+                    field,
+                    format!("no clutch named `{name}`{}", known_clutches(clutches)),
+                )
+            },
+            Ok,
+        )
+    }
+
     fn coordinate(
         &self,
         field: &str,
@@ -494,13 +507,8 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     }
     for (name, &rpm) in &spec.initial.clutch_slip_rpm {
         let field = format!("initial.clutch_slip_rpm.{name}");
-        let Some(c) = clutches.iter_mut().find(|c| &c.name == name) else {
-            return ck.fail(
-                field,
-                format!("no clutch named `{name}`{}", known_clutches(&clutches)),
-            );
-        };
-        c.initial_slip_rad_s = ck.finite(&field, rpm)? * std::f64::consts::PI / 30.0;
+        let i = ck.clutch(&field, &clutches, name)?;
+        clutches[i].initial_slip_rad_s = ck.finite(&field, rpm)? * std::f64::consts::PI / 30.0;
     }
 
     let flexible = coordinates.len() - 1;
@@ -739,19 +747,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             }
         }
     } else {
-        match clutches.iter().position(|c| c.name == nd.commanded_clutch) {
-            Some(i) => Some(i),
-            None => {
-                return ck.fail(
-                    "node.commanded_clutch",
-                    format!(
-                        "no clutch named `{}`{}",
-                        nd.commanded_clutch,
-                        known_clutches(&clutches)
-                    ),
-                )
-            }
-        }
+        Some(ck.clutch("node.commanded_clutch", &clutches, &nd.commanded_clutch)?)
     };
     let node = NodeSettings {
         instance: nd.instance.clone(),
@@ -778,12 +774,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             let mut per = vec![None; clutches.len()];
             for (name, points) in by_name {
                 let field = format!("scenario.clutch_capacity_nm.{name}");
-                let Some(i) = clutches.iter().position(|c| &c.name == name) else {
-                    return ck.fail(
-                        field,
-                        format!("no clutch named `{name}`{}", known_clutches(&clutches)),
-                    );
-                };
+                let i = ck.clutch(&field, &clutches, name)?;
                 let p = ck.points(&field, points, "times")?;
                 for (k, &(_, v)) in p.points().iter().enumerate() {
                     if v < 0.0 {

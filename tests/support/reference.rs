@@ -260,9 +260,7 @@ impl ClutchEq {
             *a += cu * gv;
         }
     }
-}
 
-impl ClutchEq {
     fn new(c: &driveline_hil::offline::export::ClutchExport, cm: &[f64], n: usize) -> Self {
         let u = c.slip_shape.clone();
         let a: Vec<f64> = if u.is_empty() {
@@ -287,9 +285,7 @@ impl ClutchEq {
             s,
         }
     }
-}
 
-impl ClutchEq {
     fn x(&self, v: &[f64]) -> f64 {
         v[self.a] - v[self.b]
     }

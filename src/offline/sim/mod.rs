@@ -451,7 +451,7 @@ pub fn describe(r: &SimResult) -> String {
         .collect();
     for (i, name) in r.clutch_names.iter().enumerate() {
         let mine = || r.clutch_transitions.iter().filter(move |c| c.clutch == i);
-        let locks = mine().filter(|c| c.kind() == "lock-up").count();
+        let locks = mine().filter(|c| c.is_lock_up()).count();
         let _ = writeln!(
             s,
             "  {name}: {locks} lock-ups, {} break-aways{}",

@@ -155,7 +155,7 @@ impl Summary {
                 .map(|(i, name)| {
                     let mut c = ClutchSummary::default();
                     for t in r.clutch_transitions.iter().filter(|t| t.clutch == i) {
-                        if t.to == crate::plant::solver::ClutchState::Stuck {
+                        if t.is_lock_up() {
                             c.lock_ups += 1;
                             c.last_lock_up_s = Some(t.t_s);
                         } else {

@@ -209,33 +209,10 @@ impl Model {
         if p.clutches.iter().all(|c| c.initial_slip_rad_s == 0.0) {
             return Ok((0..self.dof()).map(|i| u[i] * engine_speed_rad_s).collect());
         }
-        // Each coordinate's speed as `ratio · ω_engine + offset`: a walk of the
-        // element graph like `rigid_shape`'s, a slipping clutch adding its slip.
-        let edges = graph_edges(p);
-        let n = self.dof();
-        let mut w: Vec<Option<f64>> = vec![None; n];
-        w[p.engine_coordinate] = Some(engine_speed_rad_s);
-        let mut stack = vec![p.engine_coordinate];
-        while let Some(a) = stack.pop() {
-            let wa = w[a].unwrap_or(0.0);
-            for e in edges.iter().filter(|e| e.from == a) {
-                let want = wa * e.ratio + e.offset;
-                match w[e.to] {
-                    None => {
-                        w[e.to] = Some(want);
-                        stack.push(e.to);
-                    }
-                    Some(have)
-                        if (have - want).abs() > 1e-9 * have.abs().max(want.abs()).max(1.0) =>
-                    {
-                        return Err(ModelError::InconsistentRatios(
-                            p.coordinates[e.to].name.clone(),
-                        ));
-                    }
-                    Some(_) => {}
-                }
-            }
-        }
+        // Each coordinate's speed as `ratio · ω_engine + offset`: the walk of
+        // `rigid_shape`, a slipping clutch adding its slip (a speed in rad/s,
+        // so the consistency test is relative to at least 1 rad/s).
+        let w = walk(p, engine_speed_rad_s, true, 1.0)?;
         Ok(w.into_iter().map(|v| v.unwrap_or(0.0)).collect())
     }
 }
@@ -378,23 +355,32 @@ fn solve_pinned(
     Ok(x)
 }
 
-/// Geared speed of every coordinate per unit engine speed, by walking the element graph.
-fn rigid_shape(p: &Powertrain) -> Result<DVector<f64>, ModelError> {
-    let n = p.dof();
+/// Every coordinate's speed reached from the engine's (`None`: not reached)
+/// by walking the element graph: `ω_to = ratio · ω_from`, plus a clutch's
+/// initial slip with `slips`. Two paths to one coordinate must agree to 1e-9
+/// of the larger speed, or of `floor`.
+fn walk(
+    p: &Powertrain,
+    engine_speed: f64,
+    slips: bool,
+    floor: f64,
+) -> Result<Vec<Option<f64>>, ModelError> {
     let edges = graph_edges(p);
-    let mut u: Vec<Option<f64>> = vec![None; n];
-    u[p.engine_coordinate] = Some(1.0);
+    let mut w: Vec<Option<f64>> = vec![None; p.dof()];
+    w[p.engine_coordinate] = Some(engine_speed);
     let mut stack = vec![p.engine_coordinate];
     while let Some(a) = stack.pop() {
-        let ua = u[a].unwrap_or(1.0);
+        let wa = w[a].unwrap_or(engine_speed);
         for e in edges.iter().filter(|e| e.from == a) {
-            let want = ua * e.ratio;
-            match u[e.to] {
+            let want = wa * e.ratio + if slips { e.offset } else { 0.0 };
+            match w[e.to] {
                 None => {
-                    u[e.to] = Some(want);
+                    w[e.to] = Some(want);
                     stack.push(e.to);
                 }
-                Some(have) if (have - want).abs() > 1e-9 * have.abs().max(want.abs()) => {
+                Some(have)
+                    if (have - want).abs() > 1e-9 * have.abs().max(want.abs()).max(floor) =>
+                {
                     return Err(ModelError::InconsistentRatios(
                         p.coordinates[e.to].name.clone(),
                     ));
@@ -403,6 +389,13 @@ fn rigid_shape(p: &Powertrain) -> Result<DVector<f64>, ModelError> {
             }
         }
     }
+    Ok(w)
+}
+
+/// Geared speed of every coordinate per unit engine speed, by walking the element graph.
+fn rigid_shape(p: &Powertrain) -> Result<DVector<f64>, ModelError> {
+    let n = p.dof();
+    let u = walk(p, 1.0, false, 0.0)?;
     let mut out = DVector::zeros(n);
     for (i, ui) in u.iter().enumerate() {
         out[i] = ui.ok_or_else(|| ModelError::NotConnected(p.coordinates[i].name.clone()))?;

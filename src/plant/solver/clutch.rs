@@ -65,9 +65,14 @@ pub struct ClutchTransition {
 }
 
 impl ClutchTransition {
+    /// True for a lock-up (slipping → stuck), false for a break-away.
+    pub fn is_lock_up(&self) -> bool {
+        self.to == ClutchState::Stuck
+    }
+
     /// `lock-up` (slipping → stuck) or `break-away` (stuck → slipping).
     pub fn kind(&self) -> &'static str {
-        if self.to == ClutchState::Stuck {
+        if self.is_lock_up() {
             "lock-up"
         } else {
             "break-away"

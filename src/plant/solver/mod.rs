@@ -341,13 +341,15 @@ impl RowK {
         spring + self.c * v
     }
 
-    /// A clutch's damping coefficient across it in state `s`.
+    /// The damping coefficient across the row with its spring engaged or
+    /// not: a mesh's contact damping while touching; a clutch's viscous term
+    /// always, and its stuck damping while stuck.
     #[inline]
-    fn clutch_damping(&self, s: Contact) -> f64 {
-        if s == Contact::Free {
-            self.c + self.c_stuck
-        } else {
-            self.c
+    fn damping(&self, engaged: bool) -> f64 {
+        match (self.clutch, engaged) {
+            (true, true) => self.c + self.c_stuck,
+            (true, false) | (false, true) => self.c,
+            (false, false) => 0.0,
         }
     }
 }
@@ -672,16 +674,7 @@ impl Stepper {
                 // correction over all of them, `W = −(S⁻¹ + H)⁻¹` with `S`
                 // their coefficients (for removed springs alone this is the
                 // positive definite `((β²k)⁻¹ − H)⁻¹` below, kept as it was).
-                let damping = |i: usize| {
-                    let engaged = bits & (1 << i) != 0;
-                    let row = &meshes[i];
-                    match (row.clutch, engaged) {
-                        (true, true) => row.c + row.c_stuck,
-                        (true, false) => row.c,
-                        (false, true) => row.c,
-                        (false, false) => 0.0,
-                    }
-                };
+                let damping = |i: usize| meshes[i].damping(bits & (1 << i) != 0);
                 let s_coef = |i: usize| {
                     let engaged = bits & (1 << i) != 0;
                     let spring = if engaged {
@@ -948,9 +941,7 @@ impl Stepper {
             let row = &mut self.rows[r];
             row.cap0 = row.cap;
             row.rest = 0.0;
-            let span = row.cap / row.k;
-            row.lo = -span;
-            row.hi = span;
+            row.set_clutch_band(Contact::Free, x);
             let slip = omega[a] - omega[b];
             self.contact[r] = if slip > 0.0 {
                 Contact::Drive
@@ -959,9 +950,7 @@ impl Stepper {
             } else {
                 row.classify(x)
             };
-            if self.contact[r] != Contact::Free {
-                row.set_clutch_band(self.contact[r], x);
-            }
+            row.set_clutch_band(self.contact[r], x);
             self.v_rel_prev[r] = self.pw[r];
         }
         if let Some(cv) = self.converter.as_mut() {
@@ -1092,7 +1081,8 @@ impl Stepper {
                 if CLUTCHES && row.clutch {
                     // A clutch's torque at the start is the one the last step ended with.
                     let s0 = self.contact[im];
-                    defect[im] = row.clutch_defect0(s0, x0[im]) + row.clutch_damping(s0) * v0[im];
+                    let stuck = s0 == Contact::Free;
+                    defect[im] = row.clutch_defect0(s0, x0[im]) + row.damping(stuck) * v0[im];
                     continue;
                 }
                 defect[im] = row.defect(x0[im]);
@@ -1681,12 +1671,8 @@ impl Stepper {
 
     /// The converter's torques and speed ratio at the current state (`None` without one).
     pub fn converter_torques(&self) -> Option<crate::plant::model::ConverterTorques> {
-        let cv = self.converter.as_ref()?;
-        let w = &self.w.as_flattened()[..self.n];
-        Some(cv.tc.torques(
-            dot(&cv.pump_row.as_flattened()[..self.n], w),
-            dot(&cv.turbine_row.as_flattened()[..self.n], w),
-        ))
+        let tc = &self.converter.as_ref()?.tc;
+        Some(tc.torques(self.omega(tc.pump), self.omega(tc.turbine)))
     }
 
     /// Recomputes the brakes' modal forcing when a torque or the sign of a
