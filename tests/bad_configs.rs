@@ -207,9 +207,16 @@ fn structural_errors_are_named() {
     error_of(&p, &[], &["spare", "not connected"]);
     let (_d, p) = write(
         "both.toml",
+        "extends = \"baseline.toml\"\n[scenario]\nmean_torque_nm = [[0.0, 30.0]]\n[scenario.tip]\nbase_torque_nm = 30.0\npeak_torque_nm = 140.0\nstart_s = 0.1\nrise_s = 0.065\nhold_s = 0.5\nfall_s = 0.065\n",
+    );
+    // Both in one file; a variation giving one of them replaces the other (below).
+    error_of(&p, &[], &["scenario", "not both"]);
+    let (_d, p) = write(
+        "replaced.toml",
         "extends = \"baseline.toml\"\n[scenario]\nmean_torque_nm = [[0.0, 30.0]]\n",
     );
-    error_of(&p, &[], &["scenario", "not both"]);
+    let cfg = driveline_hil::config::load(&p, &[]).expect("mean_torque_nm replaces the base's tip");
+    assert_eq!(cfg.scenario.mean_torque.points(), &[(0.0, 30.0)]);
     let (_d, p) = write("perm.toml", "extends = \"baseline.toml\"\n[damping]\nper_mode = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]\n");
     error_of(
         &p,

@@ -41,6 +41,8 @@ fn gear_pair() -> Model {
         road_load_coordinate: 1,
         road_load_nm: 0.0,
         loads: Default::default(),
+        gearbox: None,
+        gear_state: None,
     })
     .unwrap()
 }

@@ -45,6 +45,20 @@ fn baseline_doc() -> toml::Value {
         .as_table_mut()
         .unwrap()
         .insert("spare_converter".into(), toml::Value::Table(converter));
+    // Nor a gearbox: the input shaft to the sun becomes a two-speed one, in
+    // 2nd (the paper's), with a request for the gear it is in.
+    let gearbox: toml::Table = "kind = \"gearbox\"\nbetween = [\"input_hub\", \"sun\"]\nstiffness_nm_per_rad = 79550.0\nratios = [2.6, 1.5]\nfitted_gear = 2\ncapacity_nm = 500.0\nshift_capacity_nm = 200.0\ntorque_phase_s = 0.1\ninertia_phase_s = 0.3\n"
+        .parse()
+        .unwrap();
+    doc["elements"]
+        .as_table_mut()
+        .unwrap()
+        .insert("hub_to_sun".into(), toml::Value::Table(gearbox));
+    let shift: toml::Table = "at_s = 1.5\ngear = 2\n".parse().unwrap();
+    doc["scenario"].as_table_mut().unwrap().insert(
+        "shifts".into(),
+        toml::Value::Array(vec![toml::Value::Table(shift)]),
+    );
     doc
 }
 
@@ -400,6 +414,111 @@ fn cases() -> Vec<Case> {
             "no clutch named `nope` (known: spare_clutch)",
         ),
         case(
+            "elements.<gearbox>.kind",
+            "elements.hub_to_sun.kind",
+            "\"\"",
+            "elements.hub_to_sun.kind",
+            "unknown variant",
+        ),
+        case(
+            "elements.<gearbox>.between",
+            "elements.hub_to_sun.between",
+            "[\"sun\", \"sun\"]",
+            "elements.hub_to_sun.between",
+            "two different coordinates",
+        ),
+        case(
+            "elements.<gearbox>.stiffness_nm_per_rad",
+            "elements.hub_to_sun.stiffness_nm_per_rad",
+            "0.0",
+            "elements.hub_to_sun.stiffness_nm_per_rad",
+            "> 0",
+        ),
+        case(
+            "elements.<gearbox>.ratios",
+            "elements.hub_to_sun.ratios",
+            "[2.6, -1.5]",
+            "elements.hub_to_sun.ratios[1]",
+            "> 0",
+        ),
+        case(
+            "elements.<gearbox>.fitted_gear",
+            "elements.hub_to_sun.fitted_gear",
+            "3",
+            "elements.hub_to_sun.fitted_gear",
+            "1 to 2",
+        ),
+        case(
+            "elements.<gearbox>.capacity_nm",
+            "elements.hub_to_sun.capacity_nm",
+            "0.0",
+            "elements.hub_to_sun.capacity_nm",
+            "> 0",
+        ),
+        case(
+            "elements.<gearbox>.shift_capacity_nm",
+            "elements.hub_to_sun.shift_capacity_nm",
+            "600.0",
+            "elements.hub_to_sun.shift_capacity_nm",
+            "must not exceed `capacity_nm`",
+        ),
+        case(
+            "elements.<gearbox>.torque_phase_s",
+            "elements.hub_to_sun.torque_phase_s",
+            "0.0",
+            "elements.hub_to_sun.torque_phase_s",
+            "> 0",
+        ),
+        case(
+            "elements.<gearbox>.inertia_phase_s",
+            "elements.hub_to_sun.inertia_phase_s",
+            "-0.3",
+            "elements.hub_to_sun.inertia_phase_s",
+            "> 0",
+        ),
+        case(
+            "elements.<gearbox>.viscous_nm_s_per_rad",
+            "elements.hub_to_sun.viscous_nm_s_per_rad",
+            "-1.0",
+            "elements.hub_to_sun.viscous_nm_s_per_rad",
+            "≥ 0",
+        ),
+        case(
+            "initial.gear",
+            "initial.gear",
+            "9",
+            "initial.gear",
+            "gears 1 to 2, got 9",
+        ),
+        case(
+            "scenario.shifts",
+            "scenario.shifts",
+            "[{ at_s = 0.5, gear = 1 }, { at_s = 0.4, gear = 2 }]",
+            "scenario.shifts[1].at_s",
+            "time order",
+        ),
+        case(
+            "scenario.shifts[].at_s",
+            "scenario.shifts.0.at_s",
+            "5.0",
+            "scenario.shifts[0].at_s",
+            "inside the run",
+        ),
+        case(
+            "scenario.shifts[].gear",
+            "scenario.shifts.0.gear",
+            "7",
+            "scenario.shifts[0].gear",
+            "gears 1 to 2, got 7",
+        ),
+        case(
+            "scenario.shifts[].torque_reduction_pct",
+            "scenario.shifts.0.torque_reduction_pct",
+            "120.0",
+            "scenario.shifts[0].torque_reduction_pct",
+            "[0, 100]",
+        ),
+        case(
             "initial.clutch_slip_rpm",
             "initial.clutch_slip_rpm",
             "{ nope = 1.0 }",
@@ -711,9 +830,9 @@ fn cases() -> Vec<Case> {
         case(
             "scenario.mean_torque_nm",
             "scenario.mean_torque_nm",
-            "[[0.0, 30.0]]",
-            "scenario",
-            "not both",
+            "[[0.0, 30.0], [-1.0, 40.0]]",
+            "scenario.mean_torque_nm[1]",
+            "strictly ascending",
         ),
         case(
             "scenario.tip",

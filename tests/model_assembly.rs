@@ -26,6 +26,8 @@ fn chain(coords: Vec<Coordinate>, shafts: Vec<Shaft>, meshes: Vec<Mesh>, xi: f64
         road_load_coordinate: n - 1,
         road_load_nm: 0.0,
         loads: Default::default(),
+        gearbox: None,
+        gear_state: None,
     }
 }
 

@@ -6,8 +6,9 @@
 //!    key by key, so a variation states only what it changes (arrays are
 //!    replaced whole). `--set NAME=VALUE` overrides are applied last, by the same
 //!    dotted paths (`elements.transmission.lash_m`). Where two fields are
-//!    alternatives ([`ALTERNATIVES`]: `scenario.tip.rise_s` or
-//!    `scenario.tip.rise_rate_nm_per_s`), setting one replaces the other.
+//!    alternatives ([`ALTERNATIVES`]: `scenario.tip` or `scenario.mean_torque_nm`,
+//!    `scenario.tip.rise_s` or `scenario.tip.rise_rate_nm_per_s`), setting one
+//!    replaces the other.
 //! 2. **parse** into the schema of [`schema`], rejecting unknown keys;
 //! 3. **validate** into [`RunConfig`], whose [`Model`] is already assembled.
 //!
@@ -92,6 +93,19 @@ pub struct Scenario {
     pub clutch_capacity: Vec<Option<PiecewiseLinear>>,
     /// The manoeuvres' windows, tiling `[0, duration_s)` in time order.
     pub manoeuvres: Vec<ManoeuvreWindow>,
+    /// Gear requests in time order.
+    pub shifts: Vec<ScenarioShift>,
+}
+
+/// A scenario's gear request.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScenarioShift {
+    /// When, s.
+    pub at_s: f64,
+    /// The gear requested.
+    pub gear: u8,
+    /// The share of the mean torque cut over the inertia phase, 0–1.
+    pub torque_reduction: f64,
 }
 
 /// A scenario's brake torque over time.
@@ -160,6 +174,8 @@ pub struct RunConfig {
     pub throttle: ThrottleMap,
     /// Engine speed at t = 0, rad/s.
     pub initial_engine_speed_rad_s: f64,
+    /// The gear at t = 0 (`None` without a gearbox); [`RunConfig::model`] is assembled in it.
+    pub initial_gear: Option<u8>,
     /// The real-time node's settings.
     pub node: NodeSettings,
 }
@@ -367,7 +383,8 @@ fn rebase_paths(base: &mut toml::Value, dir: Option<&Path>) {
 /// Fields that are alternatives to each other: `(table, one, other)`. A file may
 /// give one of them; giving one in a variation (or by `--set`) replaces the
 /// other inherited from a base file, and giving both in one file is an error.
-pub const ALTERNATIVES: [(&str, &str, &str); 2] = [
+pub const ALTERNATIVES: [(&str, &str, &str); 3] = [
+    ("scenario", "tip", "mean_torque_nm"),
     ("scenario.tip", "rise_s", "rise_rate_nm_per_s"),
     ("scenario.tip", "fall_s", "fall_rate_nm_per_s"),
 ];

@@ -204,6 +204,32 @@ pub enum ElementSpec {
         /// Torque ratio `T_turbine / T_pump` over speed ratio, `[[SR, TR], …]`.
         torque_ratio: Vec<[f64; 2]>,
     },
+    /// A gearbox with all its gears: a friction clutch per gear between the
+    /// same two coordinates, each at its gear's ratio (`docs/vehicle.md`).
+    Gearbox {
+        /// Input and output coordinates.
+        between: [String; 2],
+        /// Torsional stiffness of an applied gear (clutch pack and shafts), N·m/rad.
+        stiffness_nm_per_rad: f64,
+        /// Overall ratio of each gear, 1st first (input speed per output
+        /// speed, with the ratios of the elements after it).
+        ratios: Vec<f64>,
+        /// The gear (1-based) the rest of the model's geometry was fitted in:
+        /// in it, the element's own ratio is 1.
+        fitted_gear: u8,
+        /// Capacity of an applied gear's clutch, N·m.
+        capacity_nm: f64,
+        /// The on-coming clutch's capacity at the end of a shift's torque phase, N·m.
+        shift_capacity_nm: f64,
+        /// Torque phase of a shift, s: the off-going capacity falls to zero
+        /// and the on-coming one rises to `shift_capacity_nm`.
+        torque_phase_s: f64,
+        /// Inertia phase of a shift, s: the on-coming capacity rises on to `capacity_nm`.
+        inertia_phase_s: f64,
+        /// Viscous drag of each gear's clutch, N·m·s/rad (default 0).
+        #[serde(default)]
+        viscous_nm_s_per_rad: f64,
+    },
     /// One coordinate feeding several others through elastic shafts
     /// (e.g. a differential case driving left and right wheels).
     Branch {
@@ -328,6 +354,9 @@ pub struct InitialSpec {
     /// Clutches slipping at t = 0, by name: slip speed (driving less driven), rpm.
     #[serde(default)]
     pub clutch_slip_rpm: IndexMap<String, f64>,
+    /// The gear at t = 0 (default: the gearbox's `fitted_gear`).
+    #[serde(default)]
+    pub gear: Option<u8>,
 }
 
 /// Solver settings.
@@ -400,9 +429,27 @@ pub struct ScenarioSpec {
     #[serde(default)]
     pub clutch_capacity_nm: Option<IndexMap<String, Vec<[f64; 2]>>>,
     /// The manoeuvres' windows; without them, they follow from the mean
-    /// torque (a rise starts a tip-in, a fall a tip-out).
+    /// torque (a rise starts a tip-in, a fall a tip-out), and each shift is one.
     #[serde(default)]
     pub manoeuvres: Option<Vec<ManoeuvreSpec>>,
+    /// Gear requests over time (a model with a gearbox).
+    #[serde(default)]
+    pub shifts: Vec<ShiftSpec>,
+}
+
+/// A gear request of a scenario.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShiftSpec {
+    /// When the gear is requested, s.
+    pub at_s: f64,
+    /// The gear requested.
+    pub gear: u8,
+    /// Torque intervention: the mean engine torque is cut by this share
+    /// while the shift's inertia phase runs (from the end of its torque
+    /// phase until the on-coming clutch locks up), % (default 0).
+    #[serde(default)]
+    pub torque_reduction_pct: f64,
 }
 
 /// One manoeuvre's window.

@@ -9,8 +9,8 @@ use crate::plant::limits::MAX_BRAKES;
 use crate::plant::manoeuvre::{windows_from_profile, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::{
-    Brake, Clutch, Coordinate, Harmonic, Loads, MeanTorqueProfile, Mesh, Model, ModelError,
-    Powertrain, Shaft, ThrottleMap, TorqueConverter,
+    Brake, Clutch, Coordinate, GearState, Gearbox, Harmonic, Loads, MeanTorqueProfile, Mesh, Model,
+    ModelError, Powertrain, Shaft, ThrottleMap, TorqueConverter,
 };
 use crate::plant::solver::{Scheme, SolverSettings};
 
@@ -230,6 +230,23 @@ mod element_fields {
     #[derive(Deserialize)]
     #[serde(deny_unknown_fields)]
     #[allow(dead_code)]
+    pub struct Gearbox {
+        kind: String,
+        between: [String; 2],
+        stiffness_nm_per_rad: f64,
+        ratios: Vec<f64>,
+        fitted_gear: u8,
+        capacity_nm: f64,
+        shift_capacity_nm: f64,
+        torque_phase_s: f64,
+        inertia_phase_s: f64,
+        #[serde(default)]
+        viscous_nm_s_per_rad: f64,
+    }
+
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
     pub struct Branch {
         kind: String,
         from: String,
@@ -294,6 +311,10 @@ fn check_element_fields(doc: &toml::Value, file: &Path) -> Result<(), ConfigErro
                 serde_path_to_error::deserialize::<_, element_fields::TorqueConverter>(el.clone())
                     .map_err(err)?;
             }
+            Some("gearbox") => {
+                serde_path_to_error::deserialize::<_, element_fields::Gearbox>(el.clone())
+                    .map_err(err)?;
+            }
             // An unknown or missing kind is the schema's own error to report.
             _ => {}
         }
@@ -329,6 +350,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     let mut meshes = Vec::new();
     let mut clutches = Vec::new();
     let mut converters = Vec::new();
+    let mut gearbox: Option<Gearbox> = None;
     for (name, el) in &spec.elements {
         let f = |k: &str| format!("elements.{name}.{k}");
         match el {
@@ -407,6 +429,8 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                         *stuck_damping_nm_s_per_rad,
                     )?,
                     initial_slip_rad_s: 0.0,
+                    ratio: 1.0,
+                    in_base: true,
                 });
             }
             ElementSpec::TorqueConverter {
@@ -448,6 +472,72 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                     tr.points().to_vec(),
                 ));
             }
+            ElementSpec::Gearbox {
+                between,
+                stiffness_nm_per_rad,
+                ratios,
+                fitted_gear,
+                capacity_nm,
+                shift_capacity_nm,
+                torque_phase_s,
+                inertia_phase_s,
+                viscous_nm_s_per_rad,
+            } => {
+                if let Some(other) = &gearbox {
+                    return ck.fail(
+                        format!("elements.{name}"),
+                        format!("a model has one gearbox, and `{}` is one", other.name),
+                    );
+                }
+                let a = ck.coordinate(&f("between"), &coordinates, &between[0])?;
+                let b = ck.coordinate(&f("between"), &coordinates, &between[1])?;
+                if a == b {
+                    return ck.fail(
+                        f("between"),
+                        "a gearbox must join two different coordinates",
+                    );
+                }
+                let max = crate::plant::limits::MAX_GEARS;
+                if ratios.is_empty() || ratios.len() > max {
+                    return ck.fail(
+                        f("ratios"),
+                        format!("a gearbox has 1 to {max} gears, got {}", ratios.len()),
+                    );
+                }
+                for (i, &r) in ratios.iter().enumerate() {
+                    ck.positive(&format!("{}[{i}]", f("ratios")), r)?;
+                }
+                if *fitted_gear == 0 || usize::from(*fitted_gear) > ratios.len() {
+                    return ck.fail(
+                        f("fitted_gear"),
+                        format!("must be a gear of the gearbox, 1 to {}", ratios.len()),
+                    );
+                }
+                let capacity_nm = ck.positive(&f("capacity_nm"), *capacity_nm)?;
+                let shift_capacity_nm =
+                    ck.non_negative(&f("shift_capacity_nm"), *shift_capacity_nm)?;
+                if shift_capacity_nm > capacity_nm {
+                    return ck.fail(
+                        f("shift_capacity_nm"),
+                        format!("must not exceed `capacity_nm` ({capacity_nm}), got {shift_capacity_nm}"),
+                    );
+                }
+                gearbox = Some(Gearbox {
+                    name: name.clone(),
+                    input: a,
+                    output: b,
+                    stiffness_nm_per_rad: ck
+                        .positive(&f("stiffness_nm_per_rad"), *stiffness_nm_per_rad)?,
+                    ratios: ratios.clone(),
+                    fitted_gear: *fitted_gear,
+                    capacity_nm,
+                    shift_capacity_nm,
+                    torque_phase_s: ck.positive(&f("torque_phase_s"), *torque_phase_s)?,
+                    inertia_phase_s: ck.positive(&f("inertia_phase_s"), *inertia_phase_s)?,
+                    viscous_nm_s_per_rad: ck
+                        .non_negative(&f("viscous_nm_s_per_rad"), *viscous_nm_s_per_rad)?,
+                });
+            }
             ElementSpec::Branch {
                 from,
                 to,
@@ -488,7 +578,14 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     }
     use crate::plant::limits::{MAX_CLUTCHES, MAX_CONVERTERS, MAX_MESHES};
     ck.at_most("gear pairs", meshes.len(), MAX_MESHES)?;
-    ck.at_most("clutches", clutches.len(), MAX_CLUTCHES)?;
+    // A shift holds two gears' clutches beside the elements'.
+    let gear_rows = if gearbox.is_some() { 2 } else { 0 };
+    let what = if gearbox.is_some() {
+        "clutches (a gearbox's shift counting two)"
+    } else {
+        "clutches"
+    };
+    ck.at_most(what, clutches.len() + gear_rows, MAX_CLUTCHES)?;
     ck.at_most("torque converters", converters.len(), MAX_CONVERTERS)?;
     for tc in &converters {
         // The base model needs its spring: the converter's fluid path is a
@@ -789,7 +886,25 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             per
         }
     };
-    let powertrain = Powertrain {
+    let initial_gear = match (&gearbox, spec.initial.gear) {
+        (None, None) => None,
+        (None, Some(_)) => {
+            return ck.fail(
+                "initial.gear",
+                "the model has no gearbox (`kind = \"gearbox\"`)",
+            )
+        }
+        (Some(gb), None) => Some(gb.fitted_gear),
+        (Some(gb), Some(g)) if gb.has_gear(g) => Some(g),
+        (Some(gb), Some(g)) => {
+            return ck.fail(
+                "initial.gear",
+                format!("the gearbox has gears 1 to {}, got {g}", gb.gear_count()),
+            )
+        }
+    };
+    let shifts = check_shifts(&ck, &sc.shifts, gearbox.as_ref(), duration_s)?;
+    let mut powertrain = Powertrain {
         coordinates,
         shafts,
         meshes,
@@ -801,7 +916,14 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         road_load_coordinate,
         road_load_nm,
         loads,
+        gearbox,
+        gear_state: None,
     };
+    if let Some(g) = initial_gear {
+        powertrain = powertrain
+            .in_state(GearState::InGear(g))
+            .expect("the initial gear is the gearbox's");
+    }
     let model = Model::new(powertrain).map_err(|err| {
         let field = match &err {
             ModelError::DampingCount { .. } => "damping.per_mode",
@@ -814,10 +936,32 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             reason: err.to_string(),
         }
     })?;
+    // Every gear must assemble too (a shift's model is made of two gears' pieces).
+    if let Some(gb) = &model.powertrain.gearbox {
+        for g in (1..=gb.gear_count()).filter(|&g| Some(g) != initial_gear) {
+            let in_gear = model.powertrain.in_state(GearState::InGear(g));
+            if let Some(Err(err)) = in_gear.map(Model::new) {
+                return ck.fail(
+                    format!("elements.{}", gb.name),
+                    format!("in gear {g}: {err}"),
+                );
+            }
+        }
+    }
     let initial_engine_speed_rad_s = initial_rpm * std::f64::consts::PI / 30.0;
     // The operating point must exist before anything runs.
     let manoeuvres = match &sc.manoeuvres {
-        None => windows_from_profile(mean_torque.points(), duration_s),
+        None => {
+            let mut w = windows_from_profile(mean_torque.points(), duration_s);
+            if let Some(gb) = &model.powertrain.gearbox {
+                // Each shift is a window of its nominal length (both phases).
+                let len = gb.torque_phase_s + gb.inertia_phase_s;
+                for s in &shifts {
+                    w = with_window(&w, ManoeuvreKind::Shift, s.at_s, s.at_s + len);
+                }
+            }
+            w
+        }
         Some(list) => check_manoeuvres(&ck, list, duration_s)?,
     };
     let scenario = Scenario {
@@ -827,6 +971,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         grade_pct,
         clutch_capacity,
         manoeuvres,
+        shifts,
     };
     let inputs0 = scenario.load_inputs_at(&model.powertrain.loads, 0.0);
     model
@@ -849,8 +994,130 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         scenario,
         throttle,
         initial_engine_speed_rad_s,
+        initial_gear,
         node,
     })
+}
+
+/// The scenario's gear requests, checked against the gearbox and in time order.
+fn check_shifts(
+    ck: &Check,
+    list: &[super::schema::ShiftSpec],
+    gearbox: Option<&Gearbox>,
+    duration_s: f64,
+) -> Result<Vec<super::ScenarioShift>, ConfigError> {
+    let mut out: Vec<super::ScenarioShift> = Vec::with_capacity(list.len());
+    for (i, s) in list.iter().enumerate() {
+        let field = |k: &str| format!("scenario.shifts[{i}].{k}");
+        let Some(gb) = gearbox else {
+            return ck.fail(
+                format!("scenario.shifts[{i}]"),
+                "the model has no gearbox (`kind = \"gearbox\"`) to shift",
+            );
+        };
+        let at_s = ck.non_negative(&field("at_s"), s.at_s)?;
+        if at_s >= duration_s {
+            return ck.fail(
+                field("at_s"),
+                format!("must lie inside the run (duration {duration_s} s), got {at_s}"),
+            );
+        }
+        if let Some(prev) = out.last() {
+            if at_s <= prev.at_s {
+                return ck.fail(field("at_s"), "gear requests must come in time order");
+            }
+        }
+        if !gb.has_gear(s.gear) {
+            return ck.fail(
+                field("gear"),
+                format!(
+                    "the gearbox has gears 1 to {}, got {}",
+                    gb.gear_count(),
+                    s.gear
+                ),
+            );
+        }
+        let pct = ck.finite(&field("torque_reduction_pct"), s.torque_reduction_pct)?;
+        if !(0.0..=100.0).contains(&pct) {
+            return ck.fail(
+                field("torque_reduction_pct"),
+                format!("must lie in [0, 100], got {pct}"),
+            );
+        }
+        out.push(super::ScenarioShift {
+            at_s,
+            gear: s.gear,
+            torque_reduction: pct / 100.0,
+        });
+    }
+    Ok(out)
+}
+
+/// `windows` with a window of `kind` over `[start, end)` laid over them (cut
+/// to the run): what ran before resumes after it.
+fn with_window(
+    windows: &[ManoeuvreWindow],
+    kind: ManoeuvreKind,
+    start: f64,
+    end: f64,
+) -> Vec<ManoeuvreWindow> {
+    let run_end = windows.last().map_or(end, |w| w.end_s);
+    let end = end.min(run_end);
+    let mut out = Vec::with_capacity(windows.len() + 2);
+    let mut resumed = false;
+    for w in windows {
+        let w_start = w.manoeuvre.start_s;
+        if w.end_s <= start || w_start >= end {
+            if w_start >= end && !resumed {
+                resumed = true;
+                out.push(ManoeuvreWindow {
+                    manoeuvre: Manoeuvre {
+                        kind,
+                        start_s: start,
+                    },
+                    end_s: end,
+                });
+            }
+            out.push(*w);
+            continue;
+        }
+        // `w` overlaps the new window: keep its part before it, and after it.
+        if w_start < start {
+            out.push(ManoeuvreWindow {
+                manoeuvre: w.manoeuvre,
+                end_s: start,
+            });
+        }
+        if !resumed {
+            resumed = true;
+            out.push(ManoeuvreWindow {
+                manoeuvre: Manoeuvre {
+                    kind,
+                    start_s: start,
+                },
+                end_s: end,
+            });
+        }
+        if w.end_s > end {
+            out.push(ManoeuvreWindow {
+                manoeuvre: Manoeuvre {
+                    kind: w.manoeuvre.kind,
+                    start_s: end,
+                },
+                end_s: w.end_s,
+            });
+        }
+    }
+    if !resumed {
+        out.push(ManoeuvreWindow {
+            manoeuvre: Manoeuvre {
+                kind,
+                start_s: start,
+            },
+            end_s: end,
+        });
+    }
+    out
 }
 
 /// `(known: …)` for an unknown clutch name, or that the config has none.

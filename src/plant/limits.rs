@@ -13,6 +13,8 @@ pub const MAX_MESHES: usize = 4;
 pub const MAX_CLUTCHES: usize = 4;
 /// Most torque converters the solver applies.
 pub const MAX_CONVERTERS: usize = 1;
+/// Gears of a gearbox.
+pub const MAX_GEARS: usize = 10;
 /// Most brakes (one per wheel) the solver applies.
 pub const MAX_BRAKES: usize = 4;
 /// Most coordinates (degrees of freedom) a telemetry sample carries.

@@ -5,6 +5,8 @@
 //!   the forcing (engine orders, road load);
 //! - [`solver`]: the fixed-step implicit schemes that find every mesh's
 //!   contact state in every step over matrices prepared before the loop;
+//! - [`drivetrain`]: the stepper of the gear state the vehicle is in, and
+//!   its shifts (a stepper per gear state, prepared before the loop);
 //! - [`clunk`]: impact bursts from the solver's step reports, as events;
 //! - [`manoeuvre`]: which driver action (tip-in, tip-out, shift) an event belongs to;
 //! - [`limits`]: the fixed sizes every real-time buffer downstream is built for.
@@ -15,6 +17,7 @@
 //! threads; everything above it is an adapter around it.
 
 pub mod clunk;
+pub mod drivetrain;
 pub mod limits;
 pub mod manoeuvre;
 pub mod model;

@@ -11,8 +11,9 @@ use std::time::Instant;
 
 use crate::config::RunConfig;
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
+use crate::plant::drivetrain::{Drivetrain, DrivetrainError, ShiftRecord};
 use crate::plant::manoeuvre::{ManoeuvreKind, ManoeuvreWindow};
-use crate::plant::solver::{ClutchTransition, SolverCounts, SolverError, Stepper};
+use crate::plant::solver::{ClutchTransition, SolverCounts, SolverError};
 
 /// Errors of an offline run.
 #[derive(Debug, thiserror::Error)]
@@ -23,6 +24,9 @@ pub enum SimError {
     /// The model's operating point could not be found.
     #[error(transparent)]
     Model(#[from] crate::plant::model::ModelError),
+    /// A gear state's stepper could not be prepared.
+    #[error(transparent)]
+    Drivetrain(#[from] DrivetrainError),
     /// The state became non-finite (a run-away configuration).
     #[error("the state became non-finite at t = {t_s} s")]
     NonFinite {
@@ -77,6 +81,11 @@ pub struct Trace {
     pub converter: Option<String>,
     /// Its speed ratio (turbine over pump), pump torque and turbine torque, N·m, one row each.
     pub converter_sr: Vec<f64>,
+    /// With a gearbox: the gear engaged (the off-going one in a shift) and
+    /// the shift phase code ([`crate::plant::drivetrain::ShiftPhase::code`]), per row.
+    pub gear: Vec<u8>,
+    /// See [`Trace::gear`].
+    pub shift_phase: Vec<u8>,
     /// Pump torque (negative: absorbed), N·m.
     pub converter_pump_nm: Vec<f64>,
     /// Turbine torque, N·m.
@@ -112,7 +121,7 @@ impl Trace {
         self.x_rel_m.iter().skip(m).step_by(k).copied()
     }
 
-    fn push(&mut self, st: &Stepper) {
+    fn push(&mut self, st: &Drivetrain) {
         self.t_s.push(st.time_s());
         self.engine_torque_nm.push(st.engine_torque_nm());
         self.mean_torque_nm.push(st.mean_torque_nm());
@@ -133,6 +142,10 @@ impl Trace {
             self.converter_sr.push(t.speed_ratio);
             self.converter_pump_nm.push(t.pump_nm);
             self.converter_turbine_nm.push(t.turbine_nm);
+        }
+        if st.gearbox().is_some() {
+            self.gear.push(st.gear());
+            self.shift_phase.push(st.shift_phase().code());
         }
     }
 }
@@ -168,6 +181,8 @@ pub struct SimResult {
     pub clutch_names: Vec<String>,
     /// Every clutch lock-up and break-away, in time order.
     pub clutch_transitions: Vec<ClutchTransition>,
+    /// Every shift, in time order (the last one unfinished when the run ended in it).
+    pub shifts: Vec<ShiftRecord>,
     /// Solver work counts.
     pub counts: SolverCounts,
     /// Simulated time, s.
@@ -256,13 +271,14 @@ impl SimResult {
 /// Runs a config's scenario offline.
 pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let model = &cfg.model;
-    let mut st = Stepper::new(model, cfg.solver)?;
+    let mut st = Drivetrain::new(model, cfg.solver)?;
     let profile = &cfg.scenario.mean_torque;
     let loads = &model.powertrain.loads;
     let inputs0 = cfg.scenario.load_inputs_at(loads, 0.0);
     let (theta, omega) =
         model.steady_state_with(profile.at(0.0), cfg.initial_engine_speed_rad_s, &inputs0)?;
-    let clutches = &model.powertrain.clutches;
+    // The scenario drives the clutch elements; a gear's clutches belong to its shifts.
+    let clutches = &model.powertrain.clutches[..model.powertrain.element_clutch_count()];
     for (i, c) in clutches.iter().enumerate() {
         st.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, 0.0));
     }
@@ -303,14 +319,16 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             omega_rad_s: Vec::with_capacity(rows * n),
             x_rel_m: Vec::with_capacity(rows * m),
             contact: Vec::with_capacity(rows * m),
-            clutches: clutches.iter().map(|c| c.name.clone()).collect(),
-            clutch_slip_rad_s: Vec::with_capacity(rows * clutches.len()),
-            clutch_torque_nm: Vec::with_capacity(rows * clutches.len()),
-            clutch_state: Vec::with_capacity(rows * clutches.len()),
+            clutches: st.clutch_names().to_vec(),
+            clutch_slip_rad_s: Vec::with_capacity(rows * st.clutch_count()),
+            clutch_torque_nm: Vec::with_capacity(rows * st.clutch_count()),
+            clutch_state: Vec::with_capacity(rows * st.clutch_count()),
             converter: model.powertrain.converters.first().map(|c| c.name.clone()),
             converter_sr: Vec::new(),
             converter_pump_nm: Vec::new(),
             converter_turbine_nm: Vec::new(),
+            gear: Vec::new(),
+            shift_phase: Vec::new(),
         }
     });
     if let Some(tr) = trace.as_mut() {
@@ -324,7 +342,9 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     };
     let e = shuffle_coordinate(model);
     let road = model.powertrain.road_load_coordinate;
-    let road_ratio = model.rigid_shape[road] / model.rigid_shape[e];
+    let mut road_ratio = st.stepper().rigid_ratio(road) / st.stepper().rigid_ratio(e);
+    let mut shifts: Vec<ShiftRecord> = Vec::new();
+    let mut next_shift = 0;
     let shuffle_from = profile.points().get(1).map_or(0.0, |p| p.0);
     let (mut w_min, mut w_max) = (f64::INFINITY, f64::NEG_INFINITY);
     let started = Instant::now();
@@ -347,7 +367,26 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
                 st.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, t_end));
             }
         }
-        let report = st.step(profile.at(t_end));
+        // A gear request acts from the first step starting at or after it
+        // (within half a step, so that a request on a step boundary is not
+        // lost to rounding).
+        while let Some(sh) = cfg.scenario.shifts.get(next_shift) {
+            if sh.at_s > t_start + 0.5 * h {
+                break;
+            }
+            st.request_gear(sh.gear, sh.torque_reduction)?;
+            next_shift += 1;
+        }
+        let (report, gear) = st.step(profile.at(t_end));
+        if let Some(s) = gear.shift_started {
+            shifts.push(s);
+        }
+        if let Some(s) = gear.shift_ended {
+            if let Some(last) = shifts.last_mut() {
+                *last = s;
+            }
+            road_ratio = st.stepper().rigid_ratio(road) / st.stepper().rigid_ratio(e);
+        }
         det.process(&report, st.time_s(), &mut collect);
         clutch_transitions.extend(report.clutches.iter().flatten());
         if !st.is_finite() {
@@ -377,8 +416,9 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             .collect(),
         events,
         raw_impacts: det.raw_impacts().to_vec(),
-        clutch_names: clutches.iter().map(|c| c.name.clone()).collect(),
+        clutch_names: st.clutch_names().to_vec(),
         clutch_transitions,
+        shifts,
         counts: st.counts(),
         simulated_time_s: st.time_s(),
         wall_time_s,
@@ -394,7 +434,9 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
 fn shuffle_coordinate(model: &crate::plant::model::Model) -> usize {
     let p = &model.powertrain;
     let e = p.engine_coordinate;
-    for (c, u) in p.clutches.iter().zip(&model.clutch_slip_shapes) {
+    // A gear's clutch does not count: behind it the engine is the input's.
+    let elements = p.element_clutch_count();
+    for (c, u) in p.clutches[..elements].iter().zip(&model.clutch_slip_shapes) {
         if let Some(u) = u {
             if u[e] != 0.0 {
                 return if u[c.driving] != 0.0 {
@@ -460,6 +502,18 @@ pub fn describe(r: &SimResult) -> String {
                 .map(|c| format!(" | {} at {:.5} s ({:.1} N·m)", c.kind(), c.t_s, c.torque_nm))
                 .take(6)
                 .collect::<String>()
+        );
+    }
+    for sh in &r.shifts {
+        let at = |t: Option<f64>| t.map_or_else(|| "not yet".to_owned(), |t| format!("{t:.5} s"));
+        let _ = writeln!(
+            s,
+            "  shift {}→{} at {:.5} s: on-coming clutch engaged {}, shift ended {}",
+            sh.from,
+            sh.to,
+            sh.start_s,
+            at(sh.engaged_s),
+            at(sh.end_s)
         );
     }
     let _ = writeln!(s, "  events by manoeuvre: {}", per.join(", "));

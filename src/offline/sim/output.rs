@@ -72,6 +72,10 @@ pub struct Summary {
     /// Lock-ups and break-aways per clutch (absent without clutches).
     #[serde(skip_serializing_if = "indexmap::IndexMap::is_empty")]
     pub clutches: indexmap::IndexMap<String, ClutchSummary>,
+    /// Every shift (absent without a gearbox): gears, start, when the
+    /// on-coming clutch engaged, and when it held (`null`: the run ended first).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub shifts: Vec<crate::plant::drivetrain::ShiftRecord>,
     /// Shuffle amplitude (peak-to-peak wind-up rate), rad/s.
     pub shuffle_peak_to_peak_rad_s: f64,
     /// Simulated time, s.
@@ -165,6 +169,7 @@ impl Summary {
                     (name.clone(), c)
                 })
                 .collect(),
+            shifts: r.shifts.clone(),
             shuffle_peak_to_peak_rad_s: r.shuffle_peak_to_peak_rad_s,
             simulated_time_s: r.simulated_time_s,
             wall_time_s: r.wall_time_s,
@@ -196,7 +201,8 @@ pub fn write_run(dir: &Path, r: &SimResult, scheme: &str, step_s: f64) -> Result
 
 /// `t_s,engine_torque_nm,mean_torque_nm,theta_<c>_rad…,omega_<c>_rad_s…,xrel_<m>_m,contact_<m>…,`
 /// then per clutch `slip_<k>_rad_s,torque_<k>_nm,state_<k>`, then with a converter
-/// `sr_<c>,pump_torque_<c>_nm,turbine_torque_<c>_nm`.
+/// `sr_<c>,pump_torque_<c>_nm,turbine_torque_<c>_nm`, then with a gearbox
+/// `gear,shift_phase`.
 pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
     let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
     let mut header = vec![
@@ -220,6 +226,11 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
         header.push(format!("sr_{c}"));
         header.push(format!("pump_torque_{c}_nm"));
         header.push(format!("turbine_torque_{c}_nm"));
+    }
+    let gears = !tr.gear.is_empty();
+    if gears {
+        header.push("gear".into());
+        header.push("shift_phase".into());
     }
     w.write_record(&header).map_err(csv_err(path))?;
     let (n, k) = (tr.coordinates.len(), tr.meshes.len());
@@ -253,6 +264,12 @@ pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
             put(&mut w, tr.converter_sr[row]).map_err(csv_err(path))?;
             put(&mut w, tr.converter_pump_nm[row]).map_err(csv_err(path))?;
             put(&mut w, tr.converter_turbine_nm[row]).map_err(csv_err(path))?;
+        }
+        if gears {
+            w.write_field(ib.format(tr.gear[row]))
+                .map_err(csv_err(path))?;
+            w.write_field(ib.format(tr.shift_phase[row]))
+                .map_err(csv_err(path))?;
         }
         w.write_record(None::<&[u8]>).map_err(csv_err(path))?;
     }

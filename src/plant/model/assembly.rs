@@ -79,7 +79,7 @@ impl Model {
         for m in &powertrain.meshes {
             add_mesh_stiffness(&mut k_full, m, 1.0);
         }
-        for c in &powertrain.clutches {
+        for c in powertrain.clutches.iter().filter(|c| c.in_base) {
             add_clutch_stiffness(&mut k_full, c, 1.0);
         }
         let rigid_shape = rigid_shape(&powertrain)?;
@@ -249,8 +249,15 @@ fn graph_edges(p: &Powertrain) -> Vec<Edge> {
     for m in &p.meshes {
         both(m.driving, m.driven, m.r_driving_m / m.r_driven_m, 0.0);
     }
-    for c in &p.clutches {
-        both(c.driving, c.driven, 1.0, -c.initial_slip_rad_s);
+    // A clutch outside the base model joins no speeds: its slip is free.
+    for c in p.clutches.iter().filter(|c| c.in_base) {
+        // ω_driven = (ω_driving − slip) / ratio.
+        both(
+            c.driving,
+            c.driven,
+            1.0 / c.ratio,
+            -c.initial_slip_rad_s / c.ratio,
+        );
     }
     edges
 }
@@ -258,7 +265,11 @@ fn graph_edges(p: &Powertrain) -> Vec<Edge> {
 /// The slip motion of clutch `i` (see [`Model::clutch_slip_shapes`]).
 fn slip_shape(p: &Powertrain, i: usize, u: &DVector<f64>) -> Option<DVector<f64>> {
     let c = &p.clutches[i];
-    // Every stiff element but this clutch (a converter is no stiffness).
+    if !c.in_base {
+        // The base model's damping does not act across it (its spring is not in the base).
+        return None;
+    }
+    // Every stiff element of the base but this clutch (a converter is no stiffness).
     let mut adj: Vec<Vec<usize>> = vec![Vec::new(); p.dof()];
     let mut join = |a: usize, b: usize| {
         adj[a].push(b);
@@ -271,7 +282,7 @@ fn slip_shape(p: &Powertrain, i: usize, u: &DVector<f64>) -> Option<DVector<f64>
         join(m.driving, m.driven);
     }
     for (k, o) in p.clutches.iter().enumerate() {
-        if k != i {
+        if k != i && o.in_base {
             join(o.driving, o.driven);
         }
     }
@@ -305,14 +316,15 @@ fn slip_shape(p: &Powertrain, i: usize, u: &DVector<f64>) -> Option<DVector<f64>
     ))
 }
 
-/// Adds `scale · k [1, −1; −1, 1]` of one stuck clutch to a stiffness matrix.
+/// Adds `scale · k [1, −ρ; −ρ, ρ²]` of one stuck clutch of ratio ρ to a stiffness matrix.
 pub(crate) fn add_clutch_stiffness(k: &mut DMatrix<f64>, c: &Clutch, scale: f64) {
     let kc = scale * c.stiffness_nm_per_rad;
     let (i, j) = (c.driving, c.driven);
+    let r = c.ratio;
     k[(i, i)] += kc;
-    k[(j, j)] += kc;
-    k[(i, j)] -= kc;
-    k[(j, i)] -= kc;
+    k[(j, j)] += kc * r * r;
+    k[(i, j)] -= kc * r;
+    k[(j, i)] -= kc * r;
 }
 
 /// `sign(x)` with `sign(0) = 0`.

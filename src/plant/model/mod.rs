@@ -10,12 +10,14 @@
 pub mod assembly;
 pub mod converter;
 pub mod forcing;
+pub mod gearbox;
 pub mod loads;
 pub mod modes;
 
 pub use assembly::{Model, ModelError};
 pub use converter::{ConverterTorques, TorqueConverter};
 pub use forcing::{Harmonic, MeanTorqueProfile, ThrottleMap};
+pub use gearbox::{GearState, Gearbox};
 pub use loads::{Brake, LoadInputs, Loads};
 pub use modes::{ModalAnalysis, Mode};
 
@@ -132,13 +134,28 @@ pub struct Clutch {
     pub stuck_damping_nm_s_per_rad: f64,
     /// Slip speed at t = 0, driving less driven, rad/s (0: stuck at the operating point).
     pub initial_slip_rad_s: f64,
+    /// Speed of `driving` per speed of `driven` while stuck: 1 for a clutch
+    /// between two shafts at the same speed, a gear's ratio for a gearbox's
+    /// clutch (the slip is `ω_driving − ratio · ω_driven`).
+    pub ratio: f64,
+    /// Whether the base model (its stiffness, modes and modal damping)
+    /// includes this clutch's spring. A shift's on-coming clutch is not in
+    /// it: with both gears' springs the gearbox would be locked, and the
+    /// modes those of no gear (`docs/solver.md`, "Gear shifts").
+    pub in_base: bool,
 }
 
 impl Clutch {
-    /// Relative angle, driving less driven, rad.
+    /// Relative angle, driving less `ratio` × driven, rad.
     #[inline]
     pub fn x_rel_rad(&self, theta: &[f64]) -> f64 {
-        theta[self.driving] - theta[self.driven]
+        theta[self.driving] - self.ratio * theta[self.driven]
+    }
+
+    /// Slip speed, driving less `ratio` × driven, rad/s.
+    #[inline]
+    pub fn slip_rad_s(&self, omega: &[f64]) -> f64 {
+        omega[self.driving] - self.ratio * omega[self.driven]
     }
 }
 
@@ -168,6 +185,11 @@ pub struct Powertrain {
     /// The other loads: rolling resistance, aerodynamic drag and grade at the
     /// road-load coordinate, the brakes, the engine's drag.
     pub loads: Loads,
+    /// The gearbox, when the vehicle has one; its clutches for
+    /// [`Powertrain::gear_state`] are the last of [`Powertrain::clutches`].
+    pub gearbox: Option<Gearbox>,
+    /// The gear state the clutches are for (`None` without a gearbox).
+    pub gear_state: Option<GearState>,
 }
 
 impl Powertrain {
@@ -187,5 +209,27 @@ impl Powertrain {
     /// Index of a coordinate by name.
     pub fn coordinate_index(&self, name: &str) -> Option<usize> {
         self.coordinates.iter().position(|c| c.name == name)
+    }
+
+    /// The number of clutches that are elements of their own (not a gear's).
+    pub fn element_clutch_count(&self) -> usize {
+        let gears = self.gear_state.map_or(0, |s| s.gears().count());
+        self.clutches.len() - gears
+    }
+
+    /// The same powertrain with the gearbox's clutches of gear state `state`;
+    /// `None` without a gearbox or for a gear it does not have.
+    pub fn in_state(&self, state: GearState) -> Option<Powertrain> {
+        let gb = self.gearbox.as_ref()?;
+        if !state.gears().all(|g| gb.has_gear(g)) {
+            return None;
+        }
+        let mut p = self.clone();
+        p.clutches.truncate(self.element_clutch_count());
+        for (i, g) in state.gears().enumerate() {
+            p.clutches.push(gb.clutch(g, i == 0));
+        }
+        p.gear_state = Some(state);
+        Some(p)
     }
 }

@@ -221,6 +221,10 @@ struct RowK {
     rest: f64,
     lo: f64,
     hi: f64,
+    /// Whether the base model's stiffness holds the spring (every mesh; a
+    /// clutch but a shift's on-coming one). Outside it, the engaged spring is
+    /// what the Woodbury tables add, and the forcing carries its whole force.
+    base: bool,
 }
 
 impl RowK {
@@ -237,10 +241,11 @@ impl RowK {
             rest: 0.0,
             lo: -half_lash,
             hi: half_lash,
+            base: true,
         }
     }
 
-    fn clutch(k: f64, capacity: f64, c: f64, c_stuck: f64) -> Self {
+    fn clutch(k: f64, capacity: f64, c: f64, c_stuck: f64, base: bool) -> Self {
         Self {
             k,
             half_lash: 0.0,
@@ -252,6 +257,7 @@ impl RowK {
             rest: 0.0,
             lo: -capacity / k,
             hi: capacity / k,
+            base,
         }
     }
 
@@ -272,11 +278,13 @@ impl RowK {
     #[inline]
     fn r<const CLUTCHES: bool>(&self, s: Contact, x_hat: f64) -> f64 {
         if CLUTCHES && self.clutch {
-            return match s {
+            let r = match s {
                 Contact::Free => self.k * self.rest,
                 Contact::Drive => self.k * x_hat - self.cap,
                 Contact::Coast => self.k * x_hat + self.cap,
             };
+            // Outside the base the spring's `k x` is not in the matrix to take out.
+            return if self.base { r } else { r - self.k * x_hat };
         }
         match s {
             Contact::Free => self.k * x_hat,
@@ -295,10 +303,15 @@ impl RowK {
     /// capacity it had (its torque is the one the last step ended with).
     #[inline]
     fn clutch_defect0(&self, s: Contact, x0: f64) -> f64 {
-        match s {
+        let d = match s {
             Contact::Free => -self.k * self.rest,
             Contact::Drive => self.cap0 - self.k * x0,
             Contact::Coast => -self.cap0 - self.k * x0,
+        };
+        if self.base {
+            d
+        } else {
+            d + self.k * x0
         }
     }
 
@@ -472,8 +485,8 @@ pub struct Stepper {
     /// The meshes' rows, then the clutches'.
     rows: Vec<RowK>,
     n_meshes: usize,
-    /// Each clutch's driving and driven coordinate.
-    clutch_coords: Vec<(usize, usize)>,
+    /// Each clutch's driving and driven coordinate, and its ratio.
+    clutch_coords: Vec<(usize, usize, f64)>,
     /// The clutch rows' bits (see [`Stepper::bits`]).
     clutch_bits: usize,
     /// The torque converter, when the model has one.
@@ -600,6 +613,7 @@ impl Stepper {
                     c.capacity_nm,
                     c.viscous_nm_s_per_rad,
                     c.stuck_damping_nm_s_per_rad,
+                    c.in_base,
                 )
             }))
             .collect();
@@ -614,14 +628,19 @@ impl Stepper {
         for (ic, cl) in p.clutches.iter().enumerate() {
             let r = n_meshes + ic;
             for c in 0..n {
-                g[r * n + c] = psi_m[(cl.driving, c)] - psi_m[(cl.driven, c)];
+                g[r * n + c] = psi_m[(cl.driving, c)] - cl.ratio * psi_m[(cl.driven, c)];
             }
         }
         for r in 0..m {
-            // Rigid motion moves no mesh (r₁u₁ = r₂u₂) and slips no stuck clutch;
-            // make that exact rather than 1e-17, so that removing engine turns
-            // leaves every row's displacement bit for bit.
-            g[r * n + rigid_mode] = 0.0;
+            // Rigid motion moves no mesh (r₁u₁ = r₂u₂) and slips no stuck clutch
+            // of the base; make that exact rather than 1e-17, so that removing
+            // engine turns leaves every such row's displacement bit for bit. A
+            // clutch outside the base slips with the base's rigid motion (a
+            // shift's on-coming clutch): its row keeps the rigid part, and
+            // `rebase` moves its displacement and rest together.
+            if meshes[r].base {
+                g[r * n + rigid_mode] = 0.0;
+            }
         }
         let nb = n.div_ceil(LANES);
         let mut g_rows = vec![[0.0; LANES]; MAX_ROWS * nb];
@@ -675,17 +694,18 @@ impl Stepper {
                 // their coefficients (for removed springs alone this is the
                 // positive definite `((β²k)⁻¹ − H)⁻¹` below, kept as it was).
                 let damping = |i: usize| meshes[i].damping(bits & (1 << i) != 0);
+                // A spring outside the base, engaged, adds `+β² k ĝĝᵀ`.
                 let s_coef = |i: usize| {
                     let engaged = bits & (1 << i) != 0;
-                    let spring = if engaged {
-                        0.0
-                    } else {
-                        -beta * beta * meshes[i].k
+                    let spring = match (engaged, meshes[i].base) {
+                        (true, true) | (false, false) => 0.0,
+                        (false, true) => -beta * beta * meshes[i].k,
+                        (true, false) => beta * beta * meshes[i].k,
                     };
                     beta * damping(i) + spring
                 };
-                let damped: Vec<usize> = (0..m).filter(|&i| damping(i) > 0.0).collect();
-                if !damped.is_empty() {
+                let general = (0..m).any(|i| damping(i) > 0.0 || !meshes[i].base);
+                if general {
                     let active: Vec<usize> = (0..m).filter(|&i| s_coef(i) != 0.0).collect();
                     let a = active.len();
                     let s_inv = |i: usize| 1.0 / s_coef(i);
@@ -737,7 +757,11 @@ impl Stepper {
             n,
             rows: meshes,
             n_meshes,
-            clutch_coords: p.clutches.iter().map(|c| (c.driving, c.driven)).collect(),
+            clutch_coords: p
+                .clutches
+                .iter()
+                .map(|c| (c.driving, c.driven, c.ratio))
+                .collect(),
             clutch_bits: ((1usize << m) - 1) & !((1usize << n_meshes) - 1),
             converter: p.converters.first().map(|tc| {
                 let row = |c: usize| blocks(&(0..n).map(|k| psi_m[(c, k)]).collect::<Vec<_>>());
@@ -765,7 +789,7 @@ impl Stepper {
                     let du: Vec<f64> = (0..n).map(|k| d[k] * u_tilde[k]).collect();
                     Some(SlipDampingK {
                         du_tilde: blocks(&du),
-                        gu: u[cl.driving] - u[cl.driven],
+                        gu: u[cl.driving] - cl.ratio * u[cl.driven],
                         s: (0..n).map(|k| u_tilde[k] * du[k]).sum(),
                         now: (0.0, 0.0),
                         end: (0.0, 0.0),
@@ -935,14 +959,16 @@ impl Stepper {
         // whose sides turn together is stuck with its spring at rest at zero
         // twist (the operating point's twist then carries the torque), unless
         // that torque is beyond the capacity.
-        for (ic, &(a, b)) in self.clutch_coords.iter().enumerate() {
+        // A clutch outside the base has no twist in the operating point: its
+        // spring rests where it stands.
+        for (ic, &(a, b, ratio)) in self.clutch_coords.iter().enumerate() {
             let r = self.n_meshes + ic;
             let x = self.pq[r];
             let row = &mut self.rows[r];
             row.cap0 = row.cap;
-            row.rest = 0.0;
+            row.rest = if row.base { 0.0 } else { x };
             row.set_clutch_band(Contact::Free, x);
-            let slip = omega[a] - omega[b];
+            let slip = omega[a] - ratio * omega[b];
             self.contact[r] = if slip > 0.0 {
                 Contact::Drive
             } else if slip < 0.0 {
@@ -956,6 +982,91 @@ impl Stepper {
         if let Some(cv) = self.converter.as_mut() {
             cv.w_prev = (omega[cv.tc.pump], omega[cv.tc.turbine]);
         }
+        Ok(())
+    }
+
+    /// Takes over the state of `from`, a stepper of a model with the same
+    /// coordinates and meshes in another gear state (`docs/solver.md`, "Gear
+    /// shifts"): the angles and speeds, the turn count, every mesh's contact
+    /// and impact history, the loads, the converter's history, the time and
+    /// the engine torque. Clutch `j` of this stepper continues clutch
+    /// `clutch_from[j]` of `from` (its stick/slip state, its spring's twist,
+    /// its capacity); a clutch without one starts as [`Stepper::set_state`]
+    /// starts a clutch outside the base: slipping the way its sides' speeds
+    /// differ, its spring untwisted.
+    ///
+    /// The working angles differ by the models' rigid-body shapes (the
+    /// coordinates behind a gearbox turn at another ratio per engine turn):
+    /// `θ_new = θ_old + 2π·turns·(u_old − u_new)`, which no row's twist sees.
+    /// Allocation-free: the step's scratch vectors hold the state meanwhile.
+    pub fn continue_from(
+        &mut self,
+        from: &Stepper,
+        clutch_from: &[Option<usize>],
+    ) -> Result<(), SolverError> {
+        let n = self.n;
+        if from.n != n || from.n_meshes != self.n_meshes {
+            return Err(SolverError::StateLength {
+                expected: n,
+                got: from.n,
+            });
+        }
+        let (mut theta, mut omega) = (std::mem::take(&mut self.q_hat), std::mem::take(&mut self.y));
+        let turn_rad = TWO_PI * from.turns as f64;
+        {
+            let (th, om) = (theta.as_flattened_mut(), omega.as_flattened_mut());
+            for i in 0..n {
+                th[i] = turn_rad.mul_add(from.rigid_shape[i] - self.rigid_shape[i], from.theta(i));
+                om[i] = from.omega(i);
+            }
+        }
+        let set = self.set_state_shifted(
+            &theta.as_flattened()[..n],
+            &omega.as_flattened()[..n],
+            0.0,
+            from.mean_torque_nm,
+            from.step_index,
+        );
+        self.q_hat = theta;
+        self.y = omega;
+        set?;
+        self.turns += from.turns;
+        self.harmonics.set_whole_turns(self.turns);
+        self.engine_torque_end_nm = from.engine_torque_end_nm;
+        for im in 0..self.n_meshes {
+            self.contact[im] = from.contact[im];
+            self.left_flank[im] = from.left_flank[im];
+            self.v_rel_prev[im] = from.v_rel_prev[im];
+            self.prev_started_free[im] = from.prev_started_free[im];
+        }
+        for (j, src) in clutch_from.iter().enumerate().take(self.clutch_count()) {
+            let Some(&k) = src.as_ref() else { continue };
+            let (r, rf) = (self.n_meshes + j, from.n_meshes + k);
+            // The same twist `x − rest` in this model's working angles.
+            let dx = self.pq[r] - from.pq[rf];
+            let old = from.rows[rf];
+            let row = &mut self.rows[r];
+            row.rest = old.rest + dx;
+            row.lo = old.lo + dx;
+            row.hi = old.hi + dx;
+            row.cap = old.cap;
+            row.cap0 = old.cap0;
+            self.contact[r] = from.contact[rf];
+            self.v_rel_prev[r] = from.v_rel_prev[rf];
+            if let (Some(sd), Some(sf)) = (
+                self.slip_damping[j].as_mut(),
+                from.slip_damping.get(k).and_then(Option::as_ref),
+            ) {
+                sd.now = sf.now;
+                sd.end = sf.end;
+                sd.prev = sf.prev;
+                sd.was_slipping = sf.was_slipping;
+            }
+        }
+        if let (Some(cv), Some(cf)) = (self.converter.as_mut(), from.converter.as_ref()) {
+            cv.w_prev = cf.w_prev;
+        }
+        self.set_load_inputs(&from.load_inputs());
         Ok(())
     }
 
@@ -1441,10 +1552,23 @@ impl Stepper {
             let dq = turns * self.turn_q;
             self.q[rb][rl] -= dq;
             self.q_prev[rb][rl] -= dq;
-            // Only the engine row sees the rigid coordinate (the mesh rows are exactly zero there).
+            // Only the engine row sees the rigid coordinate (the mesh rows are
+            // exactly zero there), and the rows outside the base, whose
+            // displacement, rest and band move together (no twist changes).
             let de = self.engine_row[rb][rl] * dq;
             self.pq[ROW_ENGINE] -= de;
             self.pq_prev[ROW_ENGINE] -= de;
+            for r in self.n_meshes..self.rows.len() {
+                if !self.rows[r].base {
+                    let dx = self.g_rows[r * self.nb + rb][rl] * dq;
+                    self.pq[r] -= dx;
+                    self.pq_prev[r] -= dx;
+                    let row = &mut self.rows[r];
+                    row.rest -= dx;
+                    row.lo -= dx;
+                    row.hi -= dx;
+                }
+            }
             self.turns += turns as i64;
             // A non-integer engine order sees whole turns (a half order changes sign).
             self.harmonics.set_whole_turns(self.turns);
@@ -1478,6 +1602,11 @@ impl Stepper {
     /// Absolute angle of coordinate `i`, rad.
     pub fn theta_abs(&self, i: usize) -> f64 {
         self.theta(i) + TWO_PI * self.turns as f64 * self.rigid_shape[i]
+    }
+
+    /// Coordinate `i`'s geared speed per unit engine speed (the rigid-body shape).
+    pub fn rigid_ratio(&self, i: usize) -> f64 {
+        self.rigid_shape[i]
     }
 
     /// Speed of coordinate `i`, rad/s.
