@@ -56,6 +56,13 @@ pub struct ClutchExport {
     pub viscous_nm_s_per_rad: f64,
     /// Damping while stuck, N·m·s/rad.
     pub stuck_damping_nm_s_per_rad: f64,
+    /// Driving speed per driven speed while stuck (a gear's ratio; 1 for a
+    /// clutch between shafts at one speed): the slip is `ω_driving − ratio·ω_driven`,
+    /// the spring's twist `θ_driving − ratio·θ_driven − rest`.
+    pub ratio: f64,
+    /// Whether `stiffness_nm_per_rad` holds its spring (stuck): false for a
+    /// shift's on-coming clutch, whose spring rests where it stands at t = 0.
+    pub in_base: bool,
     /// The motion `u` its slip is (the geared rotation of the side without
     /// the road load; empty for a clutch in a loop). While the clutch slips
     /// the damping matrix is `QᵀCQ`, `Q = 1 − u gᵀ/(gᵀu)` with `g` the
@@ -252,6 +259,8 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
                 },
                 viscous_nm_s_per_rad: c.viscous_nm_s_per_rad,
                 stuck_damping_nm_s_per_rad: c.stuck_damping_nm_s_per_rad,
+                ratio: c.ratio,
+                in_base: c.in_base,
                 slip_shape: m.clutch_slip_shapes[i]
                     .as_ref()
                     .map(|u| u.iter().copied().collect())

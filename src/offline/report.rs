@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use crate::plant::model::Model;
+use crate::plant::model::{GearState, Model};
 
 /// Table 1 of the study: (damped natural frequency Hz, damping ratio) of the nine flexible modes.
 pub const PAPER_TABLE_1: [(f64, f64); 9] = [
@@ -83,8 +83,14 @@ fn nearest_mode(model: &Model, f_hz: f64) -> Option<usize> {
     })
 }
 
-/// The modal table as text, beside Table 1.
+/// The modal table as text, beside Table 1 (in the gear the paper's car was
+/// fitted in; in any other gear Table 1 does not apply).
 pub fn modes_table(model: &Model, name: &str) -> String {
+    let p = &model.powertrain;
+    let beside_table_1 = match (&p.gearbox, p.gear_state) {
+        (Some(gb), Some(GearState::InGear(g))) => g == gb.fitted_gear,
+        _ => true,
+    };
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -101,7 +107,7 @@ pub fn modes_table(model: &Model, name: &str) -> String {
         // The paper's row of this mode: the row whose nearest mode this is,
         // within 5 % (a model with more modes than the paper's, like two
         // wheel coordinates, has modes that Table 1 does not list).
-        let row = PAPER_TABLE_1.iter().find(|r| {
+        let row = PAPER_TABLE_1.iter().filter(|_| beside_table_1).find(|r| {
             nearest_mode(model, r.0) == Some(k) && (r.0 - m.damped_frequency_hz).abs() <= 0.05 * r.0
         });
         let (paper, err) = match row {

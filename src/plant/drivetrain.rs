@@ -51,6 +51,23 @@ pub enum DrivetrainError {
     },
 }
 
+/// `model` reassembled in gear `gear` (for its modal table).
+pub fn model_in_gear(model: &Model, gear: u8) -> Result<Model, DrivetrainError> {
+    let p = &model.powertrain;
+    let Some(gb) = &p.gearbox else {
+        return Err(DrivetrainError::NoGear {
+            gear,
+            reason: "the model has no gearbox (`kind = \"gearbox\"`)".into(),
+        });
+    };
+    let state = GearState::InGear(gear);
+    let pt = p.in_state(state).ok_or_else(|| DrivetrainError::NoGear {
+        gear,
+        reason: format!("the gearbox has gears 1 to {}", gb.gear_count()),
+    })?;
+    Model::new(pt).map_err(|source| DrivetrainError::Model { state, source })
+}
+
 /// A shift in progress.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Shift {

@@ -233,6 +233,8 @@ impl MeshEq {
 struct ClutchEq {
     a: usize,
     b: usize,
+    ratio: f64,
+    in_base: bool,
     k: f64,
     c: f64,
     c_stuck: f64,
@@ -251,11 +253,11 @@ impl ClutchEq {
             return;
         }
         let av: f64 = self.cu.iter().zip(v).map(|(a, x)| a * x).sum();
-        let gu = self.u[self.a] - self.u[self.b];
-        let gv = (v[self.a] - v[self.b]) / gu;
+        let gu = self.x(&self.u);
+        let gv = self.x(v) / gu;
         let coef_g = av - self.s * gv;
         acc[self.a] += coef_g / gu;
-        acc[self.b] -= coef_g / gu;
+        acc[self.b] -= self.ratio * coef_g / gu;
         for (a, cu) in acc.iter_mut().zip(&self.cu) {
             *a += cu * gv;
         }
@@ -274,6 +276,8 @@ impl ClutchEq {
         Self {
             a: c.driving,
             b: c.driven,
+            ratio: c.ratio,
+            in_base: c.in_base,
             k: c.stiffness_nm_per_rad,
             c: c.viscous_nm_s_per_rad,
             c_stuck: c.stuck_damping_nm_s_per_rad,
@@ -287,7 +291,7 @@ impl ClutchEq {
     }
 
     fn x(&self, v: &[f64]) -> f64 {
-        v[self.a] - v[self.b]
+        v[self.a] - self.ratio * v[self.b]
     }
     /// Torque in branch `s` (rest `rest`) at time `t`.
     fn torque(&self, s: ClutchState, rest: f64, t: f64, x: f64, v: f64) -> f64 {
@@ -354,11 +358,12 @@ impl Equations {
             .iter()
             .map(|c| ClutchEq::new(c, &cmat, n))
             .collect();
-        for c in &clutches {
+        for c in clutches.iter().filter(|c| c.in_base) {
+            let r = c.ratio;
             k_shafts[c.a * n + c.a] -= c.k;
-            k_shafts[c.b * n + c.b] -= c.k;
-            k_shafts[c.a * n + c.b] += c.k;
-            k_shafts[c.b * n + c.a] += c.k;
+            k_shafts[c.b * n + c.b] -= c.k * r * r;
+            k_shafts[c.a * n + c.b] += c.k * r;
+            k_shafts[c.b * n + c.a] += c.k * r;
         }
         let road = e.road_load.coordinate;
         let w0 = e.initial_state.omega_rad_s[road];
@@ -442,7 +447,7 @@ impl Equations {
         for (k, c) in self.clutches.iter().enumerate() {
             let tq = c.torque(mode.clutch[k], mode.rest[k], t, c.x(theta), c.x(omega));
             acc[c.a] -= tq;
-            acc[c.b] += tq;
+            acc[c.b] += c.ratio * tq;
             if mode.clutch[k] != ClutchState::Stuck {
                 c.slip_damping(omega, acc);
             }
@@ -491,7 +496,7 @@ impl Equations {
                 _ => c.c * c.x(vw),
             };
             acc[c.a] -= dt;
-            acc[c.b] += dt;
+            acc[c.b] += c.ratio * dt;
             if mode.clutch[k] != ClutchState::Stuck {
                 c.slip_damping(vw, acc);
             }
@@ -634,8 +639,10 @@ impl<'e> Driver<'e> {
         let mut clutch = [ClutchState::Stuck; MAX_CLUTCHES];
         let mut rest = [0.0; MAX_CLUTCHES];
         for (k, c) in eq.clutches.iter().enumerate() {
-            let slip = omega0[c.a] - omega0[c.b];
-            let spring = c.k * c.x(theta0);
+            let slip = c.x(omega0);
+            // A clutch outside the base's stiffness rests where it stands.
+            rest[k] = if c.in_base { 0.0 } else { c.x(theta0) };
+            let spring = c.k * (c.x(theta0) - rest[k]);
             let cap = c.capacity.at(0.0);
             clutch[k] = if slip > 0.0 || (slip == 0.0 && spring >= cap) {
                 ClutchState::SlipForward
@@ -644,7 +651,6 @@ impl<'e> Driver<'e> {
             } else {
                 ClutchState::Stuck
             };
-            rest[k] = 0.0;
         }
         mode.set(Mode {
             mesh: m0,

@@ -1,0 +1,385 @@
+//! The gearbox with all its gears (issue 15 item 3): a clutch per gear at
+//! its ratio, a model per gear state, and clutch-to-clutch shifts.
+//!
+//! The six-speed car in 2nd is the paper's car, so its run must be the
+//! baseline's bit for bit; every gear scales the speeds behind the gearbox
+//! by its ratio; a shift hands the torque over, lands in the new gear, and
+//! agrees with the diffsol reference integrating the shift's model with the
+//! same capacity profiles.
+
+#[path = "support/reference.rs"]
+mod reference;
+
+use std::path::{Path, PathBuf};
+
+use driveline_hil::config::{self, Override, RunConfig};
+use driveline_hil::offline::sim::{self, SimOptions};
+use driveline_hil::plant::drivetrain::{model_in_gear, Drivetrain, ShiftPhase};
+use driveline_hil::plant::model::forcing::PiecewiseLinear;
+use driveline_hil::plant::model::{GearState, Model};
+use driveline_hil::plant::solver::ClutchState;
+
+fn path(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+fn load(rel: &str, sets: &[&str]) -> RunConfig {
+    let sets: Vec<Override> = sets.iter().map(|s| s.parse().unwrap()).collect();
+    config::load(&path(rel), &sets).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Final drive 0.1759 / 0.05 behind the gearbox's sun-to-ring 1.5 of 2nd.
+const FINAL_DRIVE: f64 = 0.1759 / 0.05;
+const RATIOS: [f64; 6] = [2.60, 1.50, 1.08, 0.85, 0.70, 0.58];
+
+#[test]
+fn the_six_speed_car_in_2nd_is_the_paper_baseline_bit_for_bit() {
+    let six = load("hil-configs/vehicle/six-speed.toml", &[]);
+    let base = load("hil-configs/paper/baseline.toml", &[]);
+    assert_eq!(six.initial_gear, Some(2));
+    let a = sim::run(&six, SimOptions { decimate: 100 }).unwrap();
+    let b = sim::run(&base, SimOptions { decimate: 100 }).unwrap();
+    assert_eq!(a.events.len(), 8);
+    assert_eq!(a.events.len(), b.events.len());
+    for (x, y) in a.events.iter().zip(&b.events) {
+        assert_eq!(x.t_s, y.t_s);
+        assert_eq!(x.impact_velocity_m_s, y.impact_velocity_m_s);
+        assert_eq!((x.mesh, x.flank, x.sided), (y.mesh, y.flank, y.sided));
+    }
+    let (ta, tb) = (a.trace.unwrap(), b.trace.unwrap());
+    assert_eq!(ta.omega_rad_s, tb.omega_rad_s);
+    assert_eq!(ta.x_rel_m, tb.x_rel_m);
+    assert!(ta.gear.iter().all(|&g| g == 2));
+    assert!(a.shifts.is_empty());
+    // The gear's modes are the paper's (Table 1 reproduced by the baseline).
+    let m2 = model_in_gear(&six.model, 2).unwrap();
+    for (x, y) in m2.modes.modes.iter().zip(&base.model.modes.modes) {
+        assert!(
+            (x.frequency_hz - y.frequency_hz).abs() <= 1e-9 * y.frequency_hz,
+            "{} against {}",
+            x.frequency_hz,
+            y.frequency_hz
+        );
+    }
+}
+
+#[test]
+fn each_gear_scales_the_speeds_behind_the_gearbox_and_raises_the_shuffle() {
+    let six = load("hil-configs/vehicle/six-speed.toml", &[]);
+    let p = &six.model.powertrain;
+    let vehicle = p.coordinate_index("vehicle").unwrap();
+    let hub = p.coordinate_index("input_hub").unwrap();
+    let mut shuffle = Vec::new();
+    for (k, &r) in RATIOS.iter().enumerate() {
+        let g = k as u8 + 1;
+        let m = model_in_gear(&six.model, g).unwrap();
+        // The geared speed of the vehicle per engine speed is the overall ratio's inverse.
+        let want = 1.0 / (r * FINAL_DRIVE);
+        assert!(
+            (m.rigid_shape[vehicle] - want).abs() < 1e-12 * want,
+            "gear {g}: {} against {want}",
+            m.rigid_shape[vehicle]
+        );
+        assert_eq!(m.rigid_shape[hub], 1.0);
+        shuffle.push(m.modes.modes[0].damped_frequency_hz);
+    }
+    // The vehicle's inertia seen from the engine falls with the ratio squared,
+    // so the shuffle mode rises from gear to gear, through the 2–10 Hz band.
+    assert!(shuffle.windows(2).all(|w| w[1] > w[0]), "{shuffle:?}");
+    assert!(shuffle[0] > 2.0 && shuffle[5] < 10.0, "{shuffle:?}");
+    // A run started in 3rd holds 3rd's geared speeds.
+    let third = load("hil-configs/vehicle/six-speed.toml", &["initial.gear=3"]);
+    let r = sim::run(&third, SimOptions { decimate: 100 }).unwrap();
+    let tr = r.trace.unwrap();
+    let (w_e, w_v) = (tr.omega_rad_s[0], tr.omega_rad_s[vehicle]);
+    assert!(
+        (w_e / w_v - 1.08 * FINAL_DRIVE).abs() < 1e-9,
+        "{}",
+        w_e / w_v
+    );
+    assert!(tr.gear.iter().all(|&g| g == 3));
+}
+
+#[test]
+fn a_gear_the_gearbox_lacks_is_refused_clearly() {
+    let six = load("hil-configs/vehicle/six-speed.toml", &[]);
+    let e = model_in_gear(&six.model, 7).unwrap_err().to_string();
+    assert!(e.contains("gears 1 to 6"), "{e}");
+    let base = load("hil-configs/paper/baseline.toml", &[]);
+    let e = model_in_gear(&base.model, 2).unwrap_err().to_string();
+    assert!(e.contains("no gearbox"), "{e}");
+    let mut dt = Drivetrain::new(&six.model, six.solver).unwrap();
+    assert!(dt.request_gear(0, 0.0).is_err());
+    assert!(dt.request_gear(7, 0.0).is_err());
+    assert!(dt.request_gear(3, 0.0).is_ok());
+    let mut plain = Drivetrain::new(&base.model, base.solver).unwrap();
+    assert!(plain.request_gear(2, 0.0).is_err());
+}
+
+/// The global index of gear `g`'s clutch in a drivetrain without clutch elements.
+fn gear_clutch(g: u8) -> usize {
+    usize::from(g) - 1
+}
+
+#[test]
+fn a_power_on_upshift_hands_the_torque_over_and_lands_in_3rd() {
+    let cfg = load("hil-configs/vehicle/upshift-2-3.toml", &[]);
+    let r = sim::run(&cfg, SimOptions { decimate: 10 }).unwrap();
+    assert_eq!(r.shifts.len(), 1, "{:?}", r.shifts);
+    let sh = r.shifts[0];
+    assert_eq!((sh.from, sh.to), (2, 3));
+    assert!((sh.start_s - 0.6).abs() < 1e-9);
+    // Power on, the on-coming clutch's slip is forward at once: it engages at the start.
+    assert_eq!(sh.engaged_s, Some(sh.start_s));
+    // It ends when the on-coming clutch has its full capacity: both phases.
+    let end = sh.end_s.expect("the shift ends inside the run");
+    assert!((end - (0.6 + 0.1 + 0.3)).abs() < 2e-5, "{end}");
+    // The off-going clutch breaks away inside the torque phase: backward,
+    // for near the phase's end the on-coming clutch carries more than the
+    // input torque and the off-going one holds the difference against it
+    // (the overlap's tie-up). The on-coming one locks up once, inside the
+    // inertia phase.
+    let of = |g: u8| {
+        r.clutch_transitions
+            .iter()
+            .filter(move |t| t.clutch == gear_clutch(g))
+    };
+    let off: Vec<_> = of(2).collect();
+    assert_eq!(off.len(), 1, "{off:?}");
+    assert_eq!(
+        (off[0].from, off[0].to),
+        (ClutchState::Stuck, ClutchState::SlipBackward)
+    );
+    assert!(off[0].torque_nm < 0.0, "{off:?}");
+    assert!(off[0].t_s > 0.6 && off[0].t_s < 0.7, "{off:?}");
+    let on: Vec<_> = of(3).collect();
+    assert_eq!(on.len(), 1, "{on:?}");
+    assert!(on[0].is_lock_up());
+    assert!(on[0].t_s > 0.7 && on[0].t_s < end, "{on:?}");
+    // Afterwards the car is in 3rd: the trace says so, and the engine turns
+    // at 3rd's ratio to the vehicle (within the shuffle that remains).
+    let tr = r.trace.unwrap();
+    let n = tr.coordinates.len();
+    let vehicle = cfg.model.powertrain.coordinate_index("vehicle").unwrap();
+    let last = tr.len() - 1;
+    assert_eq!(tr.gear[last], 3);
+    assert_eq!(tr.shift_phase[last], ShiftPhase::None.code());
+    let ratio = tr.omega_rad_s[last * n] / tr.omega_rad_s[last * n + vehicle];
+    assert!((ratio / (1.08 * FINAL_DRIVE) - 1.0).abs() < 0.05, "{ratio}");
+    // The phases in order while it ran.
+    let phases: Vec<u8> = tr
+        .t_s
+        .iter()
+        .zip(&tr.shift_phase)
+        .filter(|(t, _)| **t > sh.start_s && **t < end)
+        .map(|(_, &p)| p)
+        .collect();
+    let first_inertia = phases
+        .iter()
+        .position(|&p| p == ShiftPhase::Inertia.code())
+        .unwrap();
+    assert!(phases[..first_inertia]
+        .iter()
+        .all(|&p| p == ShiftPhase::Torque.code()));
+    // The shift's torque reversal clunks, and those events are the shift's.
+    let in_shift: Vec<_> = r
+        .events
+        .iter()
+        .filter(|e| e.t_s >= 0.6 && e.t_s < 1.0)
+        .collect();
+    assert!(!in_shift.is_empty());
+    assert!(in_shift
+        .iter()
+        .all(|e| e.manoeuvre.kind == driveline_hil::plant::manoeuvre::ManoeuvreKind::Shift));
+}
+
+#[test]
+fn a_torque_intervention_cuts_the_mean_torque_over_the_inertia_phase_only() {
+    let plain = load("hil-configs/vehicle/upshift-2-3.toml", &[]);
+    let cut = load(
+        "hil-configs/vehicle/upshift-2-3.toml",
+        &["scenario.shifts.0.torque_reduction_pct=40"],
+    );
+    let a = sim::run(&plain, SimOptions { decimate: 10 }).unwrap();
+    let b = sim::run(&cut, SimOptions { decimate: 10 }).unwrap();
+    let tr = b.trace.as_ref().unwrap();
+    let end = b.shifts[0].end_s.unwrap();
+    for (&t, &m) in tr.t_s.iter().zip(&tr.mean_torque_nm) {
+        let want = if t > 0.7 + 1e-9 && t < end - 1e-9 {
+            60.0
+        } else if t >= 0.2 {
+            100.0
+        } else {
+            continue;
+        };
+        assert!((m - want).abs() < 1e-9, "t = {t}: {m}");
+    }
+    // With less torque to hold against, the on-coming clutch pulls the engine
+    // down sooner.
+    let lock = |r: &sim::SimResult| {
+        r.clutch_transitions
+            .iter()
+            .find(|t| t.clutch == gear_clutch(3) && t.is_lock_up())
+            .unwrap()
+            .t_s
+    };
+    assert!(lock(&b) < lock(&a), "{} against {}", lock(&b), lock(&a));
+}
+
+#[test]
+fn a_power_on_downshift_waits_for_the_engine_to_flare_up_to_the_lower_gear() {
+    let cfg = load(
+        "hil-configs/vehicle/six-speed.toml",
+        &["initial.gear=3", "scenario.duration_s=1.2"],
+    );
+    let mut cfg = cfg;
+    // Hold 3rd's cruise (the road load of 30 N m in 2nd needs 1.5/1.08 of it), then tip in and ask for 2nd.
+    let cruise = 30.0 * 1.5 / 1.08;
+    cfg.scenario.mean_torque =
+        PiecewiseLinear::new(vec![(0.0, cruise), (0.1, cruise), (0.2, 100.0)]);
+    cfg.scenario.shifts = vec![config::ScenarioShift {
+        at_s: 0.4,
+        gear: 2,
+        torque_reduction: 0.0,
+    }];
+    let r = sim::run(&cfg, SimOptions { decimate: 10 }).unwrap();
+    let sh = r.shifts[0];
+    assert_eq!((sh.from, sh.to), (3, 2));
+    // The on-coming (lower) gear's clutch is slower than the input at first:
+    // it engages only once the released engine has flared up to it.
+    let engaged = sh.engaged_s.unwrap();
+    assert!(engaged > sh.start_s + 0.01, "{sh:?}");
+    let tr = r.trace.unwrap();
+    let n = tr.coordinates.len();
+    let row = |t: f64| tr.t_s.iter().position(|&x| x >= t).unwrap();
+    assert!(tr.omega_rad_s[row(engaged) * n] > tr.omega_rad_s[row(sh.start_s) * n]);
+    assert!(sh.end_s.is_some(), "{sh:?}");
+    assert_eq!(*tr.gear.last().unwrap(), 2);
+}
+
+#[test]
+fn the_upshift_matches_the_reference_integrating_the_shift_model() {
+    // The drivetrain's run up to the end of the shift: in 2nd's model until
+    // 0.6 s, in the shift's from then on. The reference integrates the
+    // shift's model from t = 0, the on-coming clutch open (no capacity, no
+    // viscous term: nothing) until 0.6 s, with the capacities the shift
+    // gives as profiles in time. Both have 2nd's modal damping throughout.
+    let mut cfg = load(
+        "hil-configs/vehicle/upshift-2-3.toml",
+        &["scenario.duration_s=0.999"],
+    );
+    let run = {
+        let decimate = reference::decimation_for(
+            cfg.solver.step_s,
+            reference::ReferenceSettings::default().sample_dt_s,
+        );
+        sim::run(&cfg, SimOptions { decimate }).unwrap()
+    };
+    assert!(
+        run.shifts[0].end_s.is_none(),
+        "the run stops inside the shift"
+    );
+    let gb = cfg.model.powertrain.gearbox.clone().unwrap();
+    let shift_pt = cfg
+        .model
+        .powertrain
+        .in_state(GearState::Shifting { from: 2, to: 3 })
+        .unwrap();
+    cfg.model = Model::new(shift_pt).unwrap();
+    let (t0, tp, ip) = (0.6, gb.torque_phase_s, gb.inertia_phase_s);
+    cfg.scenario.clutch_capacity = vec![
+        Some(PiecewiseLinear::new(vec![
+            (0.0, gb.capacity_nm),
+            (t0, gb.capacity_nm),
+            (t0 + tp, 0.0),
+        ])),
+        Some(PiecewiseLinear::new(vec![
+            (0.0, 0.0),
+            (t0, 0.0),
+            (t0 + tp, gb.shift_capacity_nm),
+            (t0 + tp + ip, gb.capacity_nm),
+        ])),
+    ];
+    cfg.scenario.shifts.clear();
+    let settings = reference::ReferenceSettings::default();
+    let refr = reference::run(&cfg, &settings).expect("reference run");
+    let p = &cfg.model.powertrain;
+    let coords = ["turbine", "input_hub", "sun", "vehicle"].map(|c| p.coordinate_index(c).unwrap());
+    let c = reference::compare(
+        &reference::RunView::of_sim(&run),
+        &reference::RunView::of_reference(&refr),
+        &coords,
+    );
+    // The stepper's own accuracy on these coordinates, on the paper's run:
+    // the sun, a light gear between two stiff elements, rings at 3.6 kHz
+    // after every impact, where the trapezoidal rule's phase error is largest.
+    let base = load("hil-configs/paper/baseline.toml", &[]);
+    let base_c = {
+        let refr = reference::run(&base, &settings).expect("reference run");
+        let decimate = reference::decimation_for(base.solver.step_s, settings.sample_dt_s);
+        let run = sim::run(&base, SimOptions { decimate }).unwrap();
+        reference::compare(
+            &reference::RunView::of_sim(&run),
+            &reference::RunView::of_reference(&refr),
+            &coords,
+        )
+    };
+    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
+        eprintln!(
+            "{} {:.7} s (reference {:.7}): dt {:+.3} µs, torque {:.3} N·m (reference {:.3})",
+            a.kind(),
+            a.t_s,
+            b.t_s,
+            (a.t_s - b.t_s) * 1e6,
+            a.torque_nm,
+            b.torque_nm
+        );
+    }
+    eprintln!(
+        "events {} / {} equal {}, max event dt {:.3} µs, max dv/v {:.2e}, speed errors {:?} rad/s",
+        run.events.len(),
+        refr.events.len(),
+        c.counts_equal,
+        c.max_event_dt_s * 1e6,
+        c.max_velocity_rel_err,
+        c.max_speed_err_rad_s
+    );
+    eprintln!(
+        "the baseline's speed errors on the same coordinates {:?} rad/s",
+        base_c.max_speed_err_rad_s
+    );
+    assert_eq!(
+        run.clutch_transitions.len(),
+        refr.clutch_transitions.len(),
+        "{:?} against {:?}",
+        run.clutch_transitions,
+        refr.clutch_transitions
+    );
+    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
+        assert_eq!((a.from, a.to), (b.from, b.to));
+        assert!((a.t_s - b.t_s).abs() < 2e-6, "{a:?} against {b:?}");
+        assert!(
+            (a.torque_nm - b.torque_nm).abs() < 0.5,
+            "{a:?} against {b:?}"
+        );
+    }
+    assert!(c.counts_equal, "{c:?}");
+    assert!(c.max_event_dt_s < 10e-6, "{c:?}");
+    assert!(c.max_velocity_rel_err < 0.0025, "{c:?}");
+    // Measured: the break-away within 0.01 µs and the lock-up within 0.6 µs
+    // of the reference; the four clunks equal, within 2.2 µs; speed errors
+    // 4.4e-4, 9.6e-3, 0.25 and 2.2e-6 rad/s (turbine, input hub, sun,
+    // vehicle), below the baseline's own 6.3e-4, 2.6e-2, 0.51 and 3.8e-6.
+    for (k, (&e, &b)) in c
+        .max_speed_err_rad_s
+        .iter()
+        .zip(&base_c.max_speed_err_rad_s)
+        .enumerate()
+    {
+        assert!(
+            e <= 1.5 * b,
+            "coordinate {}: {e} against the baseline's {b}",
+            coords[k]
+        );
+    }
+}
