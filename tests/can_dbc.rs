@@ -50,6 +50,7 @@ fn dbc_loads_with_can_dbc_and_declares_what_the_node_needs() {
         [
             "TCU_ThrottleCmd",
             "TCU_ClutchCmd",
+            "TCU_GearCmd",
             "HIL_LoadCmd",
             "HIL_ShaftSpeeds",
             "HIL_ClunkEvent",

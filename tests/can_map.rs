@@ -41,7 +41,7 @@ fn frame_of(m: &map::TxMessage, page: usize, v: &QuantityValues, counter: u32) -
 #[test]
 fn the_builtin_map_compiles_to_our_interface() {
     let map = builtin();
-    assert_eq!(map.rx.len(), 3);
+    assert_eq!(map.rx.len(), 4);
     let rx = &map.rx[0];
     assert_eq!(
         (rx.name.as_str(), rx.id.id, rx.len, rx.optional),
@@ -64,8 +64,16 @@ fn the_builtin_map_compiles_to_our_interface() {
         "GenSigTimeoutTime of ClutchCapacity"
     );
     assert_eq!(clutch.on_timeout, map::TimeoutReaction::Hold);
+    // The gear request from the controller: optional, held on a timeout.
+    let gear = &map.rx[2];
+    assert_eq!(
+        (gear.name.as_str(), gear.id.id, gear.len, gear.optional),
+        ("TCU_GearCmd", 0x103, 4, true)
+    );
+    assert_eq!(gear.timeout_ms, 100.0, "GenSigTimeoutTime of GearRequest");
+    assert_eq!(gear.on_timeout, map::TimeoutReaction::Hold);
     // The loads from a test automation: optional, held on a timeout.
-    let loads = &map.rx[2];
+    let loads = &map.rx[3];
     assert_eq!(
         (loads.name.as_str(), loads.id.id, loads.len, loads.optional),
         ("HIL_LoadCmd", 0x110, 6, true)

@@ -295,7 +295,8 @@ fn map_check_prints_the_builtin_map_with_sample_frames() {
         "sample (counter 2): 210#",
         "receive HIL_LoadCmd 110  6 bytes, from TEST, timeout 1000 ms (Hold), optional",
         "receive TCU_ClutchCmd 102  4 bytes, from TCU, timeout 100 ms (Hold), optional",
-        "ok: 3 received and 3 sent messages",
+        "receive TCU_GearCmd 103  4 bytes, from TCU, timeout 100 ms (Hold), optional",
+        "ok: 4 received and 3 sent messages",
     ] {
         assert!(out.contains(want), "no {want:?} in:\n{out}");
     }

@@ -383,3 +383,58 @@ fn the_upshift_matches_the_reference_integrating_the_shift_model() {
         );
     }
 }
+
+/// Collects the node's clunk events.
+#[derive(Default)]
+struct Events(Vec<driveline_hil::plant::clunk::ClunkEvent>);
+impl driveline_hil::node::NodeSink for Events {
+    fn send(&mut self, _: driveline_hil::can::CanFrame) {}
+    fn clunk(&mut self, n: driveline_hil::plant::clunk::ClunkNotice) {
+        if let driveline_hil::plant::clunk::ClunkNotice::Closed(ev) = n {
+            self.0.push(ev);
+        }
+    }
+}
+
+/// The gear request over CAN (`TCU_GearCmd` of our own interface, the
+/// `gear_request` command): the node stays in its initial gear until the
+/// first frame, shifts when the request changes, and the shift's clunks are
+/// the shift's on CAN's manoeuvre code as offline.
+#[test]
+fn the_gear_request_from_can_shifts_the_node() {
+    use driveline_hil::can::map::CompiledMap;
+    use driveline_hil::plant::manoeuvre::ManoeuvreKind;
+    use driveline_hil::quantity::Command;
+    use driveline_hil::tools::tcu::scenario_stand_in;
+
+    let cfg = load("hil-configs/vehicle/upshift-2-3.toml", &[]);
+    let map = || CompiledMap::for_config(&cfg).unwrap().map;
+    assert!(map().receives(Command::GearRequest));
+    let mut core = driveline_hil::node::NodeCore::new(&cfg, map()).unwrap();
+    // The scenario's controller: its throttle, and 3rd from 0.6 s.
+    let mut tcu = scenario_stand_in(&cfg, map());
+    let mut sink = Events::default();
+    let mut gears = Vec::new();
+    for k in 0..1600u64 {
+        tcu.frames_at(k as f64 * 1e-3, &mut |f| {
+            core.receive(&f, &mut sink);
+        });
+        core.run_frame(true, &mut sink);
+        let d = core.drivetrain();
+        gears.push((d.gear(), d.requested_gear(), d.shift()));
+    }
+    assert!(gears[..600].iter().all(|g| g.0 == 2 && g.2.is_none()));
+    // The request of the frame at 0.6 s acts in that frame.
+    let start = gears.iter().find_map(|g| g.2).expect("a shift").start_s;
+    assert!((start - 0.6).abs() < 1.5e-3, "{start}");
+    let last = gears.last().unwrap();
+    assert_eq!((last.0, last.1, last.2), (3, 3, None));
+    // As offline: the shift's torque reversal clunks, and its events are the shift's.
+    let shift_events: Vec<_> = sink
+        .0
+        .iter()
+        .filter(|e| e.manoeuvre.kind == ManoeuvreKind::Shift)
+        .collect();
+    assert!(!shift_events.is_empty(), "{:?}", sink.0);
+    assert!(shift_events.iter().all(|e| e.t_s >= start && e.t_s < 1.1));
+}

@@ -36,7 +36,8 @@ use crate::can::{
 };
 use crate::config::{Axle, RunConfig};
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
-use crate::plant::manoeuvre::ManoeuvreTracker;
+use crate::plant::drivetrain::{Drivetrain, ShiftRecord};
+use crate::plant::manoeuvre::{Manoeuvre, ManoeuvreKind, ManoeuvreTracker};
 use crate::plant::model::{MeanTorqueProfile, ThrottleMap};
 use crate::plant::solver::{Contact, SolverError, Stepper};
 use crate::quantity::{Command, CommandValues, Quantity};
@@ -47,6 +48,9 @@ pub enum NodeError {
     /// The stepper could not be prepared.
     #[error(transparent)]
     Solver(#[from] SolverError),
+    /// A gear state's stepper could not be prepared.
+    #[error(transparent)]
+    Drivetrain(#[from] crate::plant::drivetrain::DrivetrainError),
     /// The operating point could not be found.
     #[error(transparent)]
     Model(#[from] crate::plant::model::ModelError),
@@ -177,7 +181,10 @@ struct Sources {
 pub struct NodeCore {
     io: MapIo,
     sources: Sources,
-    stepper: Stepper,
+    /// The stepper of every gear state, prepared here before the loop.
+    stepper: Drivetrain,
+    /// Whether the map receives a gear request (and the model has a gearbox).
+    takes_gear: bool,
     detector: ClunkDetector,
     /// The manoeuvre the driver's demand is in, for the clunk events.
     manoeuvres: ManoeuvreTracker,
@@ -225,7 +232,8 @@ impl NodeCore {
             .node
             .commanded_clutch
             .filter(|_| map.receives(Command::ClutchCapacityNm));
-        let mut stepper = Stepper::new(model, cfg.solver)?;
+        let mut stepper = Drivetrain::new(model, cfg.solver)?;
+        let takes_gear = stepper.gearbox().is_some() && map.receives(Command::GearRequest);
         let (theta, omega) = model.steady_state(cruise_nm, cfg.initial_engine_speed_rad_s)?;
         stepper.set_state(&theta, &omega, cruise_nm, 0)?;
         let node = &cfg.node;
@@ -261,6 +269,7 @@ impl NodeCore {
             io,
             sources,
             stepper,
+            takes_gear,
             detector: ClunkDetector::new(model, cfg.clunk),
             manoeuvres: ManoeuvreTracker::new(cfg.clunk.manoeuvre_threshold_nm, 0.0, cruise_nm),
             drives_loads,
@@ -401,7 +410,19 @@ impl NodeCore {
             let (target, throttle) = self.torque_target();
             self.throttle_pct = throttle;
             let m = self.manoeuvres.update(self.stepper.time_s(), target);
-            self.detector.set_manoeuvre(m);
+            // A shift under way is the manoeuvre, whatever the demand does.
+            self.detector
+                .set_manoeuvre(self.stepper.shift().map_or(m, shift_manoeuvre));
+            if self.takes_gear {
+                // Taken and held; 0 (or a gear the gearbox lacks) asks for nothing.
+                if let Some(g) = self.io.commands().get(Command::GearRequest) {
+                    let g = g.round().clamp(0.0, 255.0) as u8;
+                    if g != self.stepper.requested_gear() {
+                        // A refused gear leaves the request as it was.
+                        let _ = self.stepper.request_gear(g, 0.0);
+                    }
+                }
+            }
             if self.drives_loads {
                 // Brake torque and grade from CAN, held between frames; the
                 // config's defaults until the first one arrives.
@@ -425,7 +446,13 @@ impl NodeCore {
             let steps = sink.wants_steps();
             for _ in 0..self.steps_per_frame {
                 self.mean_torque_nm += self.lag_alpha * (target - self.mean_torque_nm);
-                let report = self.stepper.step(self.mean_torque_nm);
+                let (report, gear) = self.stepper.step(self.mean_torque_nm);
+                if let Some(sh) = gear.shift_started {
+                    self.detector.set_manoeuvre(shift_manoeuvre(sh));
+                }
+                if gear.shift_ended.is_some() {
+                    self.detector.set_manoeuvre(self.manoeuvres.current());
+                }
                 let t = self.stepper.time_s();
                 let (io, counters) = (&mut self.io, &mut self.counters);
                 self.detector.process(&report, t, |n| {
@@ -437,7 +464,7 @@ impl NodeCore {
                     sink.clunk(n);
                 });
                 if steps {
-                    sink.step(&self.stepper);
+                    sink.step(self.stepper.stepper());
                 }
             }
             if self.stepper.is_finite() {
@@ -580,6 +607,11 @@ impl NodeCore {
 
     /// The stepper (read-only), for telemetry.
     pub fn stepper(&self) -> &Stepper {
+        self.stepper.stepper()
+    }
+
+    /// The drivetrain (read-only): the gear, the shift, every clutch.
+    pub fn drivetrain(&self) -> &Drivetrain {
         &self.stepper
     }
 
@@ -638,5 +670,13 @@ pub fn clunk_msg(ev: &ClunkEvent) -> ClunkEventMsg {
         impact_velocity_m_s: ev.impact_velocity_m_s,
         severity_j: ev.severity_j,
         manoeuvre: ev.manoeuvre.kind.code(),
+    }
+}
+
+/// The manoeuvre of a shift: its kind and start.
+fn shift_manoeuvre(sh: ShiftRecord) -> Manoeuvre {
+    Manoeuvre {
+        kind: ManoeuvreKind::Shift,
+        start_s: sh.start_s,
     }
 }

@@ -109,6 +109,8 @@ pub struct TcuStandIn {
     due_s: Vec<f64>,
     profile: PiecewiseLinear,
     requests: Vec<TorqueRequest>,
+    /// Gear requests `(from t_s, gear)` in time order (none: no gear command sent).
+    gears: Vec<(f64, u8)>,
     faults: FaultPlan,
     sent: u64,
 }
@@ -140,9 +142,26 @@ impl TcuStandIn {
             due_s: vec![0.0; n],
             profile,
             requests: Vec::new(),
+            gears: Vec::new(),
             faults,
             sent: 0,
         }
+    }
+
+    /// The same, requesting gears: `(from t_s, gear)` in time order (a map
+    /// with a gear request, whose message this sends although it is optional).
+    pub fn with_gears(mut self, gears: Vec<(f64, u8)>) -> Self {
+        self.gears = gears;
+        self
+    }
+
+    /// Whether the stand-in sends command message `i`: every one that is
+    /// not optional, and an optional one that carries the gear request it has.
+    fn sends(&self, i: usize) -> bool {
+        let m = &self.map.rx[i];
+        !m.optional
+            || (!self.gears.is_empty()
+                && m.signals.iter().any(|s| s.command == Command::GearRequest))
     }
 
     /// The same, asking for `requests` as well (a map with a torque request).
@@ -176,6 +195,9 @@ impl TcuStandIn {
             Command::RequestActive,
             f64::from(u8::from(request.is_some())),
         );
+        // The last gear asked for by then; 0 (no request) before the first.
+        let gear = self.gears.iter().rev().find(|g| g.0 <= t_s + 5e-4);
+        v.set(Command::GearRequest, f64::from(gear.map_or(0, |g| g.1)));
         v
     }
 
@@ -195,7 +217,7 @@ impl TcuStandIn {
             // Half a millisecond early counts as due: the caller's clock ticks
             // on the shortest cycle, and float sums drift.
             // An optional message (loads from the test automation) is not the controller's.
-            if t_s + 5e-4 < self.due_s[i] || self.map.rx[i].optional {
+            if t_s + 5e-4 < self.due_s[i] || !self.sends(i) {
                 continue;
             }
             let cycle_s = match self.map.rx[i].cycle_ms {
@@ -919,9 +941,16 @@ impl crate::node::session::InProcessController for TcuStandIn {
 /// The controller of `driveline run` without CAN, on the config's map: the
 /// config's tip-in and tip-out as throttle commands (a map whose driver's
 /// demand is the node's own profile gets them too, and no torque request),
-/// with no faults.
+/// its gear requests, with no faults.
 pub fn scenario_stand_in(cfg: &RunConfig, map: CompiledMap) -> TcuStandIn {
-    TcuStandIn::new(map, scenario_throttle(cfg), FaultPlan::default())
+    // The scenario's gear requests too (its torque interventions are offline only).
+    let gears = cfg
+        .scenario
+        .shifts
+        .iter()
+        .map(|s| (s.at_s, s.gear))
+        .collect();
+    TcuStandIn::new(map, scenario_throttle(cfg), FaultPlan::default()).with_gears(gears)
 }
 
 /// What a session needs to run on the in-process bus against
