@@ -47,7 +47,7 @@ fn frames(cfg: &RunConfig) -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
     while k + STEPS_PER_FRAME <= total {
         // A gear request at a frame's start, as the node takes it.
         if let Some(s) = shifts.next_if(|s| s.at_s <= k as f64 * h + 0.5 * h) {
-            dt.request_gear(s.gear, 0.0)?;
+            dt.request_gear(s.gear, s.intervention)?;
         }
         let in_shift = dt.shift().is_some() || dt.requested_gear() != dt.gear();
         let t0 = Instant::now();

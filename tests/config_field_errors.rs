@@ -519,6 +519,13 @@ fn cases() -> Vec<Case> {
             "[0, 100]",
         ),
         case(
+            "scenario.shifts[].torque_reduction_ramp_s",
+            "scenario.shifts.0.torque_reduction_ramp_s",
+            "-0.05",
+            "scenario.shifts[0].torque_reduction_ramp_s",
+            "≥ 0",
+        ),
+        case(
             "initial.clutch_slip_rpm",
             "initial.clutch_slip_rpm",
             "{ nope = 1.0 }",

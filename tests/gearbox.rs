@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use driveline_hil::config::{self, Override, RunConfig};
 use driveline_hil::offline::sim::{self, SimOptions};
-use driveline_hil::plant::drivetrain::{model_in_gear, Drivetrain, ShiftPhase};
+use driveline_hil::plant::drivetrain::{model_in_gear, Drivetrain, ShiftPhase, TorqueIntervention};
 use driveline_hil::plant::model::forcing::PiecewiseLinear;
 use driveline_hil::plant::model::{GearState, Model};
 use driveline_hil::plant::solver::ClutchState;
@@ -109,11 +109,11 @@ fn a_gear_the_gearbox_lacks_is_refused_clearly() {
     let e = model_in_gear(&base.model, 2).unwrap_err().to_string();
     assert!(e.contains("no gearbox"), "{e}");
     let mut dt = Drivetrain::new(&six.model, six.solver).unwrap();
-    assert!(dt.request_gear(0, 0.0).is_err());
-    assert!(dt.request_gear(7, 0.0).is_err());
-    assert!(dt.request_gear(3, 0.0).is_ok());
+    assert!(dt.request_gear(0, TorqueIntervention::NONE).is_err());
+    assert!(dt.request_gear(7, TorqueIntervention::NONE).is_err());
+    assert!(dt.request_gear(3, TorqueIntervention::NONE).is_ok());
     let mut plain = Drivetrain::new(&base.model, base.solver).unwrap();
-    assert!(plain.request_gear(2, 0.0).is_err());
+    assert!(plain.request_gear(2, TorqueIntervention::NONE).is_err());
 }
 
 /// The global index of gear `g`'s clutch in a drivetrain without clutch elements.
@@ -196,26 +196,11 @@ fn a_power_on_upshift_hands_the_torque_over_and_lands_in_3rd() {
 #[test]
 fn a_torque_intervention_cuts_the_mean_torque_over_the_inertia_phase_only() {
     let plain = load("hil-configs/vehicle/upshift-2-3.toml", &[]);
-    let cut = load(
-        "hil-configs/vehicle/upshift-2-3.toml",
-        &["scenario.shifts.0.torque_reduction_pct=40"],
-    );
+    let cut = load("hil-configs/vehicle/upshift-2-3-intervention.toml", &[]);
+    let ramp = cut.scenario.shifts[0].intervention.ramp_s;
+    assert_eq!(cut.scenario.shifts[0].intervention.reduction, 0.4);
     let a = sim::run(&plain, SimOptions { decimate: 10 }).unwrap();
     let b = sim::run(&cut, SimOptions { decimate: 10 }).unwrap();
-    let tr = b.trace.as_ref().unwrap();
-    let end = b.shifts[0].end_s.unwrap();
-    for (&t, &m) in tr.t_s.iter().zip(&tr.mean_torque_nm) {
-        let want = if t > 0.7 + 1e-9 && t < end - 1e-9 {
-            60.0
-        } else if t >= 0.2 {
-            100.0
-        } else {
-            continue;
-        };
-        assert!((m - want).abs() < 1e-9, "t = {t}: {m}");
-    }
-    // With less torque to hold against, the on-coming clutch pulls the engine
-    // down sooner.
     let lock = |r: &sim::SimResult| {
         r.clutch_transitions
             .iter()
@@ -223,7 +208,25 @@ fn a_torque_intervention_cuts_the_mean_torque_over_the_inertia_phase_only() {
             .unwrap()
             .t_s
     };
-    assert!(lock(&b) < lock(&a), "{} against {}", lock(&b), lock(&a));
+    // From the end of the torque phase (0.7 s) the cut ramps in to 40 %,
+    // and from the on-coming clutch's lock-up it ramps out again.
+    let (t_lock, tr) = (lock(&b), b.trace.as_ref().unwrap());
+    assert!(t_lock > 0.7 + ramp, "{t_lock}");
+    for (&t, &m) in tr.t_s.iter().zip(&tr.mean_torque_nm) {
+        let want = if t <= 0.7 || (t >= t_lock + ramp + 2e-5 && t >= 0.2) {
+            100.0
+        } else if t >= 0.7 + ramp + 1e-9 && t <= t_lock {
+            60.0
+        } else {
+            continue;
+        };
+        if t >= 0.2 {
+            assert!((m - want).abs() < 1e-9, "t = {t}: {m}");
+        }
+    }
+    // With less torque to hold against, the on-coming clutch pulls the
+    // engine down sooner.
+    assert!(t_lock < lock(&a), "{t_lock} against {}", lock(&a));
 }
 
 #[test]
@@ -240,7 +243,7 @@ fn a_power_on_downshift_waits_for_the_engine_to_flare_up_to_the_lower_gear() {
     cfg.scenario.shifts = vec![config::ScenarioShift {
         at_s: 0.4,
         gear: 2,
-        torque_reduction: 0.0,
+        intervention: TorqueIntervention::NONE,
     }];
     let r = sim::run(&cfg, SimOptions { decimate: 10 }).unwrap();
     let sh = r.shifts[0];

@@ -93,7 +93,7 @@ fn stepping_clutches_and_the_converter_allocates_nothing() {
 /// to 3rd's, the shift's capacities set every step.
 #[test]
 fn a_shift_with_the_converter_and_the_lock_up_clutch_allocates_nothing() {
-    use driveline_hil::plant::drivetrain::Drivetrain;
+    use driveline_hil::plant::drivetrain::{Drivetrain, TorqueIntervention};
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("hil-configs/vehicle/converter-upshift.toml");
     let cfg = driveline_hil::config::load(&path, &[]).unwrap();
@@ -110,7 +110,7 @@ fn a_shift_with_the_converter_and_the_lock_up_clutch_allocates_nothing() {
     let ((), allocations) = counting_alloc::allocations_in(|| {
         for k in 1..=110_000u64 {
             if k == 60_001 {
-                dt.request_gear(3, 0.0).unwrap();
+                dt.request_gear(3, TorqueIntervention::NONE).unwrap();
             }
             let (rep, gear) = dt.step(p.at(k as f64 * 1e-5));
             det.process(&rep, dt.time_s(), |_| notices += 1);

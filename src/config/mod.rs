@@ -104,8 +104,8 @@ pub struct ScenarioShift {
     pub at_s: f64,
     /// The gear requested.
     pub gear: u8,
-    /// The share of the mean torque cut over the inertia phase, 0–1.
-    pub torque_reduction: f64,
+    /// The torque intervention over the shift's inertia phase.
+    pub intervention: crate::plant::drivetrain::TorqueIntervention,
 }
 
 /// A scenario's brake torque over time.

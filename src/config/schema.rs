@@ -450,6 +450,13 @@ pub struct ShiftSpec {
     /// phase until the on-coming clutch locks up), % (default 0).
     #[serde(default)]
     pub torque_reduction_pct: f64,
+    /// The intervention's ramp in and out, s (default 0.05).
+    #[serde(default = "default_reduction_ramp_s")]
+    pub torque_reduction_ramp_s: f64,
+}
+
+fn default_reduction_ramp_s() -> f64 {
+    0.05
 }
 
 /// One manoeuvre's window.

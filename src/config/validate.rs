@@ -951,17 +951,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     let initial_engine_speed_rad_s = initial_rpm * std::f64::consts::PI / 30.0;
     // The operating point must exist before anything runs.
     let manoeuvres = match &sc.manoeuvres {
-        None => {
-            let mut w = windows_from_profile(mean_torque.points(), duration_s);
-            if let Some(gb) = &model.powertrain.gearbox {
-                // Each shift is a window of its nominal length (both phases).
-                let len = gb.torque_phase_s + gb.inertia_phase_s;
-                for s in &shifts {
-                    w = with_window(&w, ManoeuvreKind::Shift, s.at_s, s.at_s + len);
-                }
-            }
-            w
-        }
+        None => windows_from_profile(mean_torque.points(), duration_s),
         Some(list) => check_manoeuvres(&ck, list, duration_s)?,
     };
     let scenario = Scenario {
@@ -1044,80 +1034,18 @@ fn check_shifts(
                 format!("must lie in [0, 100], got {pct}"),
             );
         }
+        let ramp_s =
+            ck.non_negative(&field("torque_reduction_ramp_s"), s.torque_reduction_ramp_s)?;
         out.push(super::ScenarioShift {
             at_s,
             gear: s.gear,
-            torque_reduction: pct / 100.0,
+            intervention: crate::plant::drivetrain::TorqueIntervention {
+                reduction: pct / 100.0,
+                ramp_s,
+            },
         });
     }
     Ok(out)
-}
-
-/// `windows` with a window of `kind` over `[start, end)` laid over them (cut
-/// to the run): what ran before resumes after it.
-fn with_window(
-    windows: &[ManoeuvreWindow],
-    kind: ManoeuvreKind,
-    start: f64,
-    end: f64,
-) -> Vec<ManoeuvreWindow> {
-    let run_end = windows.last().map_or(end, |w| w.end_s);
-    let end = end.min(run_end);
-    let mut out = Vec::with_capacity(windows.len() + 2);
-    let mut resumed = false;
-    for w in windows {
-        let w_start = w.manoeuvre.start_s;
-        if w.end_s <= start || w_start >= end {
-            if w_start >= end && !resumed {
-                resumed = true;
-                out.push(ManoeuvreWindow {
-                    manoeuvre: Manoeuvre {
-                        kind,
-                        start_s: start,
-                    },
-                    end_s: end,
-                });
-            }
-            out.push(*w);
-            continue;
-        }
-        // `w` overlaps the new window: keep its part before it, and after it.
-        if w_start < start {
-            out.push(ManoeuvreWindow {
-                manoeuvre: w.manoeuvre,
-                end_s: start,
-            });
-        }
-        if !resumed {
-            resumed = true;
-            out.push(ManoeuvreWindow {
-                manoeuvre: Manoeuvre {
-                    kind,
-                    start_s: start,
-                },
-                end_s: end,
-            });
-        }
-        if w.end_s > end {
-            out.push(ManoeuvreWindow {
-                manoeuvre: Manoeuvre {
-                    kind: w.manoeuvre.kind,
-                    start_s: end,
-                },
-                end_s: w.end_s,
-            });
-        }
-    }
-    if !resumed {
-        out.push(ManoeuvreWindow {
-            manoeuvre: Manoeuvre {
-                kind,
-                start_s: start,
-            },
-            end_s: end,
-        });
-    }
-    out
 }
 
 /// `(known: …)` for an unknown clutch name, or that the config has none.

@@ -36,7 +36,7 @@ use crate::can::{
 };
 use crate::config::{Axle, RunConfig};
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
-use crate::plant::drivetrain::{Drivetrain, ShiftRecord};
+use crate::plant::drivetrain::{Drivetrain, ShiftRecord, TorqueIntervention};
 use crate::plant::manoeuvre::{Manoeuvre, ManoeuvreKind, ManoeuvreTracker};
 use crate::plant::model::{MeanTorqueProfile, ThrottleMap};
 use crate::plant::solver::{Contact, SolverError, Stepper};
@@ -419,7 +419,7 @@ impl NodeCore {
                     let g = g.round().clamp(0.0, 255.0) as u8;
                     if g != self.stepper.requested_gear() {
                         // A refused gear leaves the request as it was.
-                        let _ = self.stepper.request_gear(g, 0.0);
+                        let _ = self.stepper.request_gear(g, TorqueIntervention::NONE);
                     }
                 }
             }

@@ -68,6 +68,42 @@ pub fn model_in_gear(model: &Model, gear: u8) -> Result<Model, DrivetrainError> 
     Model::new(pt).map_err(|source| DrivetrainError::Model { state, source })
 }
 
+/// A torque intervention over a shift's inertia phase: the mean engine
+/// torque is cut by `reduction` from the end of the torque phase until the
+/// on-coming clutch locks up, ramped in and out over `ramp_s` (a cut in one
+/// step would be a tip-out and a tip-in of its own).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TorqueIntervention {
+    /// The share of the mean torque cut, 0–1.
+    pub reduction: f64,
+    /// Ramp in and out, s (0: a step).
+    pub ramp_s: f64,
+}
+
+impl TorqueIntervention {
+    /// No intervention.
+    pub const NONE: Self = Self {
+        reduction: 0.0,
+        ramp_s: 0.0,
+    };
+
+    /// The factor on the mean torque `t` seconds after the torque phase
+    /// ended, and `since_lock` seconds after the on-coming clutch locked up.
+    fn factor(&self, t: f64, since_lock: Option<f64>) -> f64 {
+        let ramp = |x: f64| {
+            if self.ramp_s > 0.0 {
+                (x / self.ramp_s).clamp(0.0, 1.0)
+            } else if x > 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        };
+        let cut = ramp(t) * since_lock.map_or(1.0, |s| 1.0 - ramp(s));
+        1.0 - self.reduction * cut
+    }
+}
+
 /// A shift in progress.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Shift {
@@ -78,8 +114,9 @@ struct Shift {
     engaged_s: Option<f64>,
     /// The sign of the torque the off-going clutch carried at the start.
     sign: f64,
-    /// The share of the mean torque cut over the inertia phase.
-    reduction: f64,
+    intervention: TorqueIntervention,
+    /// When the on-coming clutch first locked up, s after the start.
+    locked_s: Option<f64>,
 }
 
 /// A shift, once done (or the one under way, with `end_s` `None`).
@@ -149,7 +186,7 @@ pub struct Drivetrain {
     clutch_names: Vec<String>,
     gear: u8,
     requested: u8,
-    requested_reduction: f64,
+    requested_intervention: TorqueIntervention,
     shift: Option<Shift>,
     h: f64,
 }
@@ -174,7 +211,7 @@ impl Drivetrain {
                 clutch_names,
                 gear: 0,
                 requested: 0,
-                requested_reduction: 0.0,
+                requested_intervention: TorqueIntervention::NONE,
                 shift: None,
                 h: settings.step_s,
             });
@@ -214,7 +251,7 @@ impl Drivetrain {
             clutch_names,
             gear,
             requested: gear,
-            requested_reduction: 0.0,
+            requested_intervention: TorqueIntervention::NONE,
             shift: None,
             h: settings.step_s,
         })
@@ -255,12 +292,17 @@ impl Drivetrain {
             .set_state(theta, omega, mean_torque_nm, step_index)
     }
 
-    /// Requests gear `gear`, with a torque intervention cutting the mean
-    /// torque by `reduction` (0–1) over the shift's inertia phase. A shift
-    /// begins at the next step unless one is under way, in which case the
-    /// request waits for its end. Asking for the gear engaged cancels a
-    /// waiting request. Allocation-free.
-    pub fn request_gear(&mut self, gear: u8, reduction: f64) -> Result<(), DrivetrainError> {
+    /// Requests gear `gear`, with a torque intervention over the shift's
+    /// inertia phase ([`TorqueIntervention::NONE`]: none; a controller on
+    /// CAN intervenes through its own torque request). A shift begins at the
+    /// next step unless one is under way, in which case the request waits for
+    /// its end. Asking for the gear engaged cancels a waiting request.
+    /// Allocation-free.
+    pub fn request_gear(
+        &mut self,
+        gear: u8,
+        intervention: TorqueIntervention,
+    ) -> Result<(), DrivetrainError> {
         let Some(gb) = &self.gearbox else {
             return Err(DrivetrainError::NoGear {
                 gear,
@@ -274,7 +316,10 @@ impl Drivetrain {
             });
         }
         self.requested = gear;
-        self.requested_reduction = reduction.clamp(0.0, 1.0);
+        self.requested_intervention = TorqueIntervention {
+            reduction: intervention.reduction.clamp(0.0, 1.0),
+            ramp_s: intervention.ramp_s.max(0.0),
+        };
         Ok(())
     }
 
@@ -302,7 +347,8 @@ impl Drivetrain {
                 start_s: t0,
                 engaged_s: None,
                 sign: if torque >= 0.0 { 1.0 } else { -1.0 },
-                reduction: self.requested_reduction,
+                intervention: self.requested_intervention,
+                locked_s: None,
             });
             gear_report.shift_started = self.shift.map(|s| s.record(None));
         }
@@ -315,13 +361,20 @@ impl Drivetrain {
             let (off, on) = gb.shift_capacities(t1 - sh.start_s, sh.engaged_s);
             st.set_clutch_capacity(n_el, off);
             st.set_clutch_capacity(n_el + 1, on);
-            if t1 - sh.start_s > gb.torque_phase_s {
-                mean *= 1.0 - sh.reduction;
-            }
+            let since_lock = sh.locked_s.map(|l| t1 - sh.start_s - l);
+            mean *= sh
+                .intervention
+                .factor(t1 - sh.start_s - gb.torque_phase_s, since_lock);
             self.shift = Some(sh);
         }
         let mut report = self.stepper_mut().step(mean);
         self.relabel(&mut report);
+        if let Some(sh) = self.shift.as_mut() {
+            let st = &self.steppers[self.current];
+            if sh.locked_s.is_none() && st.clutch_state(n_el + 1) == ClutchState::Stuck {
+                sh.locked_s = Some(t1 - sh.start_s);
+            }
+        }
         if let Some(sh) = self.shift {
             let st = self.stepper();
             let full = self.gearbox.as_ref().map_or(0.0, |gb| gb.capacity_nm);

@@ -134,6 +134,74 @@ pub fn windows_from_profile(points: &[(f64, f64)], duration_s: f64) -> Vec<Manoe
     out
 }
 
+/// `windows` with a window of `kind` over `[start, end)` laid over them (cut
+/// to the run): what ran before resumes after it, as a window of its kind
+/// starting at `end` (a shift's window, known once the shift has ended).
+pub fn with_window(
+    windows: &[ManoeuvreWindow],
+    kind: ManoeuvreKind,
+    start: f64,
+    end: f64,
+) -> Vec<ManoeuvreWindow> {
+    let run_end = windows.last().map_or(end, |w| w.end_s);
+    let end = end.min(run_end);
+    let mut out = Vec::with_capacity(windows.len() + 2);
+    let mut resumed = false;
+    for w in windows {
+        let w_start = w.manoeuvre.start_s;
+        if w.end_s <= start || w_start >= end {
+            if w_start >= end && !resumed {
+                resumed = true;
+                out.push(ManoeuvreWindow {
+                    manoeuvre: Manoeuvre {
+                        kind,
+                        start_s: start,
+                    },
+                    end_s: end,
+                });
+            }
+            out.push(*w);
+            continue;
+        }
+        // `w` overlaps the new window: keep its part before it, and after it.
+        if w_start < start {
+            out.push(ManoeuvreWindow {
+                manoeuvre: w.manoeuvre,
+                end_s: start,
+            });
+        }
+        if !resumed {
+            resumed = true;
+            out.push(ManoeuvreWindow {
+                manoeuvre: Manoeuvre {
+                    kind,
+                    start_s: start,
+                },
+                end_s: end,
+            });
+        }
+        if w.end_s > end {
+            out.push(ManoeuvreWindow {
+                manoeuvre: Manoeuvre {
+                    kind: w.manoeuvre.kind,
+                    start_s: end,
+                },
+                end_s: w.end_s,
+            });
+        }
+    }
+    if !resumed {
+        out.push(ManoeuvreWindow {
+            manoeuvre: Manoeuvre {
+                kind,
+                start_s: start,
+            },
+            end_s: end,
+        });
+    }
+    out
+}
+
 /// The manoeuvre whose window holds `t_s` (the last window's for times past the end).
 pub fn manoeuvre_at(windows: &[ManoeuvreWindow], t_s: f64) -> Manoeuvre {
     let i = windows.partition_point(|w| w.end_s <= t_s);

@@ -12,7 +12,7 @@ use std::time::Instant;
 use crate::config::RunConfig;
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
 use crate::plant::drivetrain::{Drivetrain, DrivetrainError, ShiftRecord};
-use crate::plant::manoeuvre::{ManoeuvreKind, ManoeuvreWindow};
+use crate::plant::manoeuvre::{with_window, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::solver::{ClutchTransition, SolverCounts, SolverError};
 
 /// Errors of an offline run.
@@ -355,7 +355,10 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         let t_start = t_end - h;
         while window + 1 < windows.len() && t_start >= windows[window].end_s {
             window += 1;
-            det.set_manoeuvre(windows[window].manoeuvre);
+            // A shift under way stays the manoeuvre.
+            if st.shift().is_none() {
+                det.set_manoeuvre(windows[window].manoeuvre);
+            }
         }
         if drives_loads {
             // Held over the step from its start, as the loads themselves are.
@@ -374,17 +377,27 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             if sh.at_s > t_start + 0.5 * h {
                 break;
             }
-            st.request_gear(sh.gear, sh.torque_reduction)?;
+            st.request_gear(sh.gear, sh.intervention)?;
             next_shift += 1;
         }
         let (report, gear) = st.step(profile.at(t_end));
+        // A shift is the manoeuvre from its start to its end, as in the node;
+        // what ran before it resumes after it (`with_window`).
         if let Some(s) = gear.shift_started {
             shifts.push(s);
+            det.set_manoeuvre(Manoeuvre {
+                kind: ManoeuvreKind::Shift,
+                start_s: s.start_s,
+            });
         }
         if let Some(s) = gear.shift_ended {
             if let Some(last) = shifts.last_mut() {
                 *last = s;
             }
+            det.set_manoeuvre(Manoeuvre {
+                kind: windows[window].manoeuvre.kind,
+                start_s: t_end,
+            });
             road_ratio = st.stepper().rigid_ratio(road) / st.stepper().rigid_ratio(e);
         }
         det.process(&report, st.time_s(), &mut collect);
@@ -406,6 +419,10 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let wall_time_s = started.elapsed().as_secs_f64();
     det.finish(&mut collect);
     events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    let manoeuvres = shifts.iter().fold(windows.clone(), |w, s| {
+        let end = s.end_s.unwrap_or(cfg.scenario.duration_s);
+        with_window(&w, ManoeuvreKind::Shift, s.start_s, end)
+    });
     Ok(SimResult {
         name: cfg.name.clone(),
         mesh_names: model
@@ -423,7 +440,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         simulated_time_s: st.time_s(),
         wall_time_s,
         trace,
-        manoeuvres: windows.clone(),
+        manoeuvres,
         shuffle_peak_to_peak_rad_s: if w_max >= w_min { w_max - w_min } else { 0.0 },
     })
 }
