@@ -441,3 +441,67 @@ fn the_gear_request_from_can_shifts_the_node() {
     assert!(!shift_events.is_empty(), "{:?}", sink.0);
     assert!(shift_events.iter().all(|e| e.t_s >= start && e.t_s < 1.1));
 }
+
+/// Issue 15 item 9: the study beyond the paper runs as a user runs it
+/// (`driveline study hil-configs/beyond-paper --out DIR`), and shows what
+/// `docs/vehicle.md` says it shows.
+#[test]
+fn the_study_beyond_the_paper_runs_and_shows_what_the_docs_say() {
+    use driveline_hil::offline::study::run_study;
+    use driveline_hil::plant::manoeuvre::ManoeuvreKind;
+    let out = tempfile::tempdir().unwrap();
+    let rows = run_study(
+        &path("hil-configs/beyond-paper"),
+        out.path(),
+        SimOptions::default(),
+    )
+    .unwrap();
+    let row = |name: &str| {
+        &rows
+            .iter()
+            .find(|r| r.scenario == name)
+            .unwrap_or_else(|| panic!("no {name}"))
+            .result
+    };
+    assert_eq!(rows.len(), 10);
+    let md = std::fs::read_to_string(out.path().join("study.md")).unwrap();
+    for r in &rows {
+        assert!(md.contains(&format!("| {} |", r.scenario)), "{md}");
+        assert!(out.path().join(&r.scenario).join("speeds.png").exists());
+    }
+    // The open converter takes the tip-out's clunks out; locked, it clunks.
+    assert_eq!(row("converter-open").events.len(), 0);
+    assert!(row("converter-locked").events.len() >= 5);
+    // Every shift clunks, and those clunks are the shift's.
+    for name in [
+        "upshift-2-3",
+        "upshift-2-3-intervention",
+        "downshift-3-2",
+        "downshift-3-2-intervention",
+    ] {
+        let r = row(name);
+        let shift = r
+            .events
+            .iter()
+            .filter(|e| e.manoeuvre.kind == ManoeuvreKind::Shift)
+            .count();
+        assert!(shift > 0, "{name}");
+        assert_eq!(r.shifts.len(), 1, "{name}");
+    }
+    // The intervention alone, with the on-coming capacity unchanged, makes
+    // the upshift's lock-up harsher (docs/vehicle.md, "Gearbox and shifts").
+    assert!(
+        row("upshift-2-3-intervention").max_impact_velocity_m_s()
+            > row("upshift-2-3").max_impact_velocity_m_s()
+    );
+    // The tip-in from overrun crosses the lash at every rate.
+    for rate in [300, 1000, 3000] {
+        let r = row(&format!("overrun-tip-in-{rate}"));
+        let tip_in = r
+            .events
+            .iter()
+            .filter(|e| e.manoeuvre.kind == ManoeuvreKind::TipIn)
+            .count();
+        assert!(tip_in > 0, "{rate}");
+    }
+}

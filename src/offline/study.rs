@@ -121,11 +121,11 @@ fn write_tables(out: &Path, rows: &[StudyRow]) -> Result<(), OutputError> {
     for m in &meshes {
         let _ = write!(md, " {m} |");
     }
-    md.push_str(" first impact (s) | max impact velocity (m/s) | max severity (J) | shuffle p-p (rad/s) |\n|---|");
+    md.push_str(" first impact (s) | max impact velocity (m/s) | max severity (J) | shuffle p-p (rad/s) | events by manoeuvre |\n|---|");
     for _ in &meshes {
         md.push_str("---|");
     }
-    md.push_str("---|---|---|---|\n");
+    md.push_str("---|---|---|---|---|\n");
     for row in rows {
         let r = &row.result;
         let per = r.impacts_per_mesh();
@@ -152,9 +152,23 @@ fn write_tables(out: &Path, rows: &[StudyRow]) -> Result<(), OutputError> {
             r.max_severity_j(),
             r.shuffle_peak_to_peak_rad_s
         );
+        // Each manoeuvre window with its events (a shift's own row shows
+        // which clunks the shift made, apart from the tip-in before it).
+        let per_manoeuvre: Vec<String> = r
+            .events_per_manoeuvre()
+            .iter()
+            .map(|(w, evs)| {
+                format!(
+                    "{} {:.2} s: {}",
+                    w.manoeuvre.kind,
+                    w.manoeuvre.start_s,
+                    evs.len()
+                )
+            })
+            .collect();
         let _ = writeln!(
             md,
-            " {} | {:.4} | {:.3e} | {:.2} |",
+            " {} | {:.4} | {:.3e} | {:.2} | {} |",
             if first.is_empty() {
                 "–".into()
             } else {
@@ -162,7 +176,8 @@ fn write_tables(out: &Path, rows: &[StudyRow]) -> Result<(), OutputError> {
             },
             r.max_impact_velocity_m_s(),
             r.max_severity_j(),
-            r.shuffle_peak_to_peak_rad_s
+            r.shuffle_peak_to_peak_rad_s,
+            per_manoeuvre.join(", ")
         );
     }
     let io = |path: PathBuf| move |source| OutputError::Io { path, source };

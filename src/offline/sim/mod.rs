@@ -198,7 +198,8 @@ pub struct SimResult {
     /// (the driveline's wind-up rate, in which the rigid-body acceleration cancels), rad/s.
     /// With the engine behind a clutch (a lock-up clutch), the speed of the
     /// clutch's other side (the turbine) stands for the engine's, so that a
-    /// slip is not counted as shuffle.
+    /// slip is not counted as shuffle. With a gearbox, at the gear engaged,
+    /// and not while a shift runs (its speed change is not a wind-up).
     pub shuffle_peak_to_peak_rad_s: f64,
 }
 
@@ -405,7 +406,9 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         if !st.is_finite() {
             return Err(SimError::NonFinite { t_s: t_end });
         }
-        if t_end >= shuffle_from {
+        // Not during a shift: the engine then changes its speed to the
+        // vehicle's, which is the shift and not a wind-up.
+        if t_end >= shuffle_from && st.shift().is_none() {
             let w = st.omega(e) - st.omega(road) / road_ratio;
             w_min = w_min.min(w);
             w_max = w_max.max(w);
