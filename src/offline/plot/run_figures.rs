@@ -7,7 +7,7 @@
 //! | file | content |
 //! |---|---|
 //! | `engine_torque.png` | engine torque with harmonics and the mean torque; below, close-ups of the first two changes of the mean torque (tip-in, tip-out) |
-//! | `speeds.png` | one panel per geared speed level (coordinates turning at the same rigid-body ratio share a panel), rpm; last, every coordinate's speed referred to the engine less the road-load coordinate's: the driveline wind-up rate, in which the shuffle stands out from the vehicle's acceleration |
+//! | `speeds.png` | one panel per geared speed level (coordinates turning at the same rigid-body ratio share a panel), rpm; last, every coordinate's speed referred to the engine less the road-load coordinate's (at the ratios of the gear engaged): the driveline wind-up rate, in which the shuffle stands out from the vehicle's acceleration |
 //! | `shaft_twist.png` | twist `θ_a − θ_b` of every shaft element, deg (left axis) and shaft torque `k (θ_a − θ_b)`, N·m (right axis); `input_shaft` and `propshaft` first and taller, as in the paper |
 //! | `mesh_<name>.png` | relative displacement `x_rel` of each mesh (eq. (6)), mm, with the ±lash/2 lines of eq. (5) and every clunk event marked by flank (colour) and kind (shape); below, the first events and a close-up of the first impact's rebound burst |
 //!
@@ -454,10 +454,30 @@ fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Resul
     // which removes the rigid-body acceleration and leaves the shuffle.
     if let Some(area) = areas.last() {
         let u = cfg.model.rigid_shape.as_slice();
+        // With a gearbox, each row at the ratios of the gear it was in (the
+        // off-going one during a shift), so that the wind-up after a shift
+        // is again about zero.
+        let per_gear: Vec<Vec<f64>> = match &cfg.model.powertrain.gearbox {
+            Some(gb) if !tr.gear.is_empty() => (1..=gb.gear_count())
+                .map(|g| {
+                    crate::plant::drivetrain::model_in_gear(&cfg.model, g)
+                        .map_or_else(|_| u.to_vec(), |m| m.rigid_shape.as_slice().to_vec())
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
+        let shape = |row: usize| -> &[f64] {
+            tr.gear
+                .get(row)
+                .and_then(|&g| per_gear.get(usize::from(g).wrapping_sub(1)))
+                .map_or(u, Vec::as_slice)
+        };
         let road = cfg.model.powertrain.road_load_coordinate;
-        let u_road = u.get(road).copied().unwrap_or(1.0);
         let w_road: Vec<f64> = if road < n {
-            tr.omega_of(road).map(|w| w / u_road).collect()
+            tr.omega_of(road)
+                .enumerate()
+                .map(|(row, w)| w / shape(row).get(road).copied().unwrap_or(1.0))
+                .collect()
         } else {
             vec![0.0; tr.len()]
         };
@@ -473,7 +493,8 @@ fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Resul
                     .zip(
                         tr.omega_of(i)
                             .zip(&w_road)
-                            .map(|(w, wr)| (w / u[i] - wr) * RAD_S_TO_RPM),
+                            .enumerate()
+                            .map(|(row, (w, wr))| (w / shape(row)[i] - wr) * RAD_S_TO_RPM),
                     )
                     .collect()
             })
