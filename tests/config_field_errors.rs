@@ -46,7 +46,7 @@ fn baseline_doc() -> toml::Value {
         .unwrap()
         .insert("spare_converter".into(), toml::Value::Table(converter));
     // Nor a gearbox: the input shaft to the sun becomes a two-speed one, in
-    // 2nd (the paper's), with a request for the gear it is in.
+    // 2nd (the paper's), with a request for 1st near the end.
     let gearbox: toml::Table = "kind = \"gearbox\"\nbetween = [\"input_hub\", \"sun\"]\nstiffness_nm_per_rad = 79550.0\nratios = [2.6, 1.5]\nfitted_gear = 2\ncapacity_nm = 500.0\nshift_capacity_nm = 200.0\ntorque_phase_s = 0.1\ninertia_phase_s = 0.3\n"
         .parse()
         .unwrap();
@@ -54,7 +54,7 @@ fn baseline_doc() -> toml::Value {
         .as_table_mut()
         .unwrap()
         .insert("hub_to_sun".into(), toml::Value::Table(gearbox));
-    let shift: toml::Table = "at_s = 1.5\ngear = 2\n".parse().unwrap();
+    let shift: toml::Table = "at_s = 1.5\ngear = 1\n".parse().unwrap();
     doc["scenario"].as_table_mut().unwrap().insert(
         "shifts".into(),
         toml::Value::Array(vec![toml::Value::Table(shift)]),
@@ -510,6 +510,13 @@ fn cases() -> Vec<Case> {
             "7",
             "scenario.shifts[0].gear",
             "gears 1 to 2, got 7",
+        ),
+        case(
+            "scenario.shifts[].gear",
+            "scenario.shifts.0.gear",
+            "2",
+            "scenario.shifts[0].gear",
+            "already engaged or asked for",
         ),
         case(
             "scenario.shifts[].torque_reduction_pct",

@@ -10,6 +10,9 @@
 #[path = "support/reference.rs"]
 mod reference;
 
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+
 use std::path::{Path, PathBuf};
 
 use driveline_hil::config::{self, Override, RunConfig};
@@ -504,4 +507,94 @@ fn the_study_beyond_the_paper_runs_and_shows_what_the_docs_say() {
             .count();
         assert!(tip_in > 0, "{rate}");
     }
+}
+
+/// The node through a shift allocates nothing: before the request the
+/// controller sends gear 0 (no request) every 10 ms, then 3rd; the shift
+/// moves the state between steppers inside the frame loop.
+#[test]
+fn the_node_allocates_nothing_through_a_gear_request_and_its_shift() {
+    use driveline_hil::can::map::CompiledMap;
+    use driveline_hil::tools::tcu::scenario_stand_in;
+
+    let cfg = load("hil-configs/vehicle/converter-upshift.toml", &[]);
+    let map = || CompiledMap::for_config(&cfg).unwrap().map;
+    let mut core = driveline_hil::node::NodeCore::new(&cfg, map()).unwrap();
+    let mut tcu = scenario_stand_in(&cfg, map());
+    let mut sink = Events(Vec::with_capacity(1024));
+    let mut frames = Vec::with_capacity(16);
+    let mut allocations = 0;
+    for k in 0..1200u64 {
+        frames.clear();
+        tcu.frames_at(k as f64 * 1e-3, &mut |f| frames.push(f));
+        let ((), n) = counting_alloc::allocations_in(|| {
+            for f in &frames {
+                core.receive(f, &mut sink);
+            }
+            core.run_frame(true, &mut sink);
+        });
+        allocations += n;
+    }
+    assert_eq!(core.drivetrain().gear(), 3, "the shift happened");
+    assert!(!sink.0.is_empty(), "through the shift's clunks");
+    assert_eq!(
+        allocations, 0,
+        "{allocations} allocations in the frame loop"
+    );
+}
+
+/// A shift's stepper that has been used before (2→3, 3→2, then 2→3 again)
+/// gives the same run as a fresh one from the same state: nothing of its
+/// last use (the on-coming clutch's capacity, a slip-damping history) leaks.
+#[test]
+fn a_shift_made_again_is_the_same_as_the_first() {
+    let cfg = load("hil-configs/vehicle/upshift-2-3.toml", &[]);
+    let torque = 100.0;
+    let run_shift = |dt: &mut Drivetrain| -> Vec<f64> {
+        dt.request_gear(3, TorqueIntervention::NONE).unwrap();
+        let mut w = Vec::new();
+        for _ in 0..50_000 {
+            dt.step(torque);
+            w.push(dt.omega(0));
+        }
+        assert_eq!(
+            dt.gear(),
+            3,
+            "{:?} {:?}",
+            dt.shift(),
+            (0..dt.clutch_count())
+                .map(|i| (dt.clutch_state(i), dt.clutch_capacity_nm(i)))
+                .collect::<Vec<_>>()
+        );
+        w
+    };
+    // The state to start both shifts from: 2nd, at 100 N·m, settled a little.
+    let mut used = Drivetrain::new(&cfg.model, cfg.solver).unwrap();
+    let (th, w) = cfg
+        .model
+        .steady_state(torque, cfg.initial_engine_speed_rad_s)
+        .unwrap();
+    used.set_state(&th, &w, torque, 0).unwrap();
+    let first = run_shift(&mut used);
+    used.request_gear(2, TorqueIntervention::NONE).unwrap();
+    for _ in 0..60_000 {
+        used.step(torque);
+    }
+    assert_eq!(used.gear(), 2);
+    let n = cfg.model.dof();
+    let (mut th2, mut w2) = (vec![0.0; n], vec![0.0; n]);
+    used.stepper().state_into(&mut th2, &mut w2);
+    let step = used.step_index();
+    used.set_state(&th2, &w2, torque, step).unwrap();
+    let again = run_shift(&mut used);
+    let mut fresh = Drivetrain::new(&cfg.model, cfg.solver).unwrap();
+    fresh.set_state(&th2, &w2, torque, step).unwrap();
+    let new = run_shift(&mut fresh);
+    assert_eq!(again, new, "a reused shift stepper leaks its last use");
+    // And the first shift is a real one (the engine pulled down to 3rd).
+    assert!(
+        first.last().unwrap() < &(0.8 * w[0]),
+        "{}",
+        first.last().unwrap()
+    );
 }

@@ -903,7 +903,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             )
         }
     };
-    let shifts = check_shifts(&ck, &sc.shifts, gearbox.as_ref(), duration_s)?;
+    let shifts = check_shifts(&ck, &sc.shifts, gearbox.as_ref(), initial_gear, duration_s)?;
     let mut powertrain = Powertrain {
         coordinates,
         shafts,
@@ -994,9 +994,12 @@ fn check_shifts(
     ck: &Check,
     list: &[super::schema::ShiftSpec],
     gearbox: Option<&Gearbox>,
+    initial_gear: Option<u8>,
     duration_s: f64,
 ) -> Result<Vec<super::ScenarioShift>, ConfigError> {
     let mut out: Vec<super::ScenarioShift> = Vec::with_capacity(list.len());
+    // The gear asked for last (the initial one before any request).
+    let mut asked = initial_gear;
     for (i, s) in list.iter().enumerate() {
         let field = |k: &str| format!("scenario.shifts[{i}].{k}");
         let Some(gb) = gearbox else {
@@ -1027,6 +1030,16 @@ fn check_shifts(
                 ),
             );
         }
+        if asked == Some(s.gear) {
+            return ck.fail(
+                field("gear"),
+                format!(
+                    "gear {} is the one already engaged or asked for: the request would do nothing",
+                    s.gear
+                ),
+            );
+        }
+        asked = Some(s.gear);
         let pct = ck.finite(&field("torque_reduction_pct"), s.torque_reduction_pct)?;
         if !(0.0..=100.0).contains(&pct) {
             return ck.fail(

@@ -185,6 +185,9 @@ pub struct NodeCore {
     stepper: Drivetrain,
     /// Whether the map receives a gear request (and the model has a gearbox).
     takes_gear: bool,
+    /// After a shift: the demand's manoeuvre then, and the same resumed from
+    /// the shift's end.
+    resumed: Option<(Manoeuvre, Manoeuvre)>,
     detector: ClunkDetector,
     /// The manoeuvre the driver's demand is in, for the clunk events.
     manoeuvres: ManoeuvreTracker,
@@ -270,6 +273,7 @@ impl NodeCore {
             sources,
             stepper,
             takes_gear,
+            resumed: None,
             detector: ClunkDetector::new(model, cfg.clunk),
             manoeuvres: ManoeuvreTracker::new(cfg.clunk.manoeuvre_threshold_nm, 0.0, cruise_nm),
             drives_loads,
@@ -409,16 +413,23 @@ impl NodeCore {
         if self.state != NodeState::Fault {
             let (target, throttle) = self.torque_target();
             self.throttle_pct = throttle;
-            let m = self.manoeuvres.update(self.stepper.time_s(), target);
+            let mut m = self.manoeuvres.update(self.stepper.time_s(), target);
+            // After a shift, what ran before it resumes from the shift's end
+            // (as offline), until the demand starts a manoeuvre of its own.
+            match self.resumed {
+                Some((before, after)) if before == m => m = after,
+                _ => self.resumed = None,
+            }
             // A shift under way is the manoeuvre, whatever the demand does.
             self.detector
                 .set_manoeuvre(self.stepper.shift().map_or(m, shift_manoeuvre));
             if self.takes_gear {
-                // Taken and held; 0 (or a gear the gearbox lacks) asks for nothing.
+                // Taken and held; 0, or a gear the gearbox lacks, asks for
+                // nothing (checked here: the refusal's message would allocate).
                 if let Some(g) = self.io.commands().get(Command::GearRequest) {
                     let g = g.round().clamp(0.0, 255.0) as u8;
-                    if g != self.stepper.requested_gear() {
-                        // A refused gear leaves the request as it was.
+                    let known = self.stepper.gearbox().is_some_and(|gb| gb.has_gear(g));
+                    if known && g != self.stepper.pending_gear() {
                         let _ = self.stepper.request_gear(g, TorqueIntervention::NONE);
                     }
                 }
@@ -450,9 +461,6 @@ impl NodeCore {
                 if let Some(sh) = gear.shift_started {
                     self.detector.set_manoeuvre(shift_manoeuvre(sh));
                 }
-                if gear.shift_ended.is_some() {
-                    self.detector.set_manoeuvre(self.manoeuvres.current());
-                }
                 let t = self.stepper.time_s();
                 let (io, counters) = (&mut self.io, &mut self.counters);
                 self.detector.process(&report, t, |n| {
@@ -463,6 +471,16 @@ impl NodeCore {
                     }
                     sink.clunk(n);
                 });
+                // The step that ends a shift is the shift's; what follows resumes.
+                if gear.shift_ended.is_some() {
+                    let before = self.manoeuvres.current();
+                    let after = Manoeuvre {
+                        kind: before.kind,
+                        start_s: t,
+                    };
+                    self.resumed = Some((before, after));
+                    self.detector.set_manoeuvre(after);
+                }
                 if steps {
                     sink.step(self.stepper.stepper());
                 }

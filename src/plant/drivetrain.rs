@@ -69,9 +69,10 @@ pub fn model_in_gear(model: &Model, gear: u8) -> Result<Model, DrivetrainError> 
 }
 
 /// A torque intervention over a shift's inertia phase: the mean engine
-/// torque is cut by `reduction` from the end of the torque phase until the
-/// on-coming clutch locks up, ramped in and out over `ramp_s` (a cut in one
-/// step would be a tip-out and a tip-in of its own).
+/// torque is cut by `reduction` from a torque phase after the on-coming
+/// clutch engaged until it locks up, ramped in and out over `ramp_s` (a cut
+/// in one step would be a tip-out and a tip-in of its own; a ramp-out that
+/// outlasts the shift is finished after it).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TorqueIntervention {
     /// The share of the mean torque cut, 0–1.
@@ -188,6 +189,8 @@ pub struct Drivetrain {
     requested: u8,
     requested_intervention: TorqueIntervention,
     shift: Option<Shift>,
+    /// A finished shift's intervention still ramping out, and when its lock-up was, s.
+    ramp_out: Option<(TorqueIntervention, f64)>,
     h: f64,
 }
 
@@ -213,6 +216,7 @@ impl Drivetrain {
                 requested: 0,
                 requested_intervention: TorqueIntervention::NONE,
                 shift: None,
+                ramp_out: None,
                 h: settings.step_s,
             });
         };
@@ -253,6 +257,7 @@ impl Drivetrain {
             requested: gear,
             requested_intervention: TorqueIntervention::NONE,
             shift: None,
+            ramp_out: None,
             h: settings.step_s,
         })
     }
@@ -337,8 +342,10 @@ impl Drivetrain {
         let n_el = self.n_element;
         if self.shift.is_none() && self.requested != self.gear {
             let (from, to) = (self.gear, self.requested);
-            // The off-going clutch's torque says which way the drive flows.
-            let torque = self.stepper().clutch_torque_nm(n_el);
+            // The engine's mean torque and drag say which way the drive
+            // flows (the off-going clutch's torque would swing with the
+            // shuffle and could point the wrong way at this instant).
+            let torque = self.stepper().engine_mean_torque_nm();
             let next = self.slot(GearState::Shifting { from, to });
             self.switch(next);
             self.shift = Some(Shift {
@@ -355,23 +362,43 @@ impl Drivetrain {
         let mut mean = mean_torque_nm;
         if let (Some(mut sh), Some(gb)) = (self.shift, self.gearbox.as_ref()) {
             let st = &mut self.steppers[self.current];
-            if sh.engaged_s.is_none() && st.clutch_slip_rad_s(n_el + 1) * sh.sign >= 0.0 {
+            // Engaged once its slip has the drive's sign; at the latest both
+            // phases after the start, so that every shift ends.
+            let late = t0 - sh.start_s >= gb.torque_phase_s + gb.inertia_phase_s;
+            if sh.engaged_s.is_none() && (st.clutch_slip_rad_s(n_el + 1) * sh.sign >= 0.0 || late) {
                 sh.engaged_s = Some(t0 - sh.start_s);
             }
             let (off, on) = gb.shift_capacities(t1 - sh.start_s, sh.engaged_s);
             st.set_clutch_capacity(n_el, off);
             st.set_clutch_capacity(n_el + 1, on);
-            let since_lock = sh.locked_s.map(|l| t1 - sh.start_s - l);
-            mean *= sh
-                .intervention
-                .factor(t1 - sh.start_s - gb.torque_phase_s, since_lock);
+            // The inertia phase begins a torque phase after the on-coming
+            // clutch engaged (a downshift's flare comes before it, uncut).
+            if let Some(e) = sh.engaged_s {
+                let since_lock = sh.locked_s.map(|l| t1 - sh.start_s - l);
+                mean *= sh
+                    .intervention
+                    .factor(t1 - sh.start_s - e - gb.torque_phase_s, since_lock);
+            }
             self.shift = Some(sh);
+        } else if let Some((iv, locked_at)) = self.ramp_out {
+            // A shift that ended inside its intervention's ramp-out finishes it.
+            let since = t1 - locked_at;
+            if since >= iv.ramp_s {
+                self.ramp_out = None;
+            } else {
+                mean *= iv.factor(f64::INFINITY, Some(since));
+            }
         }
         let mut report = self.stepper_mut().step(mean);
         self.relabel(&mut report);
-        if let Some(sh) = self.shift.as_mut() {
+        if let (Some(sh), Some(gb)) = (self.shift.as_mut(), self.gearbox.as_ref()) {
+            // The lock-up that ends the inertia phase: not a brief stick at
+            // the engagement, while the capacity is still rising from zero.
+            let inertia = sh
+                .engaged_s
+                .is_some_and(|e| t1 - sh.start_s >= e + gb.torque_phase_s);
             let st = &self.steppers[self.current];
-            if sh.locked_s.is_none() && st.clutch_state(n_el + 1) == ClutchState::Stuck {
+            if sh.locked_s.is_none() && inertia && st.clutch_state(n_el + 1) == ClutchState::Stuck {
                 sh.locked_s = Some(t1 - sh.start_s);
             }
         }
@@ -386,6 +413,10 @@ impl Drivetrain {
                 self.switch(next);
                 self.gear = sh.to;
                 self.shift = None;
+                self.ramp_out = sh
+                    .locked_s
+                    .filter(|_| sh.intervention.reduction > 0.0)
+                    .map(|l| (sh.intervention, sh.start_s + l));
                 gear_report.shift_ended = Some(sh.record(Some(t1)));
             }
         }
@@ -461,6 +492,12 @@ impl Drivetrain {
     /// The gear requested (the on-coming one during a shift).
     pub fn requested_gear(&self) -> u8 {
         self.shift.map_or(self.requested, |s| s.to)
+    }
+
+    /// The gear the last request asked for, which a shift under way may
+    /// still have to reach (it then waits for the shift's end).
+    pub fn pending_gear(&self) -> u8 {
+        self.requested
     }
 
     /// The gearbox, when the vehicle has one.

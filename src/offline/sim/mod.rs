@@ -391,6 +391,8 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
                 start_s: s.start_s,
             });
         }
+        det.process(&report, st.time_s(), &mut collect);
+        // The step that ends a shift is the shift's; what follows resumes.
         if let Some(s) = gear.shift_ended {
             if let Some(last) = shifts.last_mut() {
                 *last = s;
@@ -401,7 +403,6 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
             });
             road_ratio = st.stepper().rigid_ratio(road) / st.stepper().rigid_ratio(e);
         }
-        det.process(&report, st.time_s(), &mut collect);
         clutch_transitions.extend(report.clutches.iter().flatten());
         if !st.is_finite() {
             return Err(SimError::NonFinite { t_s: t_end });

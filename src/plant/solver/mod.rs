@@ -992,8 +992,8 @@ impl Stepper {
     /// the engine torque. Clutch `j` of this stepper continues clutch
     /// `clutch_from[j]` of `from` (its stick/slip state, its spring's twist,
     /// its capacity); a clutch without one starts as [`Stepper::set_state`]
-    /// starts a clutch outside the base: slipping the way its sides' speeds
-    /// differ, its spring untwisted.
+    /// starts a clutch outside the base, with no capacity: slipping the way
+    /// its sides' speeds differ, its spring untwisted.
     ///
     /// The working angles differ by the models' rigid-body shapes (the
     /// coordinates behind a gearbox turn at another ratio per engine turn):
@@ -1010,6 +1010,13 @@ impl Stepper {
                 expected: n,
                 got: from.n,
             });
+        }
+        // A clutch that continues none starts open: a stepper used before
+        // (a shift made twice) must not start it at its old capacity.
+        for j in 0..self.clutch_count() {
+            if clutch_from.get(j).copied().flatten().is_none() {
+                self.rows[self.n_meshes + j].cap = 0.0;
+            }
         }
         let (mut theta, mut omega) = (std::mem::take(&mut self.q_hat), std::mem::take(&mut self.y));
         let turn_rad = TWO_PI * from.turns as f64;
@@ -1053,14 +1060,10 @@ impl Stepper {
             row.cap0 = old.cap0;
             self.contact[r] = from.contact[rf];
             self.v_rel_prev[r] = from.v_rel_prev[rf];
-            if let (Some(sd), Some(sf)) = (
-                self.slip_damping[j].as_mut(),
-                from.slip_damping.get(k).and_then(Option::as_ref),
-            ) {
-                sd.now = sf.now;
-                sd.end = sf.end;
-                sd.prev = sf.prev;
-                sd.was_slipping = sf.was_slipping;
+            // The slip-damping correction starts afresh (first order for a
+            // step): its history is of the other model's damping matrix.
+            if let Some(sd) = self.slip_damping[j].as_mut() {
+                sd.was_slipping = false;
             }
         }
         if let (Some(cv), Some(cf)) = (self.converter.as_mut(), from.converter.as_ref()) {
@@ -1675,6 +1678,12 @@ impl Stepper {
     /// Mean engine torque of the last step, N·m.
     pub fn mean_torque_nm(&self) -> f64 {
         self.mean_torque_nm
+    }
+
+    /// The engine's mean torque and its drag at the end of the last step
+    /// (what it drives with, without its orders), N·m.
+    pub fn engine_mean_torque_nm(&self) -> f64 {
+        self.mean_torque_nm + self.loads.engine_drag_nm(self.pw[ROW_ENGINE])
     }
 
     /// Engine torque with harmonics (and the engine's drag) at the current state, N·m.

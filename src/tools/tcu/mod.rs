@@ -111,6 +111,8 @@ pub struct TcuStandIn {
     requests: Vec<TorqueRequest>,
     /// Gear requests `(from t_s, gear)` in time order (none: no gear command sent).
     gears: Vec<(f64, u8)>,
+    /// The commanded clutch's capacity over time, N·m (none: no clutch command sent).
+    clutch: Option<PiecewiseLinear>,
     faults: FaultPlan,
     sent: u64,
 }
@@ -143,6 +145,7 @@ impl TcuStandIn {
             profile,
             requests: Vec::new(),
             gears: Vec::new(),
+            clutch: None,
             faults,
             sent: 0,
         }
@@ -155,13 +158,23 @@ impl TcuStandIn {
         self
     }
 
+    /// The same, commanding the clutch capacity along `profile` (N·m over
+    /// time, s; a map with a clutch command, whose message this sends
+    /// although it is optional).
+    pub fn with_clutch_capacity(mut self, profile: PiecewiseLinear) -> Self {
+        self.clutch = Some(profile);
+        self
+    }
+
     /// Whether the stand-in sends command message `i`: every one that is
-    /// not optional, and an optional one that carries the gear request it has.
+    /// not optional, and an optional one that carries a gear request or a
+    /// clutch capacity it has.
     fn sends(&self, i: usize) -> bool {
         let m = &self.map.rx[i];
+        let carries = |c: Command| m.signals.iter().any(|s| s.command == c);
         !m.optional
-            || (!self.gears.is_empty()
-                && m.signals.iter().any(|s| s.command == Command::GearRequest))
+            || (!self.gears.is_empty() && carries(Command::GearRequest))
+            || (self.clutch.is_some() && carries(Command::ClutchCapacityNm))
     }
 
     /// The same, asking for `requests` as well (a map with a torque request).
@@ -198,6 +211,9 @@ impl TcuStandIn {
         // The last gear asked for by then; 0 (no request) before the first.
         let gear = self.gears.iter().rev().find(|g| g.0 <= t_s + 5e-4);
         v.set(Command::GearRequest, f64::from(gear.map_or(0, |g| g.1)));
+        if let Some(p) = &self.clutch {
+            v.set(Command::ClutchCapacityNm, p.at(t_s).max(0.0));
+        }
         v
     }
 
@@ -941,16 +957,26 @@ impl crate::node::session::InProcessController for TcuStandIn {
 /// The controller of `driveline run` without CAN, on the config's map: the
 /// config's tip-in and tip-out as throttle commands (a map whose driver's
 /// demand is the node's own profile gets them too, and no torque request),
-/// its gear requests, with no faults.
+/// its gear requests and its commanded clutch's capacity, with no faults.
 pub fn scenario_stand_in(cfg: &RunConfig, map: CompiledMap) -> TcuStandIn {
-    // The scenario's gear requests too (its torque interventions are offline only).
+    // The scenario's gear requests too (its torque interventions are
+    // offline only), and its capacity profile of the clutch the node's
+    // `clutch_capacity` command drives, so that the node runs what `sim` runs.
     let gears = cfg
         .scenario
         .shifts
         .iter()
         .map(|s| (s.at_s, s.gear))
         .collect();
-    TcuStandIn::new(map, scenario_throttle(cfg), FaultPlan::default()).with_gears(gears)
+    let tcu = TcuStandIn::new(map, scenario_throttle(cfg), FaultPlan::default()).with_gears(gears);
+    let clutch = cfg
+        .node
+        .commanded_clutch
+        .and_then(|i| cfg.scenario.clutch_capacity.get(i).cloned().flatten());
+    match clutch {
+        Some(p) => tcu.with_clutch_capacity(p),
+        None => tcu,
+    }
 }
 
 /// What a session needs to run on the in-process bus against
