@@ -269,6 +269,20 @@ fn every_frame_step_event_and_status_reaches_a_subscriber() {
     assert_eq!(s.clunk_events, bench.core.counters().clunk_events);
     assert_eq!(s.meshes(), vec!["transmission", "final_drive"]);
     assert_eq!(s.coordinates().len(), n);
+    // The paper's car: no clutch, converter or gearbox, so no slot in use and
+    // none of their channels for a logger (tests/telemetry_clutches.rs has a car with all three).
+    assert!(s.clutches().is_empty());
+    assert!(!s.has_converter() && !s.has_gearbox());
+    assert_eq!(
+        (
+            last.n_clutches,
+            last.gear,
+            last.requested_gear,
+            last.shift_phase
+        ),
+        (0, 0, 0, 0)
+    );
+    assert_eq!(last.converter_speed_ratio, 0.0);
     assert_eq!(s.telemetry_dropped, 0);
     assert!(s.commands_accepted >= 120, "{}", s.commands_accepted);
     assert_eq!(bench.queues.dropped(), 0);
@@ -342,6 +356,9 @@ fn all_finite(got: &AllGot) -> Result<(), String> {
             .chain(&f.shaft_twist_rad)
             .chain(&f.mesh_x_rel_m)
             .chain(&f.mesh_v_rel_m_s)
+            .chain(&f.clutch_slip_rad_s)
+            .chain(&f.clutch_torque_nm)
+            .chain(&f.clutch_capacity_nm)
             .chain([
                 &f.sim_time_s,
                 &f.engine_torque_nm,
@@ -349,6 +366,9 @@ fn all_finite(got: &AllGot) -> Result<(), String> {
                 &f.throttle_pct,
                 &f.wake_latency_us,
                 &f.compute_us,
+                &f.converter_speed_ratio,
+                &f.converter_pump_nm,
+                &f.converter_turbine_nm,
             ]);
         for &v in vals {
             if !v.is_finite() {

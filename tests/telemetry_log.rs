@@ -198,6 +198,104 @@ fn the_mf4_of_a_real_run_holds_every_frame_of_the_replayed_node() {
     assert!(u(&r, &["values_compared"]) >= frames * 13, "{r}");
 }
 
+/// The unsigned values of channel `name` of the `frames` group of `mf4`
+/// (read by mdf4-rs), with its unit.
+fn frame_channel(mf4: &Path, name: &str) -> (String, Vec<Option<mdf4_rs::DecodedValue>>) {
+    let mdf = mdf4_rs::MDF::from_file(mf4.to_str().unwrap()).unwrap();
+    let groups = mdf.channel_groups();
+    let frames = groups
+        .iter()
+        .find(|g| g.name().unwrap().as_deref() == Some("frames"))
+        .expect("a frames group");
+    let channels = frames.channels();
+    let ch = channels
+        .iter()
+        .find(|c| c.name().unwrap().as_deref() == Some(name))
+        .unwrap_or_else(|| {
+            let names: Vec<_> = channels.iter().map(|c| c.name().unwrap()).collect();
+            panic!("no channel {name} among {names:?}")
+        });
+    (ch.unit().unwrap().unwrap_or_default(), ch.values().unwrap())
+}
+
+fn unsigned(values: &[Option<mdf4_rs::DecodedValue>]) -> Vec<u64> {
+    values
+        .iter()
+        .map(|v| match v {
+            Some(mdf4_rs::DecodedValue::UnsignedInteger(u)) => *u,
+            other => panic!("not an unsigned value: {other:?}"),
+        })
+        .collect()
+}
+
+#[test]
+fn the_mf4_of_a_converter_car_shifting_has_its_clutch_converter_and_gear_channels() {
+    let dir = tempfile::tempdir().unwrap();
+    let inst = instance("clutches");
+    let mf4 = dir.path().join("shift.mf4");
+    let log = logger(&inst, &mf4);
+    let config =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/vehicle/converter-upshift.toml");
+    // The lock-up clutch closed as the scenario closes it offline (the
+    // node's controller sends no clutch command; tests/telemetry_clutches.rs).
+    let run = Command::new(bin())
+        .args(["run", "--priority", "0", "--instance", &inst])
+        .args([
+            "--duration",
+            "1.6",
+            "--set",
+            "elements.lockup.capacity_nm=1000",
+        ])
+        .arg("--config")
+        .arg(&config)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start driveline run");
+    finish(run, "driveline run");
+    signal(&log, libc::SIGINT);
+    finish(log, "driveline log");
+    let s = summary(&mf4);
+    assert_eq!(u(&s, &["counts", "frames", "lost"]), 0, "{s}");
+    assert_eq!(
+        s["rows"][0],
+        u(&s, &["counts", "frames", "received"]),
+        "{s}"
+    );
+
+    for (name, unit) in [
+        ("clutch_slip_lockup", "rad/s"),
+        ("clutch_slip_gear", "rad/s"),
+        ("clutch_slip_oncoming_gear", "rad/s"),
+        ("clutch_torque_lockup", "N*m"),
+        ("clutch_torque_gear", "N*m"),
+        ("clutch_capacity_oncoming_gear", "N*m"),
+        ("converter_speed_ratio", ""),
+        ("converter_pump_torque", "N*m"),
+        ("converter_turbine_torque", "N*m"),
+    ] {
+        assert_eq!(frame_channel(&mf4, name).0, unit, "{name}");
+    }
+    // 2nd, then 3rd; the shift's phases between; the on-coming slot empty
+    // (255) outside the shift; the lock-up clutch stuck (0) throughout.
+    let gear = unsigned(&frame_channel(&mf4, "gear").1);
+    assert!(gear.len() >= 1600, "{} frames", gear.len());
+    assert_eq!((gear[0], gear[gear.len() - 1]), (2, 3));
+    let mut phases = unsigned(&frame_channel(&mf4, "shift_phase").1);
+    phases.dedup();
+    assert!(
+        phases == [0, 2, 3, 0] || phases == [0, 1, 2, 3, 0],
+        "{phases:?}"
+    );
+    let requested = unsigned(&frame_channel(&mf4, "requested_gear").1);
+    assert_eq!(requested[requested.len() - 1], 3);
+    let oncoming = unsigned(&frame_channel(&mf4, "clutch_state_oncoming_gear").1);
+    assert_eq!((oncoming[0], oncoming[oncoming.len() - 1]), (255, 255));
+    assert!(oncoming.iter().any(|&c| c != 255), "no shift in the log");
+    let lockup = unsigned(&frame_channel(&mf4, "clutch_state_lockup").1);
+    assert!(lockup.iter().all(|&c| c == 0), "the lock-up clutch slipped");
+}
+
 #[test]
 fn loggers_that_come_go_and_die_do_not_change_the_node() {
     let dir = tempfile::tempdir().unwrap();

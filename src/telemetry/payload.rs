@@ -3,7 +3,7 @@
 //! every logger, viewer and status reader (subscribers).
 //!
 //! Each type carries an explicit, versioned iceoryx2 type name
-//! (`driveline_hil::FrameSample.v1`, …). iceoryx2 compares type name, size and
+//! (`driveline_hil::FrameSample.v2`, …). iceoryx2 compares type name, size and
 //! alignment when a port opens a service, so a subscriber built from a
 //! different layout is refused at `open` instead of reading garbage: change a
 //! layout, bump its version.
@@ -16,7 +16,9 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-pub use crate::plant::limits::{MAX_COORDS, MAX_MESHES, MAX_SHAFTS, MAX_STEPS_PER_FRAME};
+pub use crate::plant::limits::{
+    MAX_CLUTCHES, MAX_COORDS, MAX_MESHES, MAX_SHAFTS, MAX_STEPS_PER_FRAME,
+};
 /// Bytes of the text fields of [`StatusSample`].
 pub const NAME_BYTES: usize = 64;
 
@@ -35,6 +37,52 @@ pub fn contact_code(c: crate::plant::solver::Contact) -> u8 {
         crate::plant::solver::Contact::Coast => CONTACT_COAST,
     }
 }
+
+/// State of a clutch slot in a sample: stuck (both sides at one speed).
+pub const CLUTCH_STUCK: u8 = 0;
+/// Clutch state: slipping forward (driving side faster).
+pub const CLUTCH_SLIP_FORWARD: u8 = 1;
+/// Clutch state: slipping backward (driven side faster).
+pub const CLUTCH_SLIP_BACKWARD: u8 = 2;
+/// Clutch state: the slot holds no clutch now (the on-coming gear's slot
+/// between shifts). Not 0, which would read as "stuck".
+pub const CLUTCH_NONE: u8 = 255;
+
+/// The code of a solver clutch state.
+pub fn clutch_code(c: crate::plant::solver::ClutchState) -> u8 {
+    match c {
+        crate::plant::solver::ClutchState::Stuck => CLUTCH_STUCK,
+        crate::plant::solver::ClutchState::SlipForward => CLUTCH_SLIP_FORWARD,
+        crate::plant::solver::ClutchState::SlipBackward => CLUTCH_SLIP_BACKWARD,
+    }
+}
+
+/// `stuck`, `slip+`, `slip-` or `none` (`?` for an unknown code).
+pub fn clutch_state_name(code: u8) -> &'static str {
+    match code {
+        CLUTCH_STUCK => "stuck",
+        CLUTCH_SLIP_FORWARD => "slip+",
+        CLUTCH_SLIP_BACKWARD => "slip-",
+        CLUTCH_NONE => "none",
+        _ => "?",
+    }
+}
+
+/// The name of a shift phase code (`plant::drivetrain::ShiftPhase::code`).
+pub fn shift_phase_name(code: u8) -> &'static str {
+    match code {
+        0 => "none",
+        1 => "waiting",
+        2 => "torque phase",
+        3 => "inertia phase",
+        _ => "?",
+    }
+}
+
+/// The status's name of the clutch slot that holds the engaged gear's clutch.
+pub const GEAR_SLOT: &str = "gear";
+/// The status's name of the clutch slot that holds the on-coming gear's clutch.
+pub const ONCOMING_SLOT: &str = "oncoming_gear";
 
 /// Node state codes (as on the bus, `HIL_NodeStatus.NodeState`).
 pub fn state_code(s: crate::can::NodeState) -> u8 {
@@ -75,7 +123,7 @@ pub fn fault_name(code: u8) -> &'static str {
 /// (`driveline/<instance>/telemetry`).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("driveline_hil::FrameSample.v1")]
+#[type_name("driveline_hil::FrameSample.v2")]
 pub struct FrameSample {
     /// Index of the frame (0, 1, …); gaps mean lost samples.
     pub frame_index: u64,
@@ -91,6 +139,19 @@ pub struct FrameSample {
     pub mesh_x_rel_m: [f64; MAX_MESHES],
     /// Relative velocity of each mesh, m/s.
     pub mesh_v_rel_m_s: [f64; MAX_MESHES],
+    /// Slip speed (driving side − driven side) of each clutch slot, rad/s.
+    ///
+    /// The slots: the clutch elements first, in config order; then, with a
+    /// gearbox, the engaged gear's clutch ([`GEAR_SLOT`]) and the on-coming
+    /// gear's ([`ONCOMING_SLOT`]), which holds a clutch only during a shift
+    /// (else zeros and [`CLUTCH_NONE`]). A gearbox has a clutch per gear
+    /// but at most two of them carry torque at once: two slots show every
+    /// one that matters at a fixed size. Names: [`StatusSample::clutches`].
+    pub clutch_slip_rad_s: [f64; MAX_CLUTCHES],
+    /// Torque of each clutch slot, N·m.
+    pub clutch_torque_nm: [f64; MAX_CLUTCHES],
+    /// Capacity of each clutch slot, N·m.
+    pub clutch_capacity_nm: [f64; MAX_CLUTCHES],
     /// Engine torque with its harmonics, N·m.
     pub engine_torque_nm: f64,
     /// Mean engine torque (after the throttle lag), N·m.
@@ -101,6 +162,12 @@ pub struct FrameSample {
     pub wake_latency_us: f64,
     /// Compute time of this frame alone, µs.
     pub compute_us: f64,
+    /// Torque converter speed ratio, turbine over pump (0 without a converter).
+    pub converter_speed_ratio: f64,
+    /// Torque on the converter's pump, N·m (negative while it drives; 0 without a converter).
+    pub converter_pump_nm: f64,
+    /// Torque on the converter's turbine, N·m (0 without a converter).
+    pub converter_turbine_nm: f64,
     /// Frames computed after this one in the same wake-up (catch-up), 0 normally.
     pub catch_up_remaining: u32,
     /// Coordinates in use (the rest of the arrays is zero).
@@ -115,6 +182,18 @@ pub struct FrameSample {
     pub node_state: u8,
     /// Fault code ([`fault_name`]).
     pub fault: u8,
+    /// State of each clutch slot ([`CLUTCH_STUCK`], [`CLUTCH_SLIP_FORWARD`],
+    /// [`CLUTCH_SLIP_BACKWARD`], [`CLUTCH_NONE`]).
+    pub clutch_state: [u8; MAX_CLUTCHES],
+    /// Clutch slots in use.
+    pub n_clutches: u8,
+    /// Gear engaged (the off-going one during a shift); 0 without a gearbox.
+    pub gear: u8,
+    /// Gear requested (the on-coming one during a shift); 0 without a gearbox.
+    pub requested_gear: u8,
+    /// Phase of the shift under way ([`shift_phase_name`]: 0 none, 1 waiting,
+    /// 2 torque phase, 3 inertia phase).
+    pub shift_phase: u8,
 }
 
 impl FrameSample {
@@ -127,11 +206,17 @@ impl FrameSample {
         shaft_twist_rad: [0.0; MAX_SHAFTS],
         mesh_x_rel_m: [0.0; MAX_MESHES],
         mesh_v_rel_m_s: [0.0; MAX_MESHES],
+        clutch_slip_rad_s: [0.0; MAX_CLUTCHES],
+        clutch_torque_nm: [0.0; MAX_CLUTCHES],
+        clutch_capacity_nm: [0.0; MAX_CLUTCHES],
         engine_torque_nm: 0.0,
         mean_torque_nm: 0.0,
         throttle_pct: 0.0,
         wake_latency_us: 0.0,
         compute_us: 0.0,
+        converter_speed_ratio: 0.0,
+        converter_pump_nm: 0.0,
+        converter_turbine_nm: 0.0,
         catch_up_remaining: 0,
         n_coords: 0,
         n_shafts: 0,
@@ -139,6 +224,11 @@ impl FrameSample {
         mesh_contact: [0; MAX_MESHES],
         node_state: 0,
         fault: 0,
+        clutch_state: [0; MAX_CLUTCHES],
+        n_clutches: 0,
+        gear: 0,
+        requested_gear: 0,
+        shift_phase: 0,
     };
 }
 
@@ -276,7 +366,7 @@ impl ClunkSample {
 /// Counters are totals since the node started.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("driveline_hil::StatusSample.v2")]
+#[type_name("driveline_hil::StatusSample.v3")]
 pub struct StatusSample {
     /// Frame index of the newest frame computed.
     pub frame_index: u64,
@@ -348,8 +438,12 @@ pub struct StatusSample {
     pub steps_published: u8,
     /// Meshes in use.
     pub n_meshes: u8,
-    /// Padding (zero).
-    pub pad: [u8; 3],
+    /// Clutch slots in use ([`FrameSample::clutch_slip_rad_s`]).
+    pub n_clutches: u8,
+    /// 1 if the model has a torque converter (the frames' converter fields mean something).
+    pub has_converter: u8,
+    /// Gears of the gearbox; 0 without one (the frames' gear fields are then 0).
+    pub gear_count: u8,
     /// The config's name, NUL-padded UTF-8.
     pub config_name: [u8; NAME_BYTES],
     /// The CAN interface (or `in-process`), NUL-padded.
@@ -360,6 +454,9 @@ pub struct StatusSample {
     pub coord_names: [[u8; 32]; MAX_COORDS],
     /// Shaft names, NUL-padded.
     pub shaft_names: [[u8; 32]; MAX_SHAFTS],
+    /// Clutch slot names, NUL-padded: the clutch elements', then
+    /// [`GEAR_SLOT`] and [`ONCOMING_SLOT`] with a gearbox.
+    pub clutch_names: [[u8; 32]; MAX_CLUTCHES],
     /// Coordinates in use.
     pub n_coords: u16,
     /// Shafts in use.
@@ -408,12 +505,15 @@ impl StatusSample {
         memory_locked: 0,
         steps_published: 0,
         n_meshes: 0,
-        pad: [0; 3],
+        n_clutches: 0,
+        has_converter: 0,
+        gear_count: 0,
         config_name: [0; NAME_BYTES],
         interface: [0; NAME_BYTES],
         mesh_names: [[0; 32]; MAX_MESHES],
         coord_names: [[0; 32]; MAX_COORDS],
         shaft_names: [[0; 32]; MAX_SHAFTS],
+        clutch_names: [[0; 32]; MAX_CLUTCHES],
         n_coords: 0,
         n_shafts: 0,
         steps_per_frame: 0,
@@ -440,6 +540,21 @@ impl StatusSample {
             .iter()
             .map(|n| text_of(n))
             .collect()
+    }
+    /// The names of the clutch slots in use.
+    pub fn clutches(&self) -> Vec<String> {
+        self.clutch_names[..usize::from(self.n_clutches).min(MAX_CLUTCHES)]
+            .iter()
+            .map(|n| text_of(n))
+            .collect()
+    }
+    /// Whether the frames carry a torque converter's values.
+    pub fn has_converter(&self) -> bool {
+        self.has_converter != 0
+    }
+    /// Whether the frames carry a gearbox's gear and shift phase.
+    pub fn has_gearbox(&self) -> bool {
+        self.gear_count != 0
     }
 }
 
@@ -479,7 +594,13 @@ mod tests {
         // bytes: the sizes are the sums of the fields.
         assert_eq!(
             std::mem::size_of::<FrameSample>(),
-            8 * (2 + 2 * MAX_COORDS + MAX_SHAFTS + 2 * MAX_MESHES + 5) + 4 + 6 + MAX_MESHES + 2
+            8 * (2 + 2 * MAX_COORDS + MAX_SHAFTS + 2 * MAX_MESHES + 3 * MAX_CLUTCHES + 5 + 3)
+                + 4
+                + 6
+                + MAX_MESHES
+                + 2
+                + MAX_CLUTCHES
+                + 4
         );
         assert_eq!(
             std::mem::size_of::<StepRow>(),
@@ -493,7 +614,7 @@ mod tests {
                 + 5
                 + 3
                 + 2 * NAME_BYTES
-                + 32 * (MAX_MESHES + MAX_COORDS + MAX_SHAFTS)
+                + 32 * (MAX_MESHES + MAX_COORDS + MAX_SHAFTS + MAX_CLUTCHES)
                 + 8
                 + 8
         );

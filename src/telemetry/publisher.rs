@@ -14,7 +14,7 @@
 //! allocations per frame, `tests/telemetry_ipc.rs`), and connects a new
 //! subscriber inside `send` (opening its shared memory). Both are fine on a
 //! logging thread and not on a loop that must never allocate or block. The
-//! hop costs one copy of a 520-byte sample per frame (23 KiB with steps) into
+//! hop costs one copy of a 648-byte sample per frame (23 KiB with steps) into
 //! memory sized before the loop; the subscribers still read the publisher's
 //! shared memory without a copy.
 
@@ -29,12 +29,14 @@ use iceoryx2::service::ipc::Service as Ipc;
 
 use super::ipc::{self, IpcError, Services};
 use super::payload::{
-    contact_code, fixed_names, fixed_text, state_code, ClunkSample, FrameSample, StatusSample,
-    StepBlock, StepRow, FAULT_NONE, FAULT_NON_FINITE, MAX_SHAFTS, MAX_STEPS_PER_FRAME,
+    clutch_code, contact_code, fixed_names, fixed_text, state_code, ClunkSample, FrameSample,
+    StatusSample, StepBlock, StepRow, CLUTCH_NONE, FAULT_NONE, FAULT_NON_FINITE, GEAR_SLOT,
+    MAX_CLUTCHES, MAX_SHAFTS, MAX_STEPS_PER_FRAME, ONCOMING_SLOT,
 };
 use crate::config::RunConfig;
 use crate::node::executive::{FrameInfo, FrameObserver};
 use crate::node::{FaultReason, NodeCore};
+use crate::plant::drivetrain::Drivetrain;
 use crate::plant::solver::Stepper;
 use crate::rt::sched::RtReport;
 
@@ -100,6 +102,17 @@ impl TelemetryQueues {
         self.dropped.load(Ordering::Relaxed)
     }
 
+    /// Takes the oldest queued frame sample, as the publisher thread does:
+    /// for a reader in the same process (a test) that needs no iceoryx2.
+    pub fn pop_frame(&self) -> Option<FrameSample> {
+        self.frames.pop()
+    }
+
+    /// Takes the oldest queued status sample (see [`TelemetryQueues::pop_frame`]).
+    pub fn pop_status(&self) -> Option<StatusSample> {
+        self.status.pop()
+    }
+
     fn push<T>(&self, q: &ArrayQueue<T>, v: T) {
         if q.push(v).is_err() {
             self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -114,6 +127,13 @@ pub struct TelemetryTap {
     n_coords: usize,
     n_shafts: usize,
     n_meshes: usize,
+    /// Clutch elements: slots `0..n_element_clutches` are theirs.
+    n_element_clutches: usize,
+    /// With a gearbox, two slots follow: the engaged gear's clutch and the
+    /// on-coming gear's.
+    has_gearbox: bool,
+    /// Slots in use.
+    n_clutches: usize,
     status_every_frames: u64,
     status_template: StatusSample,
     block: Box<StepBlock>,
@@ -158,6 +178,35 @@ impl TelemetryTap {
             opts.steps.then_some(cfg.node.steps_per_frame as usize),
         )?;
         ipc::check_instance(&opts.instance)?;
+        let n_element_clutches = pt.element_clutch_count();
+        let has_gearbox = pt.gearbox.is_some();
+        let n_clutches = n_element_clutches + if has_gearbox { 2 } else { 0 };
+        // The config refuses more already; a model built another way is
+        // refused here rather than cut short in the loop.
+        if n_clutches > MAX_CLUTCHES {
+            return Err(crate::plant::limits::TooLarge {
+                what: "clutch slots (clutch elements, and 2 for a gearbox)",
+                n: n_clutches,
+                max: MAX_CLUTCHES,
+            }
+            .into());
+        }
+        let mut clutch_names: Vec<String> = pt.clutches[..n_element_clutches]
+            .iter()
+            .map(|c| c.name.clone())
+            .collect();
+        if let Some(gb) = &pt.gearbox {
+            for slot in [GEAR_SLOT, ONCOMING_SLOT] {
+                // Loggers name channels after the slots: an element of the
+                // same name gets the gearbox's name before the slot's.
+                let name = if clutch_names.iter().any(|n| n == slot) {
+                    format!("{}.{slot}", gb.name)
+                } else {
+                    slot.to_owned()
+                };
+                clutch_names.push(name);
+            }
+        }
         let mut shafts = [(0u16, 0u16); MAX_SHAFTS];
         for (slot, s) in shafts.iter_mut().zip(&pt.shafts) {
             *slot = (s.a as u16, s.b as u16);
@@ -168,11 +217,15 @@ impl TelemetryTap {
             fault: FAULT_NONE,
             steps_published: u8::from(opts.steps),
             n_meshes: pt.meshes.len() as u8,
+            n_clutches: n_clutches as u8,
+            has_converter: u8::from(!pt.converters.is_empty()),
+            gear_count: pt.gearbox.as_ref().map_or(0, |g| g.gear_count()),
             config_name: fixed_text(&cfg.name),
             interface: fixed_text(&opts.interface),
             mesh_names: fixed_names(pt.meshes.iter().map(|m| m.name.as_str())),
             coord_names: fixed_names(pt.coordinates.iter().map(|c| c.name.as_str())),
             shaft_names: fixed_names(pt.shafts.iter().map(|s| s.name.as_str())),
+            clutch_names: fixed_names(clutch_names.iter().map(String::as_str)),
             n_coords: pt.coordinates.len() as u16,
             n_shafts: pt.shafts.len() as u16,
             steps_per_frame: cfg.node.steps_per_frame,
@@ -185,6 +238,9 @@ impl TelemetryTap {
             n_coords: pt.coordinates.len(),
             n_shafts: pt.shafts.len(),
             n_meshes: pt.meshes.len(),
+            n_element_clutches,
+            has_gearbox,
+            n_clutches,
             status_every_frames: ((0.1 / cfg.node.frame_period_s).round() as u64).max(1),
             status_template,
             block: Box::new(StepBlock {
@@ -222,6 +278,7 @@ impl TelemetryTap {
             s.mesh_v_rel_m_s[m] = st.v_rel_m_s(m);
             s.mesh_contact[m] = contact_code(c);
         }
+        self.fill_clutches(&mut s, core.drivetrain());
         s.engine_torque_nm = st.engine_torque_nm();
         s.mean_torque_nm = core.mean_torque_nm();
         s.throttle_pct = core.throttle_pct();
@@ -239,6 +296,30 @@ impl TelemetryTap {
             sanitize(&mut s);
         }
         s
+    }
+
+    /// The clutch slots, the converter and the gear (see
+    /// [`FrameSample::clutch_slip_rad_s`] for the slots).
+    fn fill_clutches(&self, s: &mut FrameSample, d: &Drivetrain) {
+        s.n_clutches = self.n_clutches as u8;
+        let n_el = self.n_element_clutches;
+        for k in 0..n_el {
+            clutch_slot(s, k, d, Some(k));
+        }
+        if self.has_gearbox {
+            // Gear g's clutch is global clutch n_el + g − 1 (Drivetrain::clutch_names).
+            let global = |gear: u8| usize::from(gear).checked_sub(1).map(|g| n_el + g);
+            clutch_slot(s, n_el, d, global(d.gear()));
+            clutch_slot(s, n_el + 1, d, d.shift().and_then(|sh| global(sh.to)));
+            s.gear = d.gear();
+            s.requested_gear = d.requested_gear();
+            s.shift_phase = d.shift_phase().code();
+        }
+        if let Some(c) = d.converter_torques() {
+            s.converter_speed_ratio = c.speed_ratio;
+            s.converter_pump_nm = c.pump_nm;
+            s.converter_turbine_nm = c.turbine_nm;
+        }
     }
 
     fn status_sample(&self, core: &NodeCore, info: &FrameInfo) -> StatusSample {
@@ -482,6 +563,25 @@ pub fn spawn(
     }
 }
 
+/// Fills slot `k` with the drivetrain's clutch `global`; `None` (or an index
+/// the drivetrain does not have) leaves the slot empty: zeros, [`CLUTCH_NONE`].
+fn clutch_slot(s: &mut FrameSample, k: usize, d: &Drivetrain, global: Option<usize>) {
+    match global.filter(|&i| i < d.clutch_count()) {
+        Some(i) => {
+            s.clutch_slip_rad_s[k] = d.clutch_slip_rad_s(i);
+            s.clutch_torque_nm[k] = d.clutch_torque_nm(i);
+            s.clutch_capacity_nm[k] = d.clutch_capacity_nm(i);
+            s.clutch_state[k] = clutch_code(d.clutch_state(i));
+        }
+        None => {
+            s.clutch_slip_rad_s[k] = 0.0;
+            s.clutch_torque_nm[k] = 0.0;
+            s.clutch_capacity_nm[k] = 0.0;
+            s.clutch_state[k] = CLUTCH_NONE;
+        }
+    }
+}
+
 fn fault_code(f: Option<FaultReason>) -> u8 {
     match f {
         None => FAULT_NONE,
@@ -507,10 +607,16 @@ fn sanitize(s: &mut FrameSample) {
     s.shaft_twist_rad.iter_mut().for_each(fix);
     s.mesh_x_rel_m.iter_mut().for_each(fix);
     s.mesh_v_rel_m_s.iter_mut().for_each(fix);
+    s.clutch_slip_rad_s.iter_mut().for_each(fix);
+    s.clutch_torque_nm.iter_mut().for_each(fix);
+    s.clutch_capacity_nm.iter_mut().for_each(fix);
     fix(&mut s.sim_time_s);
     fix(&mut s.engine_torque_nm);
     fix(&mut s.mean_torque_nm);
     fix(&mut s.throttle_pct);
+    fix(&mut s.converter_speed_ratio);
+    fix(&mut s.converter_pump_nm);
+    fix(&mut s.converter_turbine_nm);
 }
 
 impl FrameObserver for TelemetryTap {

@@ -10,9 +10,16 @@
 //! `<stem>.clunk.csv`, `<stem>.status.csv`):
 //! - `frames`: master `sim_time` (s); `frame_index`, `theta_<coordinate>` (rad),
 //!   `omega_<coordinate>` (rad/s), `twist_<shaft>` (rad), `x_rel_<mesh>` (m),
-//!   `v_rel_<mesh>` (m/s), `contact_<mesh>` (0 gap, 1 drive, 2 coast), torques
-//!   (N·m), `throttle` (%), `wake_latency` and `compute` (µs), `catch_up_remaining`,
-//!   `node_state`, `fault`;
+//!   `v_rel_<mesh>` (m/s), `contact_<mesh>` (0 gap, 1 drive, 2 coast);
+//!   per clutch slot (the clutch elements, then `gear` and `oncoming_gear`
+//!   with a gearbox) `clutch_slip_<clutch>` (rad/s), `clutch_torque_<clutch>`
+//!   and `clutch_capacity_<clutch>` (N·m), `clutch_state_<clutch>` (0 stuck,
+//!   1 slipping forward, 2 slipping backward, 255 no clutch in the slot);
+//!   with a torque converter `converter_speed_ratio`, `converter_pump_torque`
+//!   and `converter_turbine_torque` (N·m); with a gearbox `gear`,
+//!   `requested_gear` and `shift_phase` (0 none, 1 waiting, 2 torque phase,
+//!   3 inertia phase); torques (N·m), `throttle` (%), `wake_latency` and
+//!   `compute` (µs), `catch_up_remaining`, `node_state`, `fault`;
 //! - `steps` (with `--steps`): master `t` (s); `frame_index`, `step_index`,
 //!   `omega_<coordinate>`, `x_rel_<mesh>`, `contact_<mesh>`, `engine_torque`;
 //! - `clunk`: master `t` (s) (first impact); the fields of `events.csv`;
@@ -32,7 +39,10 @@ use crate::logfile::columns::{
 use crate::logfile::csv::CsvLog;
 use crate::logfile::mf4::Mf4Writer;
 use crate::telemetry::ipc::IpcError;
-use crate::telemetry::payload::{ClunkSample, FrameSample, StatusSample, StepBlock};
+use crate::telemetry::payload::{
+    ClunkSample, FrameSample, StatusSample, StepBlock, MAX_CLUTCHES, MAX_COORDS, MAX_MESHES,
+    MAX_SHAFTS,
+};
 use crate::telemetry::subscriber::{Received, Streams, SubscriberCounts, TelemetrySubscriber};
 
 /// Errors of a logger.
@@ -131,11 +141,45 @@ const G_STATUS: GroupId = GroupId(1);
 const G_CLUNK: GroupId = GroupId(2);
 const G_STEPS: GroupId = GroupId(3);
 
+/// What the frames of a node carry, as its status says: the entries in use
+/// of each array, and whether the converter and gear channels exist. Both
+/// [`groups`] and [`frame_row`] follow it, so a row always fits its group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct FrameLayout {
+    nc: usize,
+    ns: usize,
+    nm: usize,
+    nk: usize,
+    converter: bool,
+    gearbox: bool,
+}
+
+impl FrameLayout {
+    fn of(status: &StatusSample) -> Self {
+        Self {
+            nc: usize::from(status.n_coords).min(MAX_COORDS),
+            ns: usize::from(status.n_shafts).min(MAX_SHAFTS),
+            nm: usize::from(status.n_meshes).min(MAX_MESHES),
+            nk: usize::from(status.n_clutches).min(MAX_CLUTCHES),
+            converter: status.has_converter(),
+            gearbox: status.has_gearbox(),
+        }
+    }
+}
+
+/// The comment of the `clutch_state_<clutch>` channels.
+const CLUTCH_STATE_CODES: &str =
+    "0 stuck, 1 slipping forward, 2 slipping backward, 255 no clutch in the slot";
+/// The comment of the `shift_phase` channel.
+const SHIFT_PHASE_CODES: &str = "0 none, 1 waiting, 2 torque phase, 3 inertia phase";
+
 /// The groups for a node described by its status sample.
 pub fn groups(status: &StatusSample, steps: bool) -> Vec<GroupSpec> {
+    let layout = FrameLayout::of(status);
     let coords = status.coordinates();
     let shafts = status.shafts();
     let meshes = status.meshes();
+    let clutches = status.clutches();
     let contact = "0 gap (in the lash), 1 drive flank, 2 coast flank";
     let mut frames = vec![Ch::new("frame_index", "", K::U64)];
     frames.extend(
@@ -168,6 +212,39 @@ pub fn groups(status: &StatusSample, steps: bool) -> Vec<GroupSpec> {
             .iter()
             .map(|m| Ch::new(format!("contact_{m}"), "", K::U8).with_comment(contact)),
     );
+    for (prefix, unit, kind) in [
+        ("clutch_slip", "rad/s", K::F64),
+        ("clutch_torque", "N*m", K::F64),
+        ("clutch_capacity", "N*m", K::F64),
+        ("clutch_state", "", K::U8),
+    ] {
+        frames.extend(clutches.iter().map(|c| {
+            let ch = Ch::new(format!("{prefix}_{c}"), unit, kind);
+            if kind == K::U8 {
+                ch.with_comment(CLUTCH_STATE_CODES)
+            } else {
+                ch
+            }
+        }));
+    }
+    if layout.converter {
+        frames.extend([
+            Ch::new("converter_speed_ratio", "", K::F64)
+                .with_comment("turbine speed over pump speed"),
+            Ch::new("converter_pump_torque", "N*m", K::F64)
+                .with_comment("on the pump, negative while it drives"),
+            Ch::new("converter_turbine_torque", "N*m", K::F64),
+        ]);
+    }
+    if layout.gearbox {
+        frames.extend([
+            Ch::new("gear", "", K::U8)
+                .with_comment("gear engaged (the off-going one during a shift)"),
+            Ch::new("requested_gear", "", K::U8)
+                .with_comment("gear requested (the on-coming one during a shift)"),
+            Ch::new("shift_phase", "", K::U8).with_comment(SHIFT_PHASE_CODES),
+        ]);
+    }
     frames.extend([
         Ch::new("engine_torque", "N*m", K::F64),
         Ch::new("mean_torque", "N*m", K::F64),
@@ -261,7 +338,8 @@ pub fn groups(status: &StatusSample, steps: bool) -> Vec<GroupSpec> {
     out
 }
 
-fn frame_row(f: &FrameSample, nc: usize, ns: usize, nm: usize, row: &mut Vec<V>) {
+fn frame_row(f: &FrameSample, l: &FrameLayout, row: &mut Vec<V>) {
+    let (nc, ns, nm, nk) = (l.nc, l.ns, l.nm, l.nk);
     row.clear();
     row.push(V::U64(f.frame_index));
     row.extend(f.theta_rad[..nc].iter().map(|&v| V::F64(v)));
@@ -270,6 +348,20 @@ fn frame_row(f: &FrameSample, nc: usize, ns: usize, nm: usize, row: &mut Vec<V>)
     row.extend(f.mesh_x_rel_m[..nm].iter().map(|&v| V::F64(v)));
     row.extend(f.mesh_v_rel_m_s[..nm].iter().map(|&v| V::F64(v)));
     row.extend(f.mesh_contact[..nm].iter().map(|&v| V::U8(v)));
+    row.extend(f.clutch_slip_rad_s[..nk].iter().map(|&v| V::F64(v)));
+    row.extend(f.clutch_torque_nm[..nk].iter().map(|&v| V::F64(v)));
+    row.extend(f.clutch_capacity_nm[..nk].iter().map(|&v| V::F64(v)));
+    row.extend(f.clutch_state[..nk].iter().map(|&v| V::U8(v)));
+    if l.converter {
+        row.extend([
+            V::F64(f.converter_speed_ratio),
+            V::F64(f.converter_pump_nm),
+            V::F64(f.converter_turbine_nm),
+        ]);
+    }
+    if l.gearbox {
+        row.extend([V::U8(f.gear), V::U8(f.requested_gear), V::U8(f.shift_phase)]);
+    }
     row.extend([
         V::F64(f.engine_torque_nm),
         V::F64(f.mean_torque_nm),
@@ -330,9 +422,7 @@ fn clunk_row(c: &ClunkSample, row: &mut Vec<V>) {
 struct Writers {
     mf4: Option<(PathBuf, Mf4Writer)>,
     csv: Option<(PathBuf, CsvLog)>,
-    nc: usize,
-    ns: usize,
-    nm: usize,
+    layout: FrameLayout,
     row: Vec<V>,
     rows: [u64; 4],
 }
@@ -366,10 +456,8 @@ impl Writers {
         Ok(Self {
             mf4,
             csv,
-            nc: usize::from(status.n_coords),
-            ns: usize::from(status.n_shafts),
-            nm: usize::from(status.n_meshes),
-            row: Vec::with_capacity(128),
+            layout: FrameLayout::of(status),
+            row: Vec::with_capacity(160),
             rows: [0; 4],
         })
     }
@@ -394,7 +482,7 @@ impl Writers {
     }
 
     fn frame(&mut self, f: &FrameSample) -> Result<(), LogError> {
-        frame_row(f, self.nc, self.ns, self.nm, &mut self.row);
+        frame_row(f, &self.layout, &mut self.row);
         self.append(G_FRAMES, f.sim_time_s)
     }
 
@@ -415,11 +503,11 @@ impl Writers {
             self.row.push(V::U64(b.frame_index));
             self.row.push(V::U64(b.first_step_index + k as u64 + 1));
             self.row
-                .extend(r.omega_rad_s[..self.nc].iter().map(|&v| V::F64(v)));
+                .extend(r.omega_rad_s[..self.layout.nc].iter().map(|&v| V::F64(v)));
             self.row
-                .extend(r.mesh_x_rel_m[..self.nm].iter().map(|&v| V::F64(v)));
+                .extend(r.mesh_x_rel_m[..self.layout.nm].iter().map(|&v| V::F64(v)));
             self.row
-                .extend(r.mesh_contact[..self.nm].iter().map(|&v| V::U8(v)));
+                .extend(r.mesh_contact[..self.layout.nm].iter().map(|&v| V::U8(v)));
             self.row.push(V::F64(r.engine_torque_nm));
             self.append(G_STEPS, r.t_s)?;
         }
@@ -694,8 +782,139 @@ fn display(p: &Path) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::timestamped;
-    use std::path::Path;
+    use super::*;
+    use crate::telemetry::payload::{
+        fixed_names, CLUTCH_NONE, CLUTCH_SLIP_FORWARD, CLUTCH_STUCK, GEAR_SLOT, ONCOMING_SLOT,
+    };
+
+    /// The status of a converter car with a lock-up clutch and a gearbox.
+    fn converter_gearbox_status() -> StatusSample {
+        StatusSample {
+            n_coords: 2,
+            n_shafts: 1,
+            n_meshes: 1,
+            n_clutches: 3,
+            has_converter: 1,
+            gear_count: 6,
+            coord_names: fixed_names(["pump", "wheel"]),
+            shaft_names: fixed_names(["halfshaft"]),
+            mesh_names: fixed_names(["final_drive"]),
+            clutch_names: fixed_names(["lockup", GEAR_SLOT, ONCOMING_SLOT]),
+            ..StatusSample::ZERO
+        }
+    }
+
+    /// A frame in the middle of a 2→3 shift, every new value distinct.
+    fn shifting_frame() -> FrameSample {
+        let mut f = FrameSample::ZERO;
+        f.frame_index = 650;
+        f.clutch_slip_rad_s[..3].copy_from_slice(&[0.0, -12.5, 3.25]);
+        f.clutch_torque_nm[..3].copy_from_slice(&[180.0, 40.0, 140.0]);
+        f.clutch_capacity_nm[..3].copy_from_slice(&[1000.0, 60.0, 150.0]);
+        f.clutch_state[..3].copy_from_slice(&[CLUTCH_STUCK, 2, CLUTCH_SLIP_FORWARD]);
+        // A value beyond the slots in use must not be logged.
+        f.clutch_state[3] = CLUTCH_NONE;
+        f.n_clutches = 3;
+        f.converter_speed_ratio = 0.999;
+        f.converter_pump_nm = -0.5;
+        f.converter_turbine_nm = 0.75;
+        f.gear = 2;
+        f.requested_gear = 3;
+        f.shift_phase = 3;
+        f
+    }
+
+    fn frames_group(status: &StatusSample) -> GroupSpec {
+        groups(status, false).remove(0)
+    }
+
+    #[test]
+    fn clutch_converter_and_gear_channels_hold_the_frames_values() {
+        let status = converter_gearbox_status();
+        let g = frames_group(&status);
+        let mut row = Vec::new();
+        frame_row(&shifting_frame(), &FrameLayout::of(&status), &mut row);
+        assert_eq!(row.len(), g.channels.len());
+        for (c, v) in g.channels.iter().zip(&row) {
+            assert_eq!(c.kind, v.kind(), "{}", c.name);
+        }
+        let value = |name: &str| {
+            let i = g.channels.iter().position(|c| c.name == name);
+            let i = i.unwrap_or_else(|| panic!("no channel {name}"));
+            (row[i], g.channels[i].unit.as_str())
+        };
+        for (name, want, unit) in [
+            ("clutch_slip_lockup", V::F64(0.0), "rad/s"),
+            ("clutch_slip_gear", V::F64(-12.5), "rad/s"),
+            ("clutch_slip_oncoming_gear", V::F64(3.25), "rad/s"),
+            ("clutch_torque_lockup", V::F64(180.0), "N*m"),
+            ("clutch_torque_gear", V::F64(40.0), "N*m"),
+            ("clutch_torque_oncoming_gear", V::F64(140.0), "N*m"),
+            ("clutch_capacity_lockup", V::F64(1000.0), "N*m"),
+            ("clutch_capacity_gear", V::F64(60.0), "N*m"),
+            ("clutch_capacity_oncoming_gear", V::F64(150.0), "N*m"),
+            ("clutch_state_lockup", V::U8(0), ""),
+            ("clutch_state_gear", V::U8(2), ""),
+            ("clutch_state_oncoming_gear", V::U8(1), ""),
+            ("converter_speed_ratio", V::F64(0.999), ""),
+            ("converter_pump_torque", V::F64(-0.5), "N*m"),
+            ("converter_turbine_torque", V::F64(0.75), "N*m"),
+            ("gear", V::U8(2), ""),
+            ("requested_gear", V::U8(3), ""),
+            ("shift_phase", V::U8(3), ""),
+        ] {
+            assert_eq!(value(name), (want, unit), "{name}");
+        }
+        let comment = |name: &str| {
+            g.channels
+                .iter()
+                .find(|c| c.name == name)
+                .and_then(|c| c.comment.clone())
+        };
+        assert_eq!(
+            comment("clutch_state_gear").as_deref(),
+            Some(CLUTCH_STATE_CODES)
+        );
+        assert_eq!(comment("shift_phase").as_deref(), Some(SHIFT_PHASE_CODES));
+        // The channels the node had before are where they were relative to each other.
+        assert_eq!(g.channels[0].name, "frame_index");
+        assert_eq!(g.channels.last().map(|c| c.name.as_str()), Some("fault"));
+    }
+
+    #[test]
+    fn a_model_without_clutches_converter_or_gearbox_has_none_of_their_channels() {
+        let status = StatusSample {
+            n_clutches: 0,
+            has_converter: 0,
+            gear_count: 0,
+            clutch_names: [[0; 32]; MAX_CLUTCHES],
+            ..converter_gearbox_status()
+        };
+        let g = frames_group(&status);
+        let mut row = Vec::new();
+        frame_row(&shifting_frame(), &FrameLayout::of(&status), &mut row);
+        assert_eq!(row.len(), g.channels.len());
+        for c in &g.channels {
+            assert!(
+                !c.name.starts_with("clutch_")
+                    && !c.name.starts_with("converter_")
+                    && !["gear", "requested_gear", "shift_phase"].contains(&c.name.as_str()),
+                "{}",
+                c.name
+            );
+        }
+        // The converter alone: its three channels, no gear.
+        let status = StatusSample {
+            has_converter: 1,
+            ..status
+        };
+        let g = frames_group(&status);
+        frame_row(&shifting_frame(), &FrameLayout::of(&status), &mut row);
+        assert_eq!(row.len(), g.channels.len());
+        let names: Vec<&str> = g.channels.iter().map(|c| c.name.as_str()).collect();
+        assert!(names.contains(&"converter_speed_ratio"), "{names:?}");
+        assert!(!names.contains(&"gear"), "{names:?}");
+    }
 
     #[test]
     fn timestamps_are_utc_civil_time() {

@@ -2,7 +2,8 @@
 //! frame.
 //!
 //! The state enters by reference; what leaves is the frame's cells — header,
-//! speeds, meshes, health, charts, the clunk list and the footer. Nothing is
+//! speeds, meshes, health, the drive line (clutches, converter, gear; only
+//! for a model that has them), charts, the clunk list and the footer. Nothing is
 //! read from the node or the terminal here, so the drawing is tested with
 //! ratatui's `TestBackend`.
 
@@ -13,11 +14,14 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Cell, Chart, Dataset, GraphType, Paragraph, Row, Table};
 use ratatui::Frame;
 
-use super::state::{range, rpm, Health, Link, WatchState};
-use super::text::{contact_name, fmt_energy, headline, no_negative_zero};
+use super::state::{range, rpm, DriveView, Health, Link, WatchState};
+use super::text::{
+    clutch_state_word, contact_name, converter_text, fmt_energy, gear_text, headline,
+    no_negative_zero, slip_text,
+};
 use super::{HISTORY_S, REFRESH};
 use crate::telemetry::payload::{
-    fault_name, state_name, text_of, CONTACT_COAST, CONTACT_DRIVE, FAULT_NONE,
+    fault_name, state_name, text_of, CLUTCH_STUCK, CONTACT_COAST, CONTACT_DRIVE, FAULT_NONE,
 };
 
 const DIM: Style = Style::new().fg(Color::DarkGray);
@@ -56,14 +60,18 @@ pub fn draw(frame: &mut Frame<'_>, s: &WatchState) {
     let area = frame.area();
     let n_coords = s.coordinates().len().max(2) as u16;
     let n_meshes = s.mesh_names().len().max(1) as u16;
+    let drive = s.drive();
+    // One line, and only for a model with clutches, a converter or a gearbox.
+    let drive_h = u16::from(drive.is_some());
     let top_h = (n_coords
         .max(3 * n_meshes + n_meshes.saturating_sub(1))
         .max(11)
         + 2)
-    .min(area.height.saturating_sub(10).max(6));
-    let [header, top, charts, clunks, footer] = Layout::vertical([
+    .min(area.height.saturating_sub(10 + drive_h).max(6));
+    let [header, top, drive_area, charts, clunks, footer] = Layout::vertical([
         Constraint::Length(1),
         Constraint::Length(top_h),
+        Constraint::Length(drive_h),
         Constraint::Length(12),
         Constraint::Min(4),
         Constraint::Length(1),
@@ -79,6 +87,9 @@ pub fn draw(frame: &mut Frame<'_>, s: &WatchState) {
     draw_speeds(frame, speeds, s);
     draw_meshes(frame, meshes, s);
     draw_health(frame, health, s);
+    if let Some(d) = &drive {
+        draw_drive(frame, drive_area, d);
+    }
     draw_charts(frame, charts, s);
     draw_clunks(frame, clunks, s);
     draw_footer(frame, footer, s);
@@ -284,6 +295,52 @@ fn draw_meshes(frame: &mut Frame<'_>, area: Rect, s: &WatchState) {
         ]));
     }
     frame.render_widget(Paragraph::new(lines).block(block), area);
+}
+
+fn clutch_style(code: u8) -> Style {
+    let bg = if code == CLUTCH_STUCK {
+        Color::Green
+    } else {
+        Color::Yellow
+    };
+    Style::new().fg(Color::Black).bg(bg).bold()
+}
+
+/// The drive line: `Drive  gear 2 → 3, inertia phase │ converter speed
+/// ratio 0.998 │ lockup  STUCK  +0.0 rpm · gear 2 clutch  SLIP-  -95.5 rpm …`.
+fn draw_drive(frame: &mut Frame<'_>, area: Rect, d: &DriveView) {
+    let mut spans = vec![Span::styled(" Drive ", Style::new().bold())];
+    let sep = |spans: &mut Vec<Span<'static>>| spans.push(Span::styled(" │ ", DIM));
+    if let Some(g) = &d.gear {
+        let style = if g.phase == 0 {
+            Style::new().bold()
+        } else {
+            Style::new().bold().fg(Color::Yellow)
+        };
+        spans.push(Span::styled(gear_text(g), style));
+    }
+    if let Some(sr) = d.converter_speed_ratio {
+        if d.gear.is_some() {
+            sep(&mut spans);
+        }
+        spans.push(Span::raw(converter_text(sr)));
+    }
+    for (i, c) in d.clutches.iter().enumerate() {
+        if i == 0 {
+            if d.gear.is_some() || d.converter_speed_ratio.is_some() {
+                sep(&mut spans);
+            }
+        } else {
+            spans.push(Span::styled(" · ", DIM));
+        }
+        spans.push(Span::raw(format!("{} ", c.label)));
+        spans.push(Span::styled(
+            format!(" {} ", clutch_state_word(c).to_uppercase()),
+            clutch_style(c.state),
+        ));
+        spans.push(Span::raw(format!(" {}", slip_text(c))));
+    }
+    frame.render_widget(Paragraph::new(Line::from(spans)), area);
 }
 
 fn opt_i32(v: i32, unit: &str) -> String {
@@ -717,7 +774,7 @@ mod tests {
     use ratatui::backend::TestBackend;
     use ratatui::Terminal;
 
-    use super::super::fixtures::{clunk, frame, run_for, status};
+    use super::super::fixtures::{clunk, frame, run_for, run_shift_for, status};
     use super::*;
 
     #[test]
@@ -788,6 +845,33 @@ mod tests {
     }
 
     #[test]
+    fn the_view_shows_the_gear_the_shift_the_converter_and_the_clutches() {
+        let t0 = Instant::now();
+        let text = render(&run_shift_for(0.85, t0), 160, 45);
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(" Drive "))
+            .unwrap_or_else(|| panic!("no drive line in\n{text}"));
+        for want in [
+            "gear 2 → 3, inertia phase",
+            "converter speed ratio 0.998",
+            "lockup  STUCK  +0.0 rpm",
+            "gear 2 clutch  SLIP-  -95.5 rpm",
+            "gear 3 clutch  SLIP+  +191.0 rpm",
+        ] {
+            assert!(line.contains(want), "no `{want}` in\n{line}");
+        }
+        // In gear: the gear alone, and no on-coming clutch.
+        let text = render(&run_shift_for(1.5, t0), 160, 45);
+        let line = text.lines().find(|l| l.starts_with(" Drive ")).unwrap();
+        assert!(line.contains("gear 3 │"), "{line}");
+        assert!(!line.contains("gear 2 clutch"), "{line}");
+        // A model without any of them has no drive line.
+        let text = render(&run_for(1.0, t0), 160, 45);
+        assert!(!text.contains(" Drive "), "{text}");
+    }
+
+    #[test]
     fn the_view_says_when_there_is_no_node_and_survives_a_small_terminal() {
         let mut s = WatchState::new("lonely");
         s.tick(Instant::now(), false);
@@ -797,6 +881,8 @@ mod tests {
         // Too small for the layout: still draws without panicking, header first.
         let s = run_for(1.0, Instant::now());
         let text = render(&s, 40, 10);
+        assert!(text.starts_with(" driveline watch"), "{text}");
+        let text = render(&run_shift_for(1.0, Instant::now()), 40, 10);
         assert!(text.starts_with(" driveline watch"), "{text}");
     }
 

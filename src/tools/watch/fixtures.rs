@@ -1,14 +1,16 @@
 //! Synthetic samples for the watch's tests: a status, frames of a node
 //! with a shuffle and a lash crossing, clunk events, and a state folded
-//! from a run of them.
+//! from a run of them; and the same node with a locked torque converter
+//! and a gearbox, shifting 2→3.
 
 use std::f64::consts::TAU;
 use std::time::{Duration, Instant};
 
 use super::state::WatchState;
 use crate::telemetry::payload::{
-    fixed_names, fixed_text, ClunkSample, FrameSample, StatusSample, CONTACT_COAST, CONTACT_DRIVE,
-    CONTACT_GAP, FAULT_NONE,
+    fixed_names, fixed_text, ClunkSample, FrameSample, StatusSample, CLUTCH_NONE,
+    CLUTCH_SLIP_BACKWARD, CLUTCH_SLIP_FORWARD, CLUTCH_STUCK, CONTACT_COAST, CONTACT_DRIVE,
+    CONTACT_GAP, FAULT_NONE, GEAR_SLOT, ONCOMING_SLOT,
 };
 use crate::telemetry::subscriber::Received;
 
@@ -97,6 +99,15 @@ pub(super) fn clunk(index: u32, mesh: u8, t_s: f64) -> ClunkSample {
 
 /// A state after `seconds` of synthetic run with status every 100 ms.
 pub(super) fn run_for(seconds: f64, t0: Instant) -> WatchState {
+    run_of(seconds, t0, status, frame)
+}
+
+fn run_of(
+    seconds: f64,
+    t0: Instant,
+    status: fn(u32, u64) -> StatusSample,
+    frame: fn(u64) -> FrameSample,
+) -> WatchState {
     let mut s = WatchState::new("bench1");
     let n = (seconds * 1e3) as u64;
     for k in 0..n {
@@ -108,4 +119,61 @@ pub(super) fn run_for(seconds: f64, t0: Instant) -> WatchState {
     }
     s.tick(t0 + Duration::from_millis(n), true);
     s
+}
+
+/// The status of the synthetic node with a lock-up clutch, a converter and
+/// a six-speed gearbox.
+pub(super) fn shift_status(pid: u32, frame_index: u64) -> StatusSample {
+    StatusSample {
+        n_clutches: 3,
+        has_converter: 1,
+        gear_count: 6,
+        clutch_names: fixed_names(["lockup", GEAR_SLOT, ONCOMING_SLOT]),
+        ..status(pid, frame_index)
+    }
+}
+
+/// Frame `k` of the synthetic node shifting 2→3: waiting 0.6–0.65 s,
+/// torque phase to 0.7 s, inertia phase to 1.0 s (2nd's clutch slipping at
+/// −10 rad/s, 3rd's at +20 rad/s), in 3rd after; the lock-up clutch stuck
+/// and the converter at a speed ratio of 0.998 throughout.
+pub(super) fn shift_frame(k: u64) -> FrameSample {
+    let mut f = frame(k);
+    let t = f.sim_time_s;
+    f.n_clutches = 3;
+    f.converter_speed_ratio = 0.998;
+    f.converter_pump_nm = -2.0;
+    f.converter_turbine_nm = 2.1;
+    f.clutch_state[0] = CLUTCH_STUCK;
+    f.clutch_torque_nm[0] = 150.0;
+    f.clutch_capacity_nm[0] = 1000.0;
+    let (gear, requested, phase) = match t {
+        t if t < 0.6 => (2, 2, 0),
+        t if t < 0.65 => (2, 3, 1),
+        t if t < 0.7 => (2, 3, 2),
+        t if t < 1.0 => (2, 3, 3),
+        _ => (3, 3, 0),
+    };
+    f.gear = gear;
+    f.requested_gear = requested;
+    f.shift_phase = phase;
+    if phase == 3 {
+        f.clutch_state[1] = CLUTCH_SLIP_BACKWARD;
+        f.clutch_slip_rad_s[1] = -10.0;
+        f.clutch_state[2] = CLUTCH_SLIP_FORWARD;
+        f.clutch_slip_rad_s[2] = 20.0;
+    } else {
+        f.clutch_state[1] = CLUTCH_STUCK;
+        f.clutch_state[2] = if phase == 0 {
+            CLUTCH_NONE
+        } else {
+            CLUTCH_SLIP_FORWARD
+        };
+    }
+    f
+}
+
+/// A state after `seconds` of the synthetic shifting run.
+pub(super) fn run_shift_for(seconds: f64, t0: Instant) -> WatchState {
+    run_of(seconds, t0, shift_status, shift_frame)
 }

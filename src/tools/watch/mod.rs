@@ -1,5 +1,6 @@
 //! `driveline watch`: a live terminal view of one node for a person at the
-//! bench — speeds, mesh contact states, clunk events and the node's health.
+//! bench — speeds, mesh contact states, clutches, converter and gear, clunk
+//! events and the node's health.
 //!
 //! What enters: telemetry samples (frames, clunk events, status) from a
 //! [`TelemetrySubscriber`](crate::telemetry::subscriber::TelemetrySubscriber),
@@ -30,8 +31,10 @@ mod text;
 
 pub use draw::draw;
 pub use snapshot::{gather, snapshot};
-pub use state::{rpm, ClunkRow, Health, HistPoint, Link, MeshView, WatchState};
-pub use text::{contact_name, fmt_energy, headline};
+pub use state::{
+    rpm, ClunkRow, ClutchView, DriveView, GearView, Health, HistPoint, Link, MeshView, WatchState,
+};
+pub use text::{contact_name, drive_text, fmt_energy, headline};
 
 /// Seconds of history kept for the charts and sparklines.
 pub const HISTORY_S: f64 = 5.0;

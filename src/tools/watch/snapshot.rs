@@ -2,18 +2,20 @@
 //!
 //! [`gather`] subscribes, waits for the node's status and folds samples for
 //! a moment; [`snapshot`] turns the state into plain text (the status as
-//! `driveline status` prints it, then speeds, meshes and the newest clunk
-//! events) for the command layer to print.
+//! `driveline status` prints it, then speeds, meshes, the drive — clutches,
+//! converter, gear — and the newest clunk events) for the command layer to
+//! print.
 
 use std::time::{Duration, Instant};
 
 use super::state::{rpm, WatchState};
-use super::text::{contact_name, fmt_energy, headline, no_negative_zero};
+use super::text::{contact_name, drive_text, fmt_energy, headline, no_negative_zero};
 use super::WatchError;
 use crate::telemetry::subscriber::{Streams, TelemetrySubscriber};
 
 /// The state as plain text: the status (as `driveline status` prints it),
-/// then speeds, meshes and the newest clunk events.
+/// then speeds, meshes, the drive (for a model with clutches, a converter or
+/// a gearbox) and the newest clunk events.
 pub fn snapshot(s: &WatchState) -> String {
     use std::fmt::Write as _;
     let mut out = String::new();
@@ -63,6 +65,9 @@ pub fn snapshot(s: &WatchState) -> String {
                     "   lash edge seen at ±{h:.4} mm"
                 ))
             );
+        }
+        if let Some(d) = s.drive() {
+            let _ = writeln!(out, "drive: {}", drive_text(&d));
         }
     } else {
         let _ = writeln!(out, "no frames received");
@@ -143,7 +148,7 @@ pub fn gather(instance: &str, wait: Duration, settle: Duration) -> Result<WatchS
 
 #[cfg(test)]
 mod tests {
-    use super::super::fixtures::{clunk, run_for, MESHES, NAMES};
+    use super::super::fixtures::{clunk, run_for, run_shift_for, MESHES, NAMES};
     use super::*;
 
     #[test]
@@ -167,5 +172,15 @@ mod tests {
             text.contains("transmission   coast double  impact 0.123 m/s"),
             "{text}"
         );
+        assert!(!text.contains("drive:"), "{text}");
+    }
+
+    #[test]
+    fn the_snapshot_has_the_gear_the_converter_and_the_clutches() {
+        let text = snapshot(&run_shift_for(0.85, Instant::now()));
+        let want = "drive: gear 2 → 3, inertia phase · converter speed ratio 0.998 · \
+                    clutches lockup stuck +0.0 rpm, gear 2 clutch slip- -95.5 rpm, \
+                    gear 3 clutch slip+ +191.0 rpm\n";
+        assert!(text.contains(want), "no `{want}` in\n{text}");
     }
 }

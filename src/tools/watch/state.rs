@@ -3,8 +3,9 @@
 //! Samples enter through [`WatchState::fold`] (a frame, a clunk event or a
 //! status, with the instant it was received) and the clock through
 //! [`WatchState::tick`]; what leaves is read through the state's methods —
-//! speeds and history, mesh views, the clunk list, presence and health — by
-//! the drawing and the text snapshot. Nothing here draws or touches a terminal.
+//! speeds and history, mesh views, the clutches and the gear, the clunk
+//! list, presence and health — by the drawing and the text snapshot.
+//! Nothing here draws or touches a terminal.
 
 use std::collections::VecDeque;
 use std::f64::consts::TAU;
@@ -12,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use super::{HISTORY_DT_S, HISTORY_S, MAX_CLUNKS, RESTART_NOTICE, STALE_AFTER, WARN_FOR};
 use crate::telemetry::payload::{
-    fault_name, text_of, ClunkSample, FrameSample, StatusSample, CONTACT_GAP, FAULT_NONE,
-    MAX_COORDS, MAX_MESHES,
+    fault_name, text_of, ClunkSample, FrameSample, StatusSample, CLUTCH_NONE, CONTACT_GAP,
+    FAULT_NONE, MAX_CLUTCHES, MAX_COORDS, MAX_MESHES,
 };
 use crate::telemetry::subscriber::{Received, StreamCount};
 
@@ -92,6 +93,40 @@ impl MeshView {
             .filter(|h| *h > 0.0)
             .map(|h| (self.x_mm / h).clamp(-1.0, 1.0))
     }
+}
+
+/// One clutch as the watch shows it (from the newest frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClutchView {
+    /// The clutch element's name, or `gear N clutch` for the gearbox's slots
+    /// (a person wants the gear, not the slot).
+    pub label: String,
+    /// State code (`CLUTCH_STUCK`, `CLUTCH_SLIP_FORWARD`, `CLUTCH_SLIP_BACKWARD`).
+    pub state: u8,
+    /// Slip speed, rpm.
+    pub slip_rpm: f64,
+}
+
+/// The gear and the shift under way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GearView {
+    /// Gear engaged (the off-going one during a shift).
+    pub gear: u8,
+    /// Gear requested (the on-coming one during a shift).
+    pub requested: u8,
+    /// Shift phase code (0 none, 1 waiting, 2 torque phase, 3 inertia phase).
+    pub phase: u8,
+}
+
+/// What the watch shows of the clutches, the torque converter and the gear.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DriveView {
+    /// The gear, with a gearbox.
+    pub gear: Option<GearView>,
+    /// The converter's speed ratio (turbine over pump), with a converter.
+    pub converter_speed_ratio: Option<f64>,
+    /// The clutches, elements first; the on-coming gear's only during a shift.
+    pub clutches: Vec<ClutchView>,
 }
 
 /// A clunk event in the list, with the run (restarts before it) it came from.
@@ -442,6 +477,53 @@ impl WatchState {
         &self.meshes
     }
 
+    /// The clutches, the converter and the gear of the newest frame; `None`
+    /// without a frame, or for a model that has none of them.
+    pub fn drive(&self) -> Option<DriveView> {
+        let f = self.frame.as_ref()?;
+        let st = self.status.as_ref();
+        let n = usize::from(f.n_clutches).min(MAX_CLUTCHES);
+        // Without a status yet: a gearbox's gear is never 0.
+        let gearbox = st.map_or(f.gear > 0, |s| s.has_gearbox());
+        let converter = st.is_some_and(|s| s.has_converter());
+        // With a gearbox, its two slots come after the clutch elements'.
+        let n_element = if gearbox { n.saturating_sub(2) } else { n };
+        let clutches = (0..n)
+            .filter(|&k| f.clutch_state[k] != CLUTCH_NONE)
+            .map(|k| {
+                let label = if k >= n_element {
+                    let gear = if k == n_element {
+                        f.gear
+                    } else {
+                        f.requested_gear
+                    };
+                    format!("gear {gear} clutch")
+                } else {
+                    match st {
+                        Some(s) if k < usize::from(s.n_clutches) => text_of(&s.clutch_names[k]),
+                        _ => format!("clutch {k}"),
+                    }
+                };
+                ClutchView {
+                    label,
+                    state: f.clutch_state[k],
+                    slip_rpm: rpm(f.clutch_slip_rad_s[k]),
+                }
+            })
+            .collect();
+        let view = DriveView {
+            gear: gearbox.then_some(GearView {
+                gear: f.gear,
+                requested: f.requested_gear,
+                phase: f.shift_phase,
+            }),
+            converter_speed_ratio: converter.then_some(f.converter_speed_ratio),
+            clutches,
+        };
+        (view.gear.is_some() || view.converter_speed_ratio.is_some() || !view.clutches.is_empty())
+            .then_some(view)
+    }
+
     /// The two coordinates charted: the turbine (engine side) and the wheel
     /// (road side) show the shuffle best; by name, else the first and last.
     pub fn chart_coords(&self) -> Vec<usize> {
@@ -518,7 +600,7 @@ pub(super) fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::fixtures::{clunk, frame, run_for, status, MESHES, NAMES};
+    use super::super::fixtures::{clunk, frame, run_for, run_shift_for, status, MESHES, NAMES};
     use super::super::headline;
     use super::*;
     use crate::telemetry::payload::CONTACT_DRIVE;
@@ -541,6 +623,48 @@ mod tests {
         assert_eq!(s.chart_coords(), vec![0, 3]);
         assert_eq!(s.link(), Link::Live);
         assert_eq!(s.health(), Health::Good);
+    }
+
+    #[test]
+    fn the_drive_view_follows_the_gear_the_shift_and_the_clutches() {
+        use crate::telemetry::payload::{CLUTCH_SLIP_BACKWARD, CLUTCH_SLIP_FORWARD, CLUTCH_STUCK};
+        let t0 = Instant::now();
+        // The paper car has no clutch, converter or gearbox: nothing to show.
+        assert_eq!(run_for(0.5, t0).drive(), None);
+        // In 2nd before the shift: the lock-up and 2nd's clutch, both stuck.
+        let d = run_shift_for(0.5, t0).drive().unwrap();
+        assert_eq!(
+            d.gear,
+            Some(GearView {
+                gear: 2,
+                requested: 2,
+                phase: 0
+            })
+        );
+        assert_eq!(d.converter_speed_ratio, Some(0.998));
+        let labels: Vec<&str> = d.clutches.iter().map(|c| c.label.as_str()).collect();
+        assert_eq!(labels, ["lockup", "gear 2 clutch"]);
+        assert!(d.clutches.iter().all(|c| c.state == CLUTCH_STUCK));
+        // In the inertia phase: 3rd's clutch slips, and shows up.
+        let d = run_shift_for(0.85, t0).drive().unwrap();
+        assert_eq!(
+            d.gear,
+            Some(GearView {
+                gear: 2,
+                requested: 3,
+                phase: 3
+            })
+        );
+        let labels: Vec<&str> = d.clutches.iter().map(|c| c.label.as_str()).collect();
+        assert_eq!(labels, ["lockup", "gear 2 clutch", "gear 3 clutch"]);
+        assert_eq!(d.clutches[1].state, CLUTCH_SLIP_BACKWARD);
+        assert_eq!(d.clutches[2].state, CLUTCH_SLIP_FORWARD);
+        assert!((d.clutches[2].slip_rpm - rpm(20.0)).abs() < 1e-9);
+        // After it: 3rd, and the on-coming slot empty again.
+        let d = run_shift_for(1.5, t0).drive().unwrap();
+        assert_eq!(d.gear.map(|g| (g.gear, g.phase)), Some((3, 0)));
+        assert_eq!(d.clutches.len(), 2);
+        assert_eq!(d.clutches[1].label, "gear 3 clutch");
     }
 
     #[test]
