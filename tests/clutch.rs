@@ -341,8 +341,9 @@ impl driveline_hil::node::NodeSink for Quiet {
 }
 
 /// The clutch capacity from CAN (`TCU_ClutchCmd` of our own interface, the
-/// `clutch_capacity` command): the node keeps the element's capacity until
-/// the first frame, takes each one at the next frame, and holds the last.
+/// `clutch_capacity` command): the node keeps the capacity at t = 0 (the
+/// scenario's, as offline) until the first frame, takes each one at the next
+/// frame, and holds the last.
 #[test]
 fn the_clutch_capacity_from_can_opens_and_closes_the_lock_up_clutch() {
     use driveline_hil::can::map::CompiledMap;
@@ -397,12 +398,17 @@ fn the_clutch_capacity_from_can_opens_and_closes_the_lock_up_clutch() {
             st.clutch_slip_rad_s(0),
         ));
     }
-    // The element's 300 N·m before the first frame: the initial 50 rpm of slip locks up.
-    let (s, cap, state, _) = trace[400];
+    // The scenario's 60 N·m at t = 0 before the first frame: the initial
+    // 50 rpm of slip locks up (at 0.016 s, as offline), and it holds the
+    // cruise; the tip-in's 140 N·m is beyond it, as the node holds it (the
+    // scenario's rise to 300 N·m is offline only).
+    let (s, cap, state, _) = trace[90];
     assert_eq!(
         (s, cap, state),
-        (NodeState::Running, 300.0, ClutchState::Stuck)
+        (NodeState::Running, 60.0, ClutchState::Stuck)
     );
+    let (_, cap, state, _) = trace[400];
+    assert_eq!((cap, state), (60.0, ClutchState::SlipForward));
     // Open: the engine, with the cruise torque and nothing to drive, runs away from the turbine.
     let (_, cap, state, slip) = trace[1150];
     assert_eq!((cap, state), (0.0, ClutchState::SlipForward));

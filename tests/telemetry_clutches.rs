@@ -14,7 +14,6 @@ use std::sync::Arc;
 
 use driveline_hil::can::map::CompiledMap;
 use driveline_hil::can::BusCounters;
-use driveline_hil::config::Override;
 use driveline_hil::node::executive::{FrameInfo, FrameObserver};
 use driveline_hil::node::{NodeCore, NodeSink};
 use driveline_hil::plant::solver::ClutchState;
@@ -56,13 +55,9 @@ fn run_converter_upshift() -> Run {
     let path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/vehicle/converter-upshift.toml");
     // The config closes the lock-up clutch with the scenario's
-    // `clutch_capacity_nm` (a constant 1000 N·m), which only the offline run
-    // applies: the node holds the element's own capacity (0 in
-    // torque-converter.toml) until a `clutch_capacity` command, and the
-    // scenario's controller sends none. The element gets the scenario's
-    // constant, so the node runs the locked car the config describes.
-    let lock: Override = "elements.lockup.capacity_nm=1000".parse().unwrap();
-    let cfg = driveline_hil::config::load(&path, &[lock]).unwrap_or_else(|e| panic!("{e}"));
+    // `clutch_capacity_nm` (a constant 1000 N·m), which the scenario's
+    // controller sends as the `clutch_capacity` command (TCU_ClutchCmd).
+    let cfg = driveline_hil::config::load(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
     let map = || CompiledMap::for_config(&cfg).unwrap().map;
     let mut core = NodeCore::new(&cfg, map()).unwrap();
     let mut tcu = scenario_stand_in(&cfg, map());

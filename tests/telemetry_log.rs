@@ -236,16 +236,10 @@ fn the_mf4_of_a_converter_car_shifting_has_its_clutch_converter_and_gear_channel
     let log = logger(&inst, &mf4);
     let config =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-configs/vehicle/converter-upshift.toml");
-    // The lock-up clutch closed as the scenario closes it offline (the
-    // node's controller sends no clutch command; tests/telemetry_clutches.rs).
+    // The lock-up clutch closed by the scenario's controller, as offline.
     let run = Command::new(bin())
         .args(["run", "--priority", "0", "--instance", &inst])
-        .args([
-            "--duration",
-            "1.6",
-            "--set",
-            "elements.lockup.capacity_nm=1000",
-        ])
+        .args(["--duration", "1.6"])
         .arg("--config")
         .arg(&config)
         .stdout(Stdio::piped())

@@ -237,6 +237,13 @@ impl NodeCore {
             .filter(|_| map.receives(Command::ClutchCapacityNm));
         let mut stepper = Drivetrain::new(model, cfg.solver)?;
         let takes_gear = stepper.gearbox().is_some() && map.receives(Command::GearRequest);
+        // Each clutch at its capacity at t = 0, as offline (the scenario's,
+        // else the element's): a lock-up clutch the config closes starts
+        // closed, not open until the controller's first command.
+        let p = &model.powertrain;
+        for (i, c) in p.clutches[..p.element_clutch_count()].iter().enumerate() {
+            stepper.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, 0.0));
+        }
         let (theta, omega) = model.steady_state(cruise_nm, cfg.initial_engine_speed_rad_s)?;
         stepper.set_state(&theta, &omega, cruise_nm, 0)?;
         let node = &cfg.node;
@@ -449,7 +456,7 @@ impl NodeCore {
                 self.stepper.set_load_inputs(&inputs);
             }
             if let Some(i) = self.commanded_clutch {
-                // Held between frames; the element's capacity until the first one.
+                // Held between frames; the capacity at t = 0 until the first one.
                 if let Some(cap) = self.io.commands().get(Command::ClutchCapacityNm) {
                     self.stepper.set_clutch_capacity(i, cap.max(0.0));
                 }
