@@ -273,17 +273,7 @@ fn the_lock_up_clutch_matches_the_reference() {
         &reference::RunView::of_reference(&refr),
         &[engine, turbine],
     );
-    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
-        eprintln!(
-            "{} {:.7} s (reference {:.7}): dt {:+.3} µs, torque {:.3} N·m (reference {:.3})",
-            a.kind(),
-            a.t_s,
-            b.t_s,
-            (a.t_s - b.t_s) * 1e6,
-            a.torque_nm,
-            b.torque_nm
-        );
-    }
+    reference::print_transitions(&run.clutch_transitions, &refr.clutch_transitions);
     eprintln!(
         "events equal {}, max event dt {:.3} µs, max dv/v {:.2e}, speed errors engine/turbine {:.2e}/{:.2e} rad/s",
         c.counts_equal,
@@ -295,20 +285,12 @@ fn the_lock_up_clutch_matches_the_reference() {
     // Measured: every transition within 0.44 µs, its torque within 0.003 N·m;
     // the clunks equal, within 0.57 µs and 6.8e-5 in velocity; speeds within
     // 4.4e-4 (engine) and 1.2e-3 rad/s (turbine), as the baseline's.
-    assert_eq!(
-        run.clutch_transitions.len(),
-        refr.clutch_transitions.len(),
-        "{:?}",
-        run.clutch_transitions
+    reference::assert_transitions(
+        &run.clutch_transitions,
+        &refr.clutch_transitions,
+        2e-6,
+        0.05,
     );
-    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
-        assert_eq!((a.from, a.to), (b.from, b.to));
-        assert!((a.t_s - b.t_s).abs() < 2e-6, "{a:?} against {b:?}");
-        assert!(
-            (a.torque_nm - b.torque_nm).abs() < 0.05,
-            "{a:?} against {b:?}"
-        );
-    }
     assert!(c.counts_equal, "{c:?}");
     assert!(c.max_event_dt_s < 10e-6, "{c:?}");
     assert!(c.max_velocity_rel_err < 0.0025, "{c:?}");

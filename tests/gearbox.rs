@@ -330,17 +330,7 @@ fn the_upshift_matches_the_reference_integrating_the_shift_model() {
             &coords,
         )
     };
-    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
-        eprintln!(
-            "{} {:.7} s (reference {:.7}): dt {:+.3} µs, torque {:.3} N·m (reference {:.3})",
-            a.kind(),
-            a.t_s,
-            b.t_s,
-            (a.t_s - b.t_s) * 1e6,
-            a.torque_nm,
-            b.torque_nm
-        );
-    }
+    reference::print_transitions(&run.clutch_transitions, &refr.clutch_transitions);
     eprintln!(
         "events {} / {} equal {}, max event dt {:.3} µs, max dv/v {:.2e}, speed errors {:?} rad/s",
         run.events.len(),
@@ -354,21 +344,7 @@ fn the_upshift_matches_the_reference_integrating_the_shift_model() {
         "the baseline's speed errors on the same coordinates {:?} rad/s",
         base_c.max_speed_err_rad_s
     );
-    assert_eq!(
-        run.clutch_transitions.len(),
-        refr.clutch_transitions.len(),
-        "{:?} against {:?}",
-        run.clutch_transitions,
-        refr.clutch_transitions
-    );
-    for (a, b) in run.clutch_transitions.iter().zip(&refr.clutch_transitions) {
-        assert_eq!((a.from, a.to), (b.from, b.to));
-        assert!((a.t_s - b.t_s).abs() < 2e-6, "{a:?} against {b:?}");
-        assert!(
-            (a.torque_nm - b.torque_nm).abs() < 0.5,
-            "{a:?} against {b:?}"
-        );
-    }
+    reference::assert_transitions(&run.clutch_transitions, &refr.clutch_transitions, 2e-6, 0.5);
     assert!(c.counts_equal, "{c:?}");
     assert!(c.max_event_dt_s < 10e-6, "{c:?}");
     assert!(c.max_velocity_rel_err < 0.0025, "{c:?}");

@@ -145,6 +145,13 @@ pub fn with_window(
 ) -> Vec<ManoeuvreWindow> {
     let run_end = windows.last().map_or(end, |w| w.end_s);
     let end = end.min(run_end);
+    let new = ManoeuvreWindow {
+        manoeuvre: Manoeuvre {
+            kind,
+            start_s: start,
+        },
+        end_s: end,
+    };
     let mut out = Vec::with_capacity(windows.len() + 2);
     let mut resumed = false;
     for w in windows {
@@ -152,13 +159,7 @@ pub fn with_window(
         if w.end_s <= start || w_start >= end {
             if w_start >= end && !resumed {
                 resumed = true;
-                out.push(ManoeuvreWindow {
-                    manoeuvre: Manoeuvre {
-                        kind,
-                        start_s: start,
-                    },
-                    end_s: end,
-                });
+                out.push(new);
             }
             out.push(*w);
             continue;
@@ -172,13 +173,7 @@ pub fn with_window(
         }
         if !resumed {
             resumed = true;
-            out.push(ManoeuvreWindow {
-                manoeuvre: Manoeuvre {
-                    kind,
-                    start_s: start,
-                },
-                end_s: end,
-            });
+            out.push(new);
         }
         if w.end_s > end {
             out.push(ManoeuvreWindow {
@@ -191,13 +186,7 @@ pub fn with_window(
         }
     }
     if !resumed {
-        out.push(ManoeuvreWindow {
-            manoeuvre: Manoeuvre {
-                kind,
-                start_s: start,
-            },
-            end_s: end,
-        });
+        out.push(new);
     }
     out
 }

@@ -1092,3 +1092,37 @@ pub fn decimation_for(h: f64, sample_dt_s: f64) -> usize {
     );
     d as usize
 }
+
+/// Prints a run's clutch transitions beside the reference's.
+pub fn print_transitions(run: &[ClutchTransition], refr: &[ClutchTransition]) {
+    for (a, b) in run.iter().zip(refr) {
+        eprintln!(
+            "{} {:.7} s (reference {:.7}): dt {:+.3} µs, torque {:.3} N·m (reference {:.3})",
+            a.kind(),
+            a.t_s,
+            b.t_s,
+            (a.t_s - b.t_s) * 1e6,
+            a.torque_nm,
+            b.torque_nm
+        );
+    }
+}
+
+/// Asserts a run's clutch transitions are the reference's: the same ones in
+/// order, each within `dt_s` in time and `torque_nm` in torque.
+pub fn assert_transitions(
+    run: &[ClutchTransition],
+    refr: &[ClutchTransition],
+    dt_s: f64,
+    torque_nm: f64,
+) {
+    assert_eq!(run.len(), refr.len(), "{run:?} against {refr:?}");
+    for (a, b) in run.iter().zip(refr) {
+        assert_eq!((a.from, a.to), (b.from, b.to));
+        assert!((a.t_s - b.t_s).abs() < dt_s, "{a:?} against {b:?}");
+        assert!(
+            (a.torque_nm - b.torque_nm).abs() < torque_nm,
+            "{a:?} against {b:?}"
+        );
+    }
+}
