@@ -32,10 +32,8 @@ fn frames(cfg: &RunConfig) -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
     let profile = &cfg.scenario.mean_torque;
     let mut dt = Drivetrain::new(model, cfg.solver)?;
     let (theta, omega) = model.steady_state(profile.at(0.0), cfg.initial_engine_speed_rad_s)?;
-    let clutches = &model.powertrain.clutches[..model.powertrain.element_clutch_count()];
-    for (i, c) in clutches.iter().enumerate() {
-        dt.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, 0.0));
-    }
+    let clutches = model.powertrain.element_clutches();
+    cfg.scenario.set_clutch_capacities(clutches, 0.0, &mut dt);
     dt.set_state(&theta, &omega, profile.at(0.0), 0)?;
     let mut det = ClunkDetector::new(model, cfg.clunk);
     let h = cfg.solver.step_s;
@@ -54,9 +52,8 @@ fn frames(cfg: &RunConfig) -> anyhow::Result<(Vec<f64>, Vec<f64>)> {
         for _ in 0..STEPS_PER_FRAME {
             k += 1;
             if cfg.scenario.drives_clutches() {
-                for (i, c) in clutches.iter().enumerate() {
-                    dt.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, k as f64 * h));
-                }
+                cfg.scenario
+                    .set_clutch_capacities(clutches, k as f64 * h, &mut dt);
             }
             let (report, _) = dt.step(profile.at(k as f64 * h));
             det.process(&report, dt.time_s(), |n| {

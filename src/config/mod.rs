@@ -22,6 +22,7 @@ mod validate;
 use std::path::{Path, PathBuf};
 
 use crate::plant::clunk::ClunkSettings;
+use crate::plant::drivetrain::Drivetrain;
 use crate::plant::manoeuvre::ManoeuvreWindow;
 use crate::plant::model::forcing::PiecewiseLinear;
 use crate::plant::model::{Clutch, LoadInputs, Loads, MeanTorqueProfile, Model, ThrottleMap};
@@ -133,6 +134,17 @@ impl Scenario {
         match self.clutch_capacity.get(i) {
             Some(Some(p)) => p.at(t_s),
             _ => clutch.capacity_nm,
+        }
+    }
+
+    /// Sets each of the model's clutch elements (`clutches`,
+    /// [`Powertrain::element_clutches`]) on `dt` to its capacity at `t_s`;
+    /// allocation-free.
+    ///
+    /// [`Powertrain::element_clutches`]: crate::plant::model::Powertrain::element_clutches
+    pub fn set_clutch_capacities(&self, clutches: &[Clutch], t_s: f64, dt: &mut Drivetrain) {
+        for (i, c) in clutches.iter().enumerate() {
+            dt.set_clutch_capacity(i, self.clutch_capacity_at(c, i, t_s));
         }
     }
 

@@ -240,10 +240,8 @@ impl NodeCore {
         // Each clutch at its capacity at t = 0, as offline (the scenario's,
         // else the element's): a lock-up clutch the config closes starts
         // closed, not open until the controller's first command.
-        let p = &model.powertrain;
-        for (i, c) in p.clutches[..p.element_clutch_count()].iter().enumerate() {
-            stepper.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, 0.0));
-        }
+        cfg.scenario
+            .set_clutch_capacities(model.powertrain.element_clutches(), 0.0, &mut stepper);
         let (theta, omega) = model.steady_state(cruise_nm, cfg.initial_engine_speed_rad_s)?;
         stepper.set_state(&theta, &omega, cruise_nm, 0)?;
         let node = &cfg.node;

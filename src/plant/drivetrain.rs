@@ -200,7 +200,8 @@ impl Drivetrain {
     pub fn new(model: &Model, settings: SolverSettings) -> Result<Self, DrivetrainError> {
         let p = &model.powertrain;
         let n_element = p.element_clutch_count();
-        let mut clutch_names: Vec<String> = p.clutches[..n_element]
+        let mut clutch_names: Vec<String> = p
+            .element_clutches()
             .iter()
             .map(|c| c.name.clone())
             .collect();

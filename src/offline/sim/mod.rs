@@ -279,10 +279,8 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let (theta, omega) =
         model.steady_state_with(profile.at(0.0), cfg.initial_engine_speed_rad_s, &inputs0)?;
     // The scenario drives the clutch elements; a gear's clutches belong to its shifts.
-    let clutches = &model.powertrain.clutches[..model.powertrain.element_clutch_count()];
-    for (i, c) in clutches.iter().enumerate() {
-        st.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, 0.0));
-    }
+    let clutches = model.powertrain.element_clutches();
+    cfg.scenario.set_clutch_capacities(clutches, 0.0, &mut st);
     st.set_state(&theta, &omega, profile.at(0.0), 0)?;
     let drives_clutches = cfg.scenario.drives_clutches();
     let mut clutch_transitions = Vec::new();
@@ -367,9 +365,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         }
         if drives_clutches {
             // At the step's end, as the mean torque: the step ramps between.
-            for (i, c) in clutches.iter().enumerate() {
-                st.set_clutch_capacity(i, cfg.scenario.clutch_capacity_at(c, i, t_end));
-            }
+            cfg.scenario.set_clutch_capacities(clutches, t_end, &mut st);
         }
         // A gear request acts from the first step starting at or after it
         // (within half a step, so that a request on a step boundary is not
@@ -456,8 +452,7 @@ fn shuffle_coordinate(model: &crate::plant::model::Model) -> usize {
     let p = &model.powertrain;
     let e = p.engine_coordinate;
     // A gear's clutch does not count: behind it the engine is the input's.
-    let elements = p.element_clutch_count();
-    for (c, u) in p.clutches[..elements].iter().zip(&model.clutch_slip_shapes) {
+    for (c, u) in p.element_clutches().iter().zip(&model.clutch_slip_shapes) {
         if let Some(u) = u {
             if u[e] != 0.0 {
                 return if u[c.driving] != 0.0 {

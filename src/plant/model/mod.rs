@@ -217,6 +217,13 @@ impl Powertrain {
         self.clutches.len() - gears
     }
 
+    /// The clutches that are elements of their own, the first of
+    /// [`Powertrain::clutches`] (a scenario and the CAN command drive them; a
+    /// gear's clutches belong to its shifts).
+    pub fn element_clutches(&self) -> &[Clutch] {
+        &self.clutches[..self.element_clutch_count()]
+    }
+
     /// The same powertrain with the gearbox's clutches of gear state `state`;
     /// `None` without a gearbox or for a gear it does not have.
     pub fn in_state(&self, state: GearState) -> Option<Powertrain> {
