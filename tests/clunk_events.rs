@@ -32,6 +32,7 @@ fn gear_pair() -> Model {
             stiffness_n_per_m: 5e8,
             lash_m: LASH,
             contact_damping_n_s_per_m: 0.0,
+            transmission_error: None,
         }],
         clutches: vec![],
         converters: vec![],

@@ -54,6 +54,15 @@ fn baseline_doc() -> toml::Value {
         .as_table_mut()
         .unwrap()
         .insert("hub_to_sun".into(), toml::Value::Table(gearbox));
+    // Nor a transmission error: the transmission's mesh gets one.
+    let te: toml::Table =
+        "teeth = 36\nharmonics = [{ order = 1, amplitude_m = 1.0e-6, phase_rad = 0.0 }]\n"
+            .parse()
+            .unwrap();
+    doc["elements"]["transmission"]
+        .as_table_mut()
+        .unwrap()
+        .insert("transmission_error".into(), toml::Value::Table(te));
     let shift: toml::Table = "at_s = 1.5\ngear = 1\n".parse().unwrap();
     doc["scenario"].as_table_mut().unwrap().insert(
         "shifts".into(),
@@ -161,7 +170,8 @@ fn schema_fields() -> BTreeSet<String> {
                 format!("{pat}.{name}")
             });
         }
-        if pat.starts_with("elements.<") {
+        // An element's own table (not one inside it) is tagged by its kind.
+        if pat.starts_with("elements.<") && pat.matches('.').count() == 1 {
             fields.insert(format!("{pat}.kind"));
         }
     }
@@ -328,6 +338,67 @@ fn cases() -> Vec<Case> {
             "-1.0",
             "elements.transmission.contact_damping_n_s_per_m",
             "≥ 0",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error",
+            "elements.transmission.transmission_error",
+            "3",
+            "elements.transmission.transmission_error",
+            "invalid type",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error.teeth",
+            "elements.transmission.transmission_error.teeth",
+            "0",
+            "elements.transmission.transmission_error.teeth",
+            "at least one tooth",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error.teeth",
+            "elements.transmission.transmission_error.teeth",
+            "-3",
+            "elements.transmission.transmission_error.teeth",
+            "invalid value",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error.harmonics",
+            "elements.transmission.transmission_error.harmonics",
+            "[]",
+            "elements.transmission.transmission_error.harmonics",
+            "at least one harmonic",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error.harmonics[].order",
+            "elements.transmission.transmission_error.harmonics.0.order",
+            "9",
+            "elements.transmission.transmission_error.harmonics[0].order",
+            "from 1 to 8",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error.harmonics[].order",
+            "elements.transmission.transmission_error.harmonics",
+            "[{ order = 2, amplitude_m = 1e-6 }, { order = 2, amplitude_m = 2e-6 }]",
+            "elements.transmission.transmission_error.harmonics[1].order",
+            "given twice",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error.harmonics[].amplitude_m",
+            "elements.transmission.transmission_error.harmonics.0.amplitude_m",
+            "-1e-6",
+            "elements.transmission.transmission_error.harmonics[0].amplitude_m",
+            "≥ 0",
+        ),
+        case(
+            "elements.<gear_pair>.transmission_error.harmonics[].amplitude_m",
+            "elements.transmission.transmission_error.harmonics.0.amplitude_m",
+            "5.0",
+            "elements.transmission.transmission_error.harmonics[0].amplitude_m",
+            "of microns",
+        ),
+        any_of_type(
+            "elements.<gear_pair>.transmission_error.harmonics[].phase_rad",
+            "elements.transmission.transmission_error.harmonics.0.phase_rad",
+            "-2.0",
         ),
         case(
             "elements.<clutch>.kind",

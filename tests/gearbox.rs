@@ -442,7 +442,7 @@ fn the_study_beyond_the_paper_runs_and_shows_what_the_docs_say() {
             .unwrap_or_else(|| panic!("no {name}"))
             .result
     };
-    assert_eq!(rows.len(), 10);
+    assert_eq!(rows.len(), 14);
     let md = std::fs::read_to_string(out.path().join("study.md")).unwrap();
     for r in &rows {
         assert!(md.contains(&format!("| {} |", r.scenario)), "{md}");
@@ -483,6 +483,38 @@ fn the_study_beyond_the_paper_runs_and_shows_what_the_docs_say() {
             .count();
         assert!(tip_in > 0, "{rate}");
     }
+    // Mesh excitation (docs/vehicle.md, "Static transmission error"): the
+    // error puts its orders into the speeds, a hundredfold over what the
+    // impacts alone put there; contact damping takes the rebounds out, not
+    // the orders; the second harmonic on the output shaft's mode keeps the
+    // transmission's teeth rattling through the tip-out.
+    let order = |name: &str, mesh: &str, k: usize| {
+        row(name)
+            .mesh_orders
+            .iter()
+            .find(|o| o.mesh == mesh)
+            .unwrap_or_else(|| panic!("{name}: no {mesh}"))
+            .driven_speed_rpm[k]
+    };
+    let raw = |name: &str| row(name).raw_impacts.iter().sum::<u64>();
+    assert!(
+        order("mesh-excitation", "transmission", 0)
+            > 50.0 * order("mesh-excitation-off", "transmission", 0)
+    );
+    assert!(
+        order("mesh-excitation", "final_drive", 1)
+            > 5.0 * order("mesh-excitation-off", "final_drive", 1)
+    );
+    let damped = order("mesh-excitation-contact-damping", "transmission", 0);
+    assert!((damped / order("mesh-excitation", "transmission", 0) - 1.0).abs() < 0.01);
+    assert!(2 * raw("mesh-excitation-contact-damping") < raw("mesh-excitation"));
+    assert!(
+        row("mesh-excitation-rattle").raw_impacts[0] > 2 * row("mesh-excitation").raw_impacts[0]
+    );
+    assert_eq!(
+        row("mesh-excitation").events.len(),
+        row("mesh-excitation-off").events.len()
+    );
 }
 
 /// The node through a shift allocates nothing: before the request the

@@ -73,6 +73,7 @@ fn gear_pair_adds_the_mesh_stiffness_block_and_referred_inertia() {
         stiffness_n_per_m: km,
         lash_m: 0.001,
         contact_damping_n_s_per_m: 0.0,
+        transmission_error: None,
     };
     let m = Model::new(chain(
         vec![coord("p", i1), coord("w", i2)],

@@ -174,6 +174,9 @@ pub enum ElementSpec {
         /// modal damping; default 0).
         #[serde(default)]
         contact_damping_n_s_per_m: f64,
+        /// Static transmission error, the mesh's excitation (default: none).
+        #[serde(default)]
+        transmission_error: Option<TransmissionErrorSpec>,
     },
     /// A friction clutch between two coordinates at the same geared speed:
     /// a spring while stuck, its torque capacity against the slip while slipping.
@@ -253,6 +256,29 @@ pub struct DampingSpec {
     /// Optional explicit ratios, lowest flexible mode first; overrides the two above where given.
     #[serde(default)]
     pub per_mode: Vec<f64>,
+}
+
+/// A gear pair's static transmission error (`docs/vehicle.md`, "Static transmission error").
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransmissionErrorSpec {
+    /// Teeth on the driving gear.
+    pub teeth: u32,
+    /// Harmonics of the tooth-mesh order.
+    pub harmonics: Vec<TeHarmonicSpec>,
+}
+
+/// One harmonic of a transmission error.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeHarmonicSpec {
+    /// Multiple of the tooth-mesh order, 1 to 8.
+    pub order: u32,
+    /// Amplitude along the line of action, m.
+    pub amplitude_m: f64,
+    /// Phase at the driving gear's angle zero, rad (default 0).
+    #[serde(default)]
+    pub phase_rad: f64,
 }
 
 /// One engine-order harmonic.

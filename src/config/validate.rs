@@ -8,9 +8,10 @@ use crate::plant::clunk::ClunkSettings;
 use crate::plant::limits::MAX_BRAKES;
 use crate::plant::manoeuvre::{windows_from_profile, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::model::forcing::PiecewiseLinear;
+use crate::plant::model::transmission_error::MAX_TE_ORDER;
 use crate::plant::model::{
     Brake, Clutch, Coordinate, GearState, Gearbox, Harmonic, Loads, MeanTorqueProfile, Mesh, Model,
-    ModelError, Powertrain, Shaft, ThrottleMap, TorqueConverter,
+    ModelError, Powertrain, Shaft, TeHarmonic, ThrottleMap, TorqueConverter, TransmissionError,
 };
 use crate::plant::solver::{Scheme, SolverSettings};
 
@@ -200,6 +201,8 @@ mod element_fields {
         lash_m: f64,
         #[serde(default)]
         contact_damping_n_s_per_m: f64,
+        #[serde(default)]
+        transmission_error: Option<crate::config::schema::TransmissionErrorSpec>,
     }
 
     #[derive(Deserialize)]
@@ -379,6 +382,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                 mesh_stiffness_n_per_m,
                 lash_m,
                 contact_damping_n_s_per_m,
+                transmission_error,
             } => {
                 let i = ck.coordinate(&f("driving"), &coordinates, driving)?;
                 let j = ck.coordinate(&f("driven"), &coordinates, driven)?;
@@ -401,6 +405,10 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
                         &f("contact_damping_n_s_per_m"),
                         *contact_damping_n_s_per_m,
                     )?,
+                    transmission_error: transmission_error
+                        .as_ref()
+                        .map(|te| check_transmission_error(&ck, &f("transmission_error"), te))
+                        .transpose()?,
                 });
             }
             ElementSpec::Clutch {
@@ -1059,6 +1067,56 @@ fn check_shifts(
         });
     }
     Ok(out)
+}
+
+/// A gear pair's transmission error: teeth, and distinct orders with sane amplitudes.
+fn check_transmission_error(
+    ck: &Check<'_>,
+    field: &str,
+    te: &crate::config::schema::TransmissionErrorSpec,
+) -> Result<TransmissionError, ConfigError> {
+    if te.teeth == 0 {
+        return ck.fail(format!("{field}.teeth"), "a gear has at least one tooth");
+    }
+    if te.harmonics.is_empty() {
+        return ck.fail(
+            format!("{field}.harmonics"),
+            "give at least one harmonic (`{ order = 1, amplitude_m = … }`), or leave the transmission error out",
+        );
+    }
+    let mut harmonics = Vec::with_capacity(te.harmonics.len());
+    for (i, h) in te.harmonics.iter().enumerate() {
+        let at = |name: &str| format!("{field}.harmonics[{i}].{name}");
+        if !(1..=MAX_TE_ORDER).contains(&h.order) {
+            return ck.fail(
+                at("order"),
+                format!(
+                    "an order of the tooth-mesh frequency from 1 to {MAX_TE_ORDER}, got {}",
+                    h.order
+                ),
+            );
+        }
+        if te.harmonics[..i].iter().any(|o| o.order == h.order) {
+            return ck.fail(at("order"), format!("order {} is given twice", h.order));
+        }
+        let a = ck.non_negative(&at("amplitude_m"), h.amplitude_m)?;
+        // A transmission error is of microns: a millimetre is a unit slip (µm written as m).
+        if a >= 1e-3 {
+            return ck.fail(
+                at("amplitude_m"),
+                format!("a transmission error is of microns (5 µm is 5.0e-6 m), got {a} m"),
+            );
+        }
+        harmonics.push(TeHarmonic {
+            order: h.order,
+            amplitude_m: a,
+            phase_rad: ck.finite(&at("phase_rad"), h.phase_rad)?,
+        });
+    }
+    Ok(TransmissionError {
+        teeth: te.teeth,
+        harmonics,
+    })
 }
 
 /// `(known: …)` for an unknown clutch name, or that the config has none.

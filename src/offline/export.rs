@@ -1,8 +1,9 @@
 //! `driveline model export`: everything another tool needs to re-simulate the model.
 //!
 //! The equations implied are exactly those the solver integrates:
-//! `I θ̈ + C θ̇ + K_shafts θ = T`, each mesh adding `F = k (x_rel − sign(x_rel) lash/2)`
-//! for `|x_rel| ≥ lash/2` (else 0), `x_rel = r_driving θ_driving − r_driven θ_driven`,
+//! `I θ̈ + C θ̇ + K_shafts θ = T`, each mesh adding `F = k (y − sign(y) lash/2)`
+//! for `|y| ≥ lash/2` (else 0), `y = x_rel − e(θ_driving)` with `e` its static
+//! transmission error (0 without one), `x_rel = r_driving θ_driving − r_driven θ_driven`,
 //! torque `−r_driving F` on the driving and `+r_driven F` on the driven coordinate;
 //! each clutch adds `T = k (x − rest) + (c + c_stuck) ẋ` while stuck (`rest` set
 //! where it stuck, `x = θ_driving − θ_driven`) and `T = ±capacity(t) + c ẋ`
@@ -37,6 +38,19 @@ pub struct MeshExport {
     pub lash_m: f64,
     /// Damping across the mesh while its teeth touch, N·s/m.
     pub contact_damping_n_s_per_m: f64,
+    /// Static transmission error `e(θ_driving) = Σ aₙ sin(n·teeth·θ_driving + φₙ)`,
+    /// entering the force as `F = k (x_rel − e ∓ lash/2)` in contact (absent: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub transmission_error: Option<TransmissionErrorExport>,
+}
+
+/// A mesh's static transmission error in the export.
+#[derive(Debug, Clone, Serialize)]
+pub struct TransmissionErrorExport {
+    /// Teeth on the driving gear.
+    pub teeth: u32,
+    /// `[order, amplitude_m, phase_rad]` per harmonic of the tooth-mesh order.
+    pub harmonics: Vec<(u32, f64, f64)>,
 }
 
 /// One friction clutch of the export.
@@ -242,6 +256,16 @@ pub fn export(cfg: &RunConfig) -> Result<ModelExport, ModelError> {
                 stiffness_n_per_m: me.stiffness_n_per_m,
                 lash_m: me.lash_m,
                 contact_damping_n_s_per_m: me.contact_damping_n_s_per_m,
+                transmission_error: me.transmission_error.as_ref().map(|te| {
+                    TransmissionErrorExport {
+                        teeth: te.teeth,
+                        harmonics: te
+                            .harmonics
+                            .iter()
+                            .map(|h| (h.order, h.amplitude_m, h.phase_rad))
+                            .collect(),
+                    }
+                }),
             })
             .collect(),
         clutches: p

@@ -180,6 +180,20 @@ fn write_tables(out: &Path, rows: &[StudyRow]) -> Result<(), OutputError> {
             per_manoeuvre.join(", ")
         );
     }
+    // Meshes with a transmission error: the driven gear's speed at the
+    // tooth-mesh orders (`sim::mesh_order`).
+    if rows.iter().any(|r| !r.result.mesh_orders.is_empty()) {
+        md.push_str("\n## Mesh-order content\n\nThe driven gear's speed at the tooth-mesh order and twice it (amplitude over the run, order-tracked against the driving gear's angle), for the meshes with a transmission error.\n\n| scenario | mesh | teeth | 1× (rpm) | 2× (rpm) |\n|---|---|---|---|---|\n");
+        for row in rows {
+            for o in &row.result.mesh_orders {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {:.4} | {:.4} |",
+                    row.scenario, o.mesh, o.teeth, o.driven_speed_rpm[0], o.driven_speed_rpm[1]
+                );
+            }
+        }
+    }
     let io = |path: PathBuf| move |source| OutputError::Io { path, source };
     std::fs::create_dir_all(out).map_err(io(out.to_owned()))?;
     std::fs::write(out.join("study.csv"), csv_text).map_err(io(out.join("study.csv")))?;

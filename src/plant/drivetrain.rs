@@ -629,6 +629,11 @@ impl Drivetrain {
         self.stepper().x_rel_m(mesh)
     }
 
+    /// Mesh `mesh`'s static transmission error at the end of the last step, m (0 for a perfect mesh).
+    pub fn mesh_error_m(&self, mesh: usize) -> f64 {
+        self.stepper().mesh_error_m(mesh)
+    }
+
     /// Mean engine torque of the last step's end, N·m (after a torque intervention).
     pub fn mean_torque_nm(&self) -> f64 {
         self.stepper().mean_torque_nm()

@@ -209,11 +209,40 @@ struct MeshEq {
     rj: f64,
     k: f64,
     half: f64,
+    /// Transmission error: teeth, and `(order, amplitude, phase)` per
+    /// harmonic, the first `n_te` of them (none: a perfect mesh).
+    teeth: f64,
+    te: [(f64, f64, f64); 8],
+    n_te: usize,
 }
 
 impl MeshEq {
     fn x(&self, v: &[f64]) -> f64 {
         self.ri * v[self.i] - self.rj * v[self.j]
+    }
+    /// The transmission error at the driving gear's angle in `theta`, m.
+    fn e(&self, theta: &[f64]) -> f64 {
+        let phi = self.teeth * theta[self.i];
+        self.te[..self.n_te]
+            .iter()
+            .map(|&(n, a, p)| a * (n * phi + p).sin())
+            .sum()
+    }
+    /// `de/dθ_driving`, m/rad.
+    fn slope(&self, theta: &[f64]) -> f64 {
+        let phi = self.teeth * theta[self.i];
+        self.te[..self.n_te]
+            .iter()
+            .map(|&(n, a, p)| a * n * self.teeth * (n * phi + p).cos())
+            .sum()
+    }
+    /// The teeth's displacement against the flanks' middle, `y = x − e`.
+    fn y(&self, theta: &[f64]) -> f64 {
+        self.x(theta) - self.e(theta)
+    }
+    /// Its rate `ẏ = ẋ − e'(θ) ω_driving`.
+    fn y_rate(&self, theta: &[f64], omega: &[f64]) -> f64 {
+        self.x(omega) - self.slope(theta) * omega[self.i]
     }
     /// Stiffness of the branch for contact state `s`.
     fn k_of(&self, s: Contact) -> f64 {
@@ -223,9 +252,9 @@ impl MeshEq {
             self.k
         }
     }
-    /// Force on the branch for contact state `s` (eq. (5), continuous form).
-    fn force(&self, s: Contact, x: f64) -> f64 {
-        self.k_of(s) * (x - s.sign() * self.half)
+    /// Force on the branch for contact state `s` at `y = x − e` (eq. (5), continuous form).
+    fn force(&self, s: Contact, y: f64) -> f64 {
+        self.k_of(s) * (y - s.sign() * self.half)
     }
 }
 
@@ -337,13 +366,29 @@ impl Equations {
         let meshes: Vec<MeshEq> = e
             .meshes
             .iter()
-            .map(|m| MeshEq {
-                i: m.driving,
-                j: m.driven,
-                ri: m.r_driving_m,
-                rj: m.r_driven_m,
-                k: m.stiffness_n_per_m,
-                half: 0.5 * m.lash_m,
+            .map(|m| {
+                let hs = m
+                    .transmission_error
+                    .as_ref()
+                    .map_or(&[][..], |te| &te.harmonics[..]);
+                let mut te = [(0.0, 0.0, 0.0); 8];
+                for (t, &(n, a, p)) in te.iter_mut().zip(hs) {
+                    *t = (f64::from(n), a, p);
+                }
+                MeshEq {
+                    i: m.driving,
+                    j: m.driven,
+                    ri: m.r_driving_m,
+                    rj: m.r_driven_m,
+                    k: m.stiffness_n_per_m,
+                    half: 0.5 * m.lash_m,
+                    teeth: m
+                        .transmission_error
+                        .as_ref()
+                        .map_or(0.0, |te| f64::from(te.teeth)),
+                    te,
+                    n_te: hs.len(),
+                }
             })
             .collect();
         for m in &meshes {
@@ -440,7 +485,7 @@ impl Equations {
         acc[self.engine] += te;
         acc[self.road] -= self.road_sign * self.road_nm;
         for (m, me) in self.meshes.iter().enumerate() {
-            let f = me.force(mode.mesh[m], me.x(theta));
+            let f = me.force(mode.mesh[m], me.y(theta));
             acc[me.i] -= me.ri * f;
             acc[me.j] += me.rj * f;
         }
@@ -486,7 +531,7 @@ impl Equations {
                 .sum::<f64>();
         acc[self.engine] += dte * vt[self.engine];
         for (m, me) in self.meshes.iter().enumerate() {
-            let df = me.k_of(mode.mesh[m]) * me.x(vt);
+            let df = me.k_of(mode.mesh[m]) * (me.x(vt) - me.slope(theta) * vt[me.i]);
             acc[me.i] -= me.ri * df;
             acc[me.j] += me.rj * df;
         }
@@ -518,7 +563,7 @@ impl Equations {
     /// slip speed (and a constant).
     fn roots(&self, mode: &Mode, t: f64, y: &[f64], g: &mut [f64]) {
         for (m, me) in self.meshes.iter().enumerate() {
-            let x = me.x(&y[..self.n]);
+            let x = me.y(&y[..self.n]);
             g[2 * m] = x - me.half;
             g[2 * m + 1] = x + me.half;
         }
@@ -627,7 +672,7 @@ impl<'e> Driver<'e> {
         let mut m0 = [Contact::Free; MAX_MESHES];
         let mut left = [Contact::Drive; MAX_MESHES];
         for (m, me) in eq.meshes.iter().enumerate() {
-            m0[m] = Equations::classify(me, me.x(theta0));
+            m0[m] = Equations::classify(me, me.y(theta0));
             // As the stepper: a mesh starting in its lash has left the drive flank.
             if m0[m] != Contact::Free {
                 left[m] = m0[m];
@@ -844,8 +889,8 @@ impl<'e> Driver<'e> {
             mode.clutch[k] = new;
         }
         for (m, me) in self.eq.meshes.iter().enumerate() {
-            let x = me.x(&y[..n]);
-            let v = me.x(&y[n..]);
+            let x = me.y(&y[..n]);
+            let v = me.y_rate(&y[..n], &y[n..]);
             // The root lies a few ulp past the crossing; exactly on the edge, the motion decides.
             let on_edge_moving_in = (x == me.half && v < 0.0) || (x == -me.half && v > 0.0);
             let new = if on_edge_moving_in {

@@ -5,6 +5,7 @@
 //! an optional decimated [`Trace`]) which [`output`] writes as CSV/JSON and
 //! [`crate::offline::plot::run_figures`] as PNG figures.
 
+pub mod mesh_order;
 pub mod output;
 
 use std::time::Instant;
@@ -14,6 +15,7 @@ use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
 use crate::plant::drivetrain::{Drivetrain, DrivetrainError, ShiftRecord};
 use crate::plant::manoeuvre::{with_window, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::solver::{ClutchTransition, SolverCounts, SolverError};
+use mesh_order::{MeshOrderContent, MeshOrderTracker};
 
 /// Errors of an offline run.
 #[derive(Debug, thiserror::Error)]
@@ -201,6 +203,9 @@ pub struct SimResult {
     /// slip is not counted as shuffle. With a gearbox, at the gear engaged,
     /// and not while a shift runs (its speed change is not a wind-up).
     pub shuffle_peak_to_peak_rad_s: f64,
+    /// Each mesh with a transmission error: the driven gear's speed at its
+    /// tooth-mesh orders over the run ([`mesh_order`]).
+    pub mesh_orders: Vec<MeshOrderContent>,
 }
 
 impl SimResult {
@@ -346,6 +351,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     let mut next_shift = 0;
     let shuffle_from = profile.points().get(1).map_or(0.0, |p| p.0);
     let (mut w_min, mut w_max) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut orders = MeshOrderTracker::new(model, steps);
     let started = Instant::now();
     for k in 1..=steps {
         let t_end = k as f64 * h;
@@ -415,6 +421,9 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
                 tr.push(&st);
             }
         }
+        if let Some(o) = orders.as_mut() {
+            o.add(k, &st);
+        }
     }
     let wall_time_s = started.elapsed().as_secs_f64();
     det.finish(&mut collect);
@@ -442,6 +451,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         trace,
         manoeuvres,
         shuffle_peak_to_peak_rad_s: if w_max >= w_min { w_max - w_min } else { 0.0 },
+        mesh_orders: orders.map(|o| o.finish()).unwrap_or_default(),
     })
 }
 
@@ -492,6 +502,13 @@ pub fn describe(r: &SimResult) -> String {
             c.total(),
             c.single,
             c.double
+        );
+    }
+    for o in &r.mesh_orders {
+        let _ = writeln!(
+            s,
+            "  {}: driven gear at the mesh order ({} teeth) {:.4} rpm, at twice it {:.4} rpm",
+            o.mesh, o.teeth, o.driven_speed_rpm[0], o.driven_speed_rpm[1]
         );
     }
     let per: Vec<String> = r

@@ -78,6 +78,10 @@ pub struct Summary {
     pub shifts: Vec<crate::plant::drivetrain::ShiftRecord>,
     /// Shuffle amplitude (peak-to-peak wind-up rate), rad/s.
     pub shuffle_peak_to_peak_rad_s: f64,
+    /// Each mesh with a transmission error: its driven gear's speed at 1× and
+    /// 2× the tooth-mesh order over the run, rpm (absent without one).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub mesh_orders: Vec<super::mesh_order::MeshOrderContent>,
     /// Simulated time, s.
     pub simulated_time_s: f64,
     /// Wall-clock time of the stepping loop, s.
@@ -171,6 +175,7 @@ impl Summary {
                 .collect(),
             shifts: r.shifts.clone(),
             shuffle_peak_to_peak_rad_s: r.shuffle_peak_to_peak_rad_s,
+            mesh_orders: r.mesh_orders.clone(),
             simulated_time_s: r.simulated_time_s,
             wall_time_s: r.wall_time_s,
             realtime_factor: r.realtime_factor(),

@@ -177,19 +177,53 @@ impl Model {
         let t_eff = &t - &iu * accel;
         // Flank of each mesh from the sign of its force in the lash-free solution.
         let theta0 = solve_pinned(&self.k_full, &t_eff, p.engine_coordinate)?;
-        let mut rhs = t_eff.clone();
-        for m in &p.meshes {
-            let x = m.x_rel_m(theta0.as_slice());
-            let s = if x >= 0.0 { 1.0 } else { -1.0 };
-            // Offsets of eq. (7)–(8) in their continuous form (see `Mesh::force_n`).
-            let f = s * m.stiffness_n_per_m * 0.5 * m.lash_m;
-            rhs[m.driving] += m.r_driving_m * f;
-            rhs[m.driven] -= m.r_driven_m * f;
+        let with_offsets = |at: &nalgebra::DVector<f64>| {
+            let mut rhs = t_eff.clone();
+            for m in &p.meshes {
+                let x = m.x_rel_m(theta0.as_slice());
+                let s = if x >= 0.0 { 1.0 } else { -1.0 };
+                // Offsets of eq. (7)–(8) in their continuous form (see `Mesh::force_n`).
+                let mut f = s * m.stiffness_n_per_m * 0.5 * m.lash_m;
+                // A transmission error shifts the flank by e(θ) at the angles `at`.
+                if m.transmission_error.is_some() {
+                    f += m.stiffness_n_per_m * m.error_m(at.as_slice());
+                }
+                rhs[m.driving] += m.r_driving_m * f;
+                rhs[m.driven] -= m.r_driven_m * f;
+            }
+            solve_pinned(&self.k_full, &rhs, p.engine_coordinate)
+        };
+        let mut theta = with_offsets(&theta0)?;
+        // The error's angle moves by the twist the offsets add: once more at
+        // the solved angles (its phase then moves by microradians).
+        if p.meshes.iter().any(|m| m.transmission_error.is_some()) {
+            theta = with_offsets(&theta)?;
         }
-        let theta = solve_pinned(&self.k_full, &rhs, p.engine_coordinate)?;
         for m in &p.meshes {
-            if m.x_rel_m(theta.as_slice()).abs() < 0.5 * m.lash_m {
+            let x = m.x_rel_m(theta.as_slice()) - m.error_m(theta.as_slice());
+            if x.abs() < 0.5 * m.lash_m {
                 return Err(ModelError::SteadyStateInLash(m.name.clone()));
+            }
+        }
+        let mut omega = omega;
+        // A transmission error moves with the gears: the operating point is
+        // periodic, not static. Start on its quasi-static path, the speeds
+        // the static offsets' rates add (`K θ̇ = Σ g k ė`), so that the teeth
+        // do not start with the error's whole rate against the flank.
+        if p.meshes.iter().any(|m| m.transmission_error.is_some()) {
+            let mut rhs = nalgebra::DVector::zeros(self.dof());
+            for m in &p.meshes {
+                let Some(te) = m.transmission_error.as_ref() else {
+                    continue;
+                };
+                let rate = te.slope_m_per_rad(theta[m.driving]) * omega[m.driving];
+                let f = m.stiffness_n_per_m * rate;
+                rhs[m.driving] += m.r_driving_m * f;
+                rhs[m.driven] -= m.r_driven_m * f;
+            }
+            let theta_dot = solve_pinned(&self.k_full, &rhs, p.engine_coordinate)?;
+            for (w, d) in omega.iter_mut().zip(theta_dot.iter()) {
+                *w += d;
             }
         }
         Ok((theta.as_slice().to_vec(), omega))

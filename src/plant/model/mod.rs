@@ -13,6 +13,7 @@ pub mod forcing;
 pub mod gearbox;
 pub mod loads;
 pub mod modes;
+pub mod transmission_error;
 
 pub use assembly::{Model, ModelError};
 pub use converter::{ConverterTorques, TorqueConverter};
@@ -20,6 +21,7 @@ pub use forcing::{Harmonic, MeanTorqueProfile, ThrottleMap};
 pub use gearbox::{GearState, Gearbox};
 pub use loads::{Brake, LoadInputs, Loads};
 pub use modes::{ModalAnalysis, Mode};
+pub use transmission_error::{TeHarmonic, TransmissionError};
 
 /// One lumped inertia.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,6 +65,8 @@ pub struct Mesh {
     /// Damping across the mesh while the teeth touch, N·s/m: `c v_rel` on
     /// either flank, none in the lash (beside the modal damping).
     pub contact_damping_n_s_per_m: f64,
+    /// Static transmission error entering the force as a displacement (none: a perfect mesh).
+    pub transmission_error: Option<TransmissionError>,
 }
 
 impl Mesh {
@@ -78,7 +82,8 @@ impl Mesh {
         self.r_driving_m * omega[self.driving] - self.r_driven_m * omega[self.driven]
     }
 
-    /// Continuous dead-zone mesh force, N.
+    /// Continuous dead-zone mesh force of a perfect mesh, N (a transmission
+    /// error shifts `x_rel_m` by [`Mesh::error_m`]).
     ///
     /// `docs/paper.md` notes that the printed signs of eq. (7)–(8) contradict
     /// eq. (5)–(6) (the force would jump by `k·lash` at the edge); this is the
@@ -93,6 +98,14 @@ impl Mesh {
         } else {
             0.0
         }
+    }
+
+    /// The transmission error at the driving gear's angle in `theta`, m (0 for a perfect mesh).
+    #[inline]
+    pub fn error_m(&self, theta: &[f64]) -> f64 {
+        self.transmission_error
+            .as_ref()
+            .map_or(0.0, |te| te.error_m(theta[self.driving]))
     }
 
     /// Reduced mass of the relative tooth motion, kg: `1/m = r₁²/I₁ + r₂²/I₂`.

@@ -70,6 +70,7 @@
 
 mod clutch;
 mod contact;
+mod excitation;
 
 pub use clutch::{ClutchState, ClutchTransition};
 pub use contact::{Contact, RawImpact};
@@ -80,6 +81,7 @@ use crate::plant::model::loads::{LoadInputs, Loads, RoadTorque};
 use crate::plant::model::Model;
 use clutch::zero_crossing;
 use contact::{free_flight_crossing, hermite_crossing};
+use excitation::{ErrorSpan, MeshErrorK};
 
 pub use crate::plant::limits::MAX_MESHES;
 
@@ -209,6 +211,11 @@ pub struct StepReport {
 struct RowK {
     k: f64,
     half_lash: f64,
+    /// Mesh: `r` on the drive and the coast flank, `k (e ± lash/2) + c ė`
+    /// (`e` the transmission error at the end of the step, 0 for a perfect
+    /// mesh: the contact's spring and damper act on `x − e`).
+    r_drive: f64,
+    r_coast: f64,
     /// Mesh: contact damping while touching; clutch: viscous term in every state (0: none).
     c: f64,
     /// Clutch: damping while stuck (0: none).
@@ -233,6 +240,8 @@ impl RowK {
         Self {
             k,
             half_lash,
+            r_drive: k * half_lash,
+            r_coast: -k * half_lash,
             c,
             c_stuck: 0.0,
             clutch: false,
@@ -249,6 +258,8 @@ impl RowK {
         Self {
             k,
             half_lash: 0.0,
+            r_drive: 0.0,
+            r_coast: 0.0,
             c,
             c_stuck,
             clutch: true,
@@ -288,9 +299,21 @@ impl RowK {
         }
         match s {
             Contact::Free => self.k * x_hat,
-            Contact::Drive => self.k * self.half_lash,
-            Contact::Coast => -self.k * self.half_lash,
+            Contact::Drive => self.r_drive,
+            Contact::Coast => self.r_coast,
         }
+    }
+
+    /// A mesh's band and flank offsets for the transmission error `e` moving
+    /// at `rate`: the flanks at `e ± lash/2`, the force
+    /// `k (x − e ∓ lash/2) + c (ẋ − ė)` on them (the `c ẋ` part is the
+    /// Woodbury matrices').
+    #[inline]
+    fn set_mesh_error(&mut self, e: f64, rate: f64) {
+        self.lo = e - self.half_lash;
+        self.hi = e + self.half_lash;
+        self.r_drive = self.k * (e + self.half_lash) + self.c * rate;
+        self.r_coast = self.k * (e - self.half_lash) + self.c * rate;
     }
 
     /// The defect `f̃(x) = F(x) − k x` of a mesh at the actual displacement.
@@ -489,6 +512,10 @@ pub struct Stepper {
     clutch_coords: Vec<(usize, usize, f64)>,
     /// The clutch rows' bits (see [`Stepper::bits`]).
     clutch_bits: usize,
+    /// The meshes with a transmission error, and each mesh's error over the
+    /// current step (zero for a perfect mesh).
+    mesh_errors: Vec<MeshErrorK>,
+    error_span: [ErrorSpan; MAX_MESHES],
     /// The torque converter, when the model has one.
     converter: Option<ConverterK>,
     /// Per clutch, what keeps the modal damping off its slip (`None`: a clutch in a loop).
@@ -763,6 +790,21 @@ impl Stepper {
                 .map(|c| (c.driving, c.driven, c.ratio))
                 .collect(),
             clutch_bits: ((1usize << m) - 1) & !((1usize << n_meshes) - 1),
+            mesh_errors: p
+                .meshes
+                .iter()
+                .enumerate()
+                .filter_map(|(im, me)| {
+                    let te = me.transmission_error.as_ref()?;
+                    Some(MeshErrorK::new(
+                        im,
+                        me.driving,
+                        model.rigid_shape[me.driving],
+                        te,
+                    ))
+                })
+                .collect(),
+            error_span: [ErrorSpan::default(); MAX_MESHES],
             converter: p.converters.first().map(|tc| {
                 let row = |c: usize| blocks(&(0..n).map(|k| psi_m[(c, k)]).collect::<Vec<_>>());
                 ConverterK {
@@ -879,7 +921,7 @@ impl Stepper {
             .map(|&th| (th / TWO_PI).floor())
             .filter(|t| t.is_finite() && t.abs() < 2f64.powi(53))
             .unwrap_or(0.0);
-        self.set_state_shifted(theta, omega, turns, mean_torque_nm, step_index)
+        self.set_state_shifted(theta, omega, turns, 0, mean_torque_nm, step_index)
     }
 
     /// Sets the state from working angles `theta` (absolute angles less
@@ -897,19 +939,18 @@ impl Stepper {
         mean_torque_nm: f64,
         step_index: u64,
     ) -> Result<(), SolverError> {
-        self.set_state_shifted(theta, omega, 0.0, mean_torque_nm, step_index)?;
         // The working angles are kept as given; only the count of removed turns changes.
-        self.turns += turns;
-        self.harmonics.set_whole_turns(self.turns);
-        Ok(())
+        self.set_state_shifted(theta, omega, 0.0, turns, mean_torque_nm, step_index)
     }
 
-    /// Sets the state from `theta − 2π·shift_turns·u` (u the rigid-body shape), counting the shift.
+    /// Sets the state from `theta − 2π·shift_turns·u` (u the rigid-body shape),
+    /// counting the shift and `more_turns` removed before.
     fn set_state_shifted(
         &mut self,
         theta: &[f64],
         omega: &[f64],
         shift_turns: f64,
+        more_turns: i64,
         mean_torque_nm: f64,
         step_index: u64,
     ) -> Result<(), SolverError> {
@@ -935,10 +976,11 @@ impl Stepper {
             self.w[i / LANES][i % LANES] = dot(row, omega);
         }
         self.engine_angle.reset();
-        self.turns = shift_turns as i64;
+        self.turns = shift_turns as i64 + more_turns;
         self.harmonics.set_whole_turns(self.turns);
         self.project();
         self.rebase();
+        self.start_mesh_errors();
         self.pq_prev = self.pq;
         self.have_history = false;
         self.prev_started_free = [false; MAX_ROWS];
@@ -1031,14 +1073,13 @@ impl Stepper {
             &theta.as_flattened()[..n],
             &omega.as_flattened()[..n],
             0.0,
+            from.turns,
             from.mean_torque_nm,
             from.step_index,
         );
         self.q_hat = theta;
         self.y = omega;
         set?;
-        self.turns += from.turns;
-        self.harmonics.set_whole_turns(self.turns);
         self.engine_torque_end_nm = from.engine_torque_end_nm;
         for im in 0..self.n_meshes {
             self.contact[im] = from.contact[im];
@@ -1071,6 +1112,77 @@ impl Stepper {
         }
         self.set_load_inputs(&from.load_inputs());
         Ok(())
+    }
+
+    /// Evaluates every transmission error afresh at the state's angles (a set
+    /// state, not a continued one) and moves its mesh's band there.
+    fn start_mesh_errors(&mut self) {
+        let n = self.n;
+        for k in 0..self.mesh_errors.len() {
+            let p = self.mesh_errors[k].driving;
+            let theta = dot(self.psi_row(p), &self.q.as_flattened()[..n]);
+            let omega = dot(self.psi_row(p), &self.w.as_flattened()[..n]);
+            let te = &mut self.mesh_errors[k];
+            te.reset();
+            te.set_turns(self.turns);
+            te.evaluate(theta);
+            te.omega_prev = omega;
+            let (row, e, rate) = (te.row, te.e, te.slope * omega);
+            self.rows[row].set_mesh_error(e, rate);
+            self.error_span[row] = ErrorSpan::default();
+        }
+    }
+
+    /// Each transmission error over the coming step: at its start the value
+    /// the last step ended with, at its end the value at the driving gear's
+    /// predicted angle `θ + h ω`. The bands stay at the start's until
+    /// [`Stepper::move_mesh_bands`].
+    fn advance_mesh_errors(&mut self, h: f64) {
+        let n = self.n;
+        for k in 0..self.mesh_errors.len() {
+            let p = self.mesh_errors[k].driving;
+            let psi = &self.psi[p * n..(p + 1) * n];
+            let theta = dot(psi, &self.q.as_flattened()[..n]);
+            let omega = dot(psi, &self.w.as_flattened()[..n]);
+            let te = &mut self.mesh_errors[k];
+            let (e0, slope0) = (te.e, te.slope);
+            te.evaluate(h.mul_add(omega, theta));
+            // The speed at the end by linear extrapolation (second order),
+            // for the contact damping's `c ė`.
+            let omega_end = 2.0 * omega - te.omega_prev;
+            te.omega_prev = omega;
+            self.error_span[te.row] = ErrorSpan {
+                e0,
+                rate0: slope0 * omega,
+                e1: te.e,
+                slope1: te.slope,
+                rate1: te.slope * omega_end,
+            };
+        }
+    }
+
+    /// Moves each erring mesh's band to its error at the end of the step.
+    fn move_mesh_bands(&mut self) {
+        for te in &self.mesh_errors {
+            let rate = self.error_span[te.row].rate1;
+            self.rows[te.row].set_mesh_error(te.e, rate);
+        }
+    }
+
+    /// The driving coordinate of mesh `im`'s transmission error.
+    fn error_driving(&self, im: usize) -> usize {
+        self.mesh_errors
+            .iter()
+            .find(|te| te.row == im)
+            .map_or(0, |te| te.driving)
+    }
+
+    /// Mesh `mesh`'s static transmission error at the end of the last step, m (0 for a perfect mesh).
+    pub fn mesh_error_m(&self, mesh: usize) -> f64 {
+        self.mesh_errors
+            .iter()
+            .find(|te| te.row == mesh)
+            .map_or(0.0, |te| te.e)
     }
 
     /// Recomputes `pq` and `pw` from the state.
@@ -1143,6 +1255,10 @@ impl Stepper {
         let n_meshes = if CLUTCHES { self.n_meshes } else { M };
         for r in n_meshes..m {
             self.rows[r].set_clutch_band(self.contact[r], x0[r]);
+        }
+        let erring = !self.mesh_errors.is_empty();
+        if erring {
+            self.advance_mesh_errors(h);
         }
         // Cut once to the constant length, so that the mesh loops carry no bounds checks.
         let meshes = &self.rows[..M];
@@ -1282,6 +1398,11 @@ impl Stepper {
             }
         }
 
+        // The start's defects are in `z`: the erring meshes' bands move to the step's end.
+        if erring {
+            self.move_mesh_bands();
+        }
+        let meshes = &self.rows[..M];
         // Active-set iteration on the end-of-step contact states.
         let mut guess = [Contact::Free; MAX_ROWS];
         for im in 0..m {
@@ -1369,7 +1490,11 @@ impl Stepper {
             // acceleration of the teeth follows from its start velocity).
             let prev_free = self.prev_started_free[im];
             let v_prev = self.v_rel_prev[im];
-            self.v_rel_prev[im] = v0[im];
+            // The teeth's motion relative to the flanks, `y = x − e` (`x`
+            // itself for a perfect mesh, whose error span is zero).
+            let sp = self.error_span[im];
+            let (y0, yv0) = (x0[im] - sp.e0, v0[im] - sp.rate0);
+            self.v_rel_prev[im] = yv0;
             self.prev_started_free[im] = old == Contact::Free;
             if old == new {
                 continue;
@@ -1385,19 +1510,19 @@ impl Stepper {
                     old
                 };
                 let edge = new.sign() * self.rows[im].half_lash;
+                let y1 = self.pq[im] - sp.e1;
+                let yv1 = if sp.slope1 != 0.0 {
+                    self.pw[im] - sp.slope1 * self.omega(self.error_driving(im))
+                } else {
+                    self.pw[im]
+                };
                 let (tau, v) = if old == Contact::Free {
-                    let a0 = if prev_free {
-                        (v0[im] - v_prev) / h
-                    } else {
-                        0.0
-                    };
-                    free_flight_crossing(x0[im], v0[im], a0, h, edge)
+                    let a0 = if prev_free { (yv0 - v_prev) / h } else { 0.0 };
+                    free_flight_crossing(y0, yv0, a0, h, edge)
                 } else {
                     None
                 }
-                .unwrap_or_else(|| {
-                    hermite_crossing(x0[im], v0[im], self.pq[im], self.pw[im], h, edge)
-                });
+                .unwrap_or_else(|| hermite_crossing(y0, yv0, y1, yv1, h, edge));
                 report.impacts[im] = Some(RawImpact {
                     mesh: im,
                     t_s: t0 + tau * h,
@@ -1575,6 +1700,10 @@ impl Stepper {
             self.turns += turns as i64;
             // A non-integer engine order sees whole turns (a half order changes sign).
             self.harmonics.set_whole_turns(self.turns);
+            // So does a mesh angle (a turn is not a whole number of teeth).
+            for te in &mut self.mesh_errors {
+                te.set_turns(self.turns);
+            }
         }
     }
 
