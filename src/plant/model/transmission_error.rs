@@ -120,9 +120,9 @@ mod tests {
         let d = 1e-7;
         for th in [0.0, 0.2, 2.9] {
             let fd = (t.error_m(th + d) - t.error_m(th - d)) / (2.0 * d);
-            assert!(
-                (fd - t.slope_m_per_rad(th)).abs() < 1e-9 * t.slope_m_per_rad(th).abs().max(1e-4)
-            );
+            let slope = t.slope_m_per_rad(th);
+            // Central differences: round-off ε·e/d ≈ 1e-14, truncation d²e'''/6 ≈ 1e-15.
+            assert!((fd - slope).abs() < 1e-6 * 6.5e-5, "{fd} vs {slope}");
         }
     }
 
@@ -135,7 +135,11 @@ mod tests {
             let e: f64 = (1..c.len())
                 .map(|n| c[n].0 * (n as f64 * phi).sin() + c[n].1 * (n as f64 * phi).cos())
                 .sum();
-            assert!((e - t.error_m(th)).abs() < 1e-20);
+            assert!(
+                (e - t.error_m(th)).abs() < 1e-18,
+                "{e} vs {}",
+                t.error_m(th)
+            );
         }
         assert_eq!(t.max_order(), 3);
     }

@@ -796,9 +796,11 @@ impl Stepper {
                 .enumerate()
                 .filter_map(|(im, me)| {
                     let te = me.transmission_error.as_ref()?;
+                    let psi_row: Vec<f64> = (0..n).map(|k| psi_m[(me.driving, k)]).collect();
                     Some(MeshErrorK::new(
                         im,
                         me.driving,
+                        blocks(&psi_row),
                         model.rigid_shape[me.driving],
                         te,
                     ))
@@ -1117,12 +1119,8 @@ impl Stepper {
     /// Evaluates every transmission error afresh at the state's angles (a set
     /// state, not a continued one) and moves its mesh's band there.
     fn start_mesh_errors(&mut self) {
-        let n = self.n;
-        for k in 0..self.mesh_errors.len() {
-            let p = self.mesh_errors[k].driving;
-            let theta = dot(self.psi_row(p), &self.q.as_flattened()[..n]);
-            let omega = dot(self.psi_row(p), &self.w.as_flattened()[..n]);
-            let te = &mut self.mesh_errors[k];
+        for te in &mut self.mesh_errors {
+            let (theta, omega) = te.angle_and_speed(&self.q, &self.w);
             te.reset();
             te.set_turns(self.turns);
             te.evaluate(theta);
@@ -1138,15 +1136,10 @@ impl Stepper {
     /// predicted angle `θ + h ω`. The bands stay at the start's until
     /// [`Stepper::move_mesh_bands`].
     fn advance_mesh_errors(&mut self, h: f64) {
-        let n = self.n;
-        for k in 0..self.mesh_errors.len() {
-            let p = self.mesh_errors[k].driving;
-            let psi = &self.psi[p * n..(p + 1) * n];
-            let theta = dot(psi, &self.q.as_flattened()[..n]);
-            let omega = dot(psi, &self.w.as_flattened()[..n]);
-            let te = &mut self.mesh_errors[k];
+        for te in &mut self.mesh_errors {
+            let (theta, omega) = te.angle_and_speed(&self.q, &self.w);
             let (e0, slope0) = (te.e, te.slope);
-            te.evaluate(h.mul_add(omega, theta));
+            te.evaluate(theta + h * omega);
             // The speed at the end by linear extrapolation (second order),
             // for the contact damping's `c ė`.
             let omega_end = 2.0 * omega - te.omega_prev;
@@ -1492,8 +1485,7 @@ impl Stepper {
             let v_prev = self.v_rel_prev[im];
             // The teeth's motion relative to the flanks, `y = x − e` (`x`
             // itself for a perfect mesh, whose error span is zero).
-            let sp = self.error_span[im];
-            let (y0, yv0) = (x0[im] - sp.e0, v0[im] - sp.rate0);
+            let yv0 = v0[im] - self.error_span[im].rate0;
             self.v_rel_prev[im] = yv0;
             self.prev_started_free[im] = old == Contact::Free;
             if old == new {
@@ -1510,7 +1502,8 @@ impl Stepper {
                     old
                 };
                 let edge = new.sign() * self.rows[im].half_lash;
-                let y1 = self.pq[im] - sp.e1;
+                let sp = self.error_span[im];
+                let (y0, y1) = (x0[im] - sp.e0, self.pq[im] - sp.e1);
                 let yv1 = if sp.slope1 != 0.0 {
                     self.pw[im] - sp.slope1 * self.omega(self.error_driving(im))
                 } else {
