@@ -421,6 +421,38 @@ fn the_gear_request_from_can_shifts_the_node() {
     assert!(shift_events.iter().all(|e| e.t_s >= start && e.t_s < 1.1));
 }
 
+/// A gear the gearbox lacks, asked for over CAN, is refused and counted
+/// once while it is held; the node stays in its gear and takes the next
+/// request it knows.
+#[test]
+fn a_request_for_a_gear_the_gearbox_lacks_is_refused_and_counted() {
+    use driveline_hil::can::map::CompiledMap;
+    use driveline_hil::tools::tcu::scenario_stand_in;
+
+    let cfg = load("hil-configs/vehicle/upshift-2-3.toml", &[]);
+    let map = || CompiledMap::for_config(&cfg).unwrap().map;
+    let mut core = driveline_hil::node::NodeCore::new(&cfg, map()).unwrap();
+    // 7th (of six) from 0.2 s, held, then 3rd from 0.6 s.
+    let mut tcu = scenario_stand_in(&cfg, map()).with_gears(vec![(0.2, 7), (0.6, 3)]);
+    let mut sink = Events::default();
+    let mut at_half = None;
+    for k in 0..1200u64 {
+        tcu.frames_at(k as f64 * 1e-3, &mut |f| {
+            core.receive(&f, &mut sink);
+        });
+        core.run_frame(true, &mut sink);
+        if k == 500 {
+            at_half = Some((
+                core.drivetrain().gear(),
+                core.counters().gear_requests_refused,
+            ));
+        }
+    }
+    assert_eq!(at_half, Some((2, 1)), "7th refused once, still in 2nd");
+    assert_eq!(core.drivetrain().gear(), 3);
+    assert_eq!(core.counters().gear_requests_refused, 1);
+}
+
 /// Issue 15 item 9: the study beyond the paper runs as a user runs it
 /// (`driveline study hil-configs/beyond-paper --out DIR`), and shows what
 /// `docs/vehicle.md` says it shows.

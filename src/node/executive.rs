@@ -387,7 +387,7 @@ pub fn describe(s: &RunStats) -> String {
         "frames {} ({} µs), overruns {} (in {} wake-ups), skipped {}\n\
          wake-up latency µs: min {:.1} avg {:.1} p50 {:.0} p99 {:.0} max {:.1} (overflow {})\n\
          compute per wake-up µs: min {:.1} avg {:.1} p50 {:.0} p99 {:.0} max {:.1}\n\
-         commands accepted {}, rejected: length {} crc {} repeated {} skipped {} range {}; unknown ids {}; timeouts {}\n\
+         commands accepted {}, rejected: length {} crc {} repeated {} skipped {} range {}; unknown ids {}; timeouts {}; gear requests refused {}\n\
          clunk events {}; frames sent {}; bus: rx {} tx {} queue-full {} tx-errors {} error-frames {} bus-off {} down {} reconnects {} rx-dropped {}; rx budget hits {}; log dropped {}\n",
         s.frames,
         s.frame_period_us,
@@ -413,6 +413,7 @@ pub fn describe(s: &RunStats) -> String {
         n.rejected_out_of_range,
         n.ignored_unknown_id,
         n.command_timeouts,
+        n.gear_requests_refused,
         n.clunk_events,
         n.frames_sent,
         b.rx_frames,

@@ -113,6 +113,8 @@ pub struct NodeCounters {
     pub ignored_unknown_id: u64,
     /// Entries into command timeout.
     pub command_timeouts: u64,
+    /// Gear requests for a gear the gearbox lacks (each change to one).
+    pub gear_requests_refused: u64,
     /// Clunk events opened.
     pub clunk_events: u64,
     /// Frames sent.
@@ -185,6 +187,8 @@ pub struct NodeCore {
     stepper: Drivetrain,
     /// Whether the map receives a gear request (and the model has a gearbox).
     takes_gear: bool,
+    /// The last gear request refused (a held one is counted once).
+    refused_gear: Option<u8>,
     /// After a shift: the demand's manoeuvre then, and the same resumed from
     /// the shift's end.
     resumed: Option<(Manoeuvre, Manoeuvre)>,
@@ -278,6 +282,7 @@ impl NodeCore {
             sources,
             stepper,
             takes_gear,
+            refused_gear: None,
             resumed: None,
             detector: ClunkDetector::new(model, cfg.clunk),
             manoeuvres: ManoeuvreTracker::new(cfg.clunk.manoeuvre_threshold_nm, 0.0, cruise_nm),
@@ -429,13 +434,22 @@ impl NodeCore {
             self.detector
                 .set_manoeuvre(self.stepper.shift().map_or(m, shift_manoeuvre));
             if self.takes_gear {
-                // Taken and held; 0, or a gear the gearbox lacks, asks for
-                // nothing (checked here: the refusal's message would allocate).
+                // Taken and held; 0 asks for nothing. A gear the gearbox
+                // lacks is refused and counted, once per change to it
+                // (checked here: the request's error message would allocate).
                 if let Some(g) = self.io.commands().get(Command::GearRequest) {
                     let g = g.round().clamp(0.0, 255.0) as u8;
                     let known = self.stepper.gearbox().is_some_and(|gb| gb.has_gear(g));
                     if known && g != self.stepper.pending_gear() {
                         let _ = self.stepper.request_gear(g, TorqueIntervention::NONE);
+                    }
+                    if g != 0 && !known {
+                        if self.refused_gear != Some(g) {
+                            self.counters.gear_requests_refused += 1;
+                        }
+                        self.refused_gear = Some(g);
+                    } else {
+                        self.refused_gear = None;
                     }
                 }
             }
