@@ -63,6 +63,91 @@ impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawE
 }
 
 type Area<'b> = DrawingArea<BitMapBackend<'b>, Shift>;
+
+/// A line's points thinned to what a panel `columns` px wide over `x` can
+/// show: per pixel column the first, lowest, highest and last point, in
+/// their order, so the drawn line and its envelope are those of every point
+/// (a trace has ten to twenty times more rows than a figure has columns).
+/// Of the points outside `x`, the nearest on either side is kept, so that
+/// the line still enters and leaves the panel where it does.
+fn thin(pts: impl IntoIterator<Item = (f64, f64)>, x: (f64, f64), columns: u32) -> Vec<(f64, f64)> {
+    let scale = f64::from(columns) / (x.1 - x.0).max(f64::MIN_POSITIVE);
+    let mut out = Vec::new();
+    // The current column's first, lowest, highest and last point.
+    let mut col: Option<(i64, [(f64, f64); 4])> = None;
+    let flush = |out: &mut Vec<(f64, f64)>, b: [(f64, f64); 4]| {
+        let [first, lo, hi, last] = b;
+        let mid = if lo.0 <= hi.0 { [lo, hi] } else { [hi, lo] };
+        for p in [first, mid[0], mid[1], last] {
+            if out.last() != Some(&p) {
+                out.push(p);
+            }
+        }
+    };
+    let mut before = None;
+    for p in pts {
+        if p.0 < x.0 {
+            before = Some(p);
+            continue;
+        }
+        if let Some(b) = before.take() {
+            out.push(b);
+        }
+        if p.0 > x.1 {
+            if let Some((_, b)) = col.take() {
+                flush(&mut out, b);
+            }
+            out.push(p);
+            break;
+        }
+        let c = ((p.0 - x.0) * scale) as i64;
+        match &mut col {
+            Some((k, b)) if *k == c => {
+                if p.1 < b[1].1 {
+                    b[1] = p;
+                }
+                if p.1 > b[2].1 {
+                    b[2] = p;
+                }
+                b[3] = p;
+            }
+            _ => {
+                if let Some((_, b)) = col.take() {
+                    flush(&mut out, b);
+                }
+                col = Some((c, [p; 4]));
+            }
+        }
+    }
+    if let Some((_, b)) = col {
+        flush(&mut out, b);
+    }
+    out
+}
+
+/// A white-to-be RGB buffer for a figure of `size` px.
+fn rgb_buffer(size: (u32, u32)) -> Vec<u8> {
+    vec![0; size.0 as usize * size.1 as usize * 3]
+}
+
+/// Writes an RGB buffer as a PNG, fast: one filter (`Paeth`) for every row
+/// and fast deflate. The image encoder's adaptive filter choice tried every
+/// filter on every row, a third of `driveline sim`'s instructions, for files
+/// of the same size (1.14 MB against 1.22 MB for the baseline's five
+/// figures; `Sub` or `Up` alone give two to three times that).
+fn write_png(path: &Path, size: (u32, u32), rgb: &[u8]) -> Result<(), DrawError> {
+    let err = |e: &dyn std::fmt::Display| DrawError(format!("{}: {e}", path.display()));
+    let file = std::fs::File::create(path).map_err(|e| err(&e))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Fast);
+    enc.set_filter(png::FilterType::Paeth);
+    enc.set_adaptive_filter(png::AdaptiveFilterType::NonAdaptive);
+    let mut w = enc.write_header().map_err(|e| err(&e))?;
+    w.write_image_data(rgb).map_err(|e| err(&e))?;
+    w.finish().map_err(|e| err(&e))
+}
 type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
@@ -84,17 +169,31 @@ pub fn write_plots(dir: &Path, r: &SimResult, cfg: &RunConfig) -> Result<(), Out
         move |e: DrawError| OutputError::Plot { path, message: e.0 }
     };
 
-    let path = dir.join("engine_torque.png");
-    draw_engine_torque(&path, r, tr, cfg).map_err(fail(&path))?;
-    let path = dir.join("speeds.png");
-    draw_speeds(&path, r, tr, cfg).map_err(fail(&path))?;
-    let path = dir.join("shaft_twist.png");
-    draw_shaft_twist(&path, r, tr, cfg).map_err(fail(&path))?;
+    // Every figure on its own core: each is drawn into its own buffer.
+    type Job<'j> = Box<dyn Fn(&Path) -> Result<(), DrawError> + Send + Sync + 'j>;
+    let mut jobs: Vec<(PathBuf, Job<'_>)> = vec![
+        (
+            dir.join("engine_torque.png"),
+            Box::new(|p: &Path| draw_engine_torque(p, r, tr, cfg)),
+        ),
+        (
+            dir.join("speeds.png"),
+            Box::new(|p: &Path| draw_speeds(p, r, tr, cfg)),
+        ),
+        (
+            dir.join("shaft_twist.png"),
+            Box::new(|p: &Path| draw_shaft_twist(p, r, tr, cfg)),
+        ),
+    ];
     for (m, name) in tr.meshes.iter().enumerate() {
-        let path = dir.join(format!("mesh_{name}.png"));
-        draw_mesh(&path, r, tr, cfg, m).map_err(fail(&path))?;
+        jobs.push((
+            dir.join(format!("mesh_{name}.png")),
+            Box::new(move |p: &Path| draw_mesh(p, r, tr, cfg, m)),
+        ));
     }
-    Ok(())
+    use rayon::prelude::*;
+    jobs.par_iter()
+        .try_for_each(|(path, job)| job(path).map_err(fail(path)))
 }
 
 /// Size of `engine_torque.png`, px.
@@ -317,80 +416,92 @@ fn draw_engine_torque(
     tr: &Trace,
     cfg: &RunConfig,
 ) -> Result<(), DrawError> {
-    let root = BitMapBackend::new(path, engine_torque_size()).into_drawing_area();
-    root.fill(&WHITE)?;
-    let body = root.titled(
-        &format!("{}: engine torque (orders 1, 3, 6 on the mean)", r.name),
-        (FONT, 24),
-    )?;
-    let changes = torque_changes(cfg);
-    let (top, bottom) = body.split_vertically(MAIN_PANEL_PX);
-    let full = time_range(&tr.t_s);
-    let y = padded_range(
-        tr.engine_torque_nm
+    let size = engine_torque_size();
+    let mut buf = rgb_buffer(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        let body = root.titled(
+            &format!("{}: engine torque (orders 1, 3, 6 on the mean)", r.name),
+            (FONT, 24),
+        )?;
+        let changes = torque_changes(cfg);
+        let (top, bottom) = body.split_vertically(MAIN_PANEL_PX);
+        let full = time_range(&tr.t_s);
+        let y = padded_range(
+            tr.engine_torque_nm
+                .iter()
+                .chain(&tr.mean_torque_nm)
+                .copied(),
+            MIN_HALF_SPAN_NM,
+        );
+        let panel = |area: &Area<'_>,
+                     caption: &str,
+                     x: (f64, f64),
+                     y: (f64, f64),
+                     legend: bool|
+         -> Result<(), DrawError> {
+            let rows = rows_in(&tr.t_s, x);
+            let mut chart = time_chart(area, caption, "torque [N·m]", x, y)?;
+            let t = &tr.t_s[rows.clone()];
+            chart
+                .draw_series(LineSeries::new(
+                    thin(
+                        t.iter()
+                            .copied()
+                            .zip(slice(&tr.engine_torque_nm, &rows).iter().copied()),
+                        x,
+                        WIDTH_PX,
+                    ),
+                    colour(0).stroke_width(1),
+                ))?
+                .label("engine torque with harmonics")
+                .legend(line_legend(colour(0), 2));
+            chart
+                .draw_series(LineSeries::new(
+                    thin(
+                        t.iter()
+                            .copied()
+                            .zip(slice(&tr.mean_torque_nm, &rows).iter().copied()),
+                        x,
+                        WIDTH_PX,
+                    ),
+                    BLACK.stroke_width(2),
+                ))?
+                .label("mean torque")
+                .legend(line_legend(BLACK, 2));
+            if legend {
+                legend_box(&mut chart, SeriesLabelPosition::UpperRight)?;
+            }
+            Ok(())
+        };
+        panel(&top, "whole run", full, y, true)?;
+        let windows: Vec<((f64, f64), bool, f64)> = changes
             .iter()
-            .chain(&tr.mean_torque_nm)
-            .copied(),
-        MIN_HALF_SPAN_NM,
-    );
-    let panel = |area: &Area<'_>,
-                 caption: &str,
-                 x: (f64, f64),
-                 y: (f64, f64),
-                 legend: bool|
-     -> Result<(), DrawError> {
-        let rows = rows_in(&tr.t_s, x);
-        let mut chart = time_chart(area, caption, "torque [N·m]", x, y)?;
-        let t = &tr.t_s[rows.clone()];
-        chart
-            .draw_series(LineSeries::new(
-                t.iter()
-                    .copied()
-                    .zip(slice(&tr.engine_torque_nm, &rows).iter().copied()),
-                colour(0).stroke_width(1),
-            ))?
-            .label("engine torque with harmonics")
-            .legend(line_legend(colour(0), 2));
-        chart
-            .draw_series(LineSeries::new(
-                t.iter()
-                    .copied()
-                    .zip(slice(&tr.mean_torque_nm, &rows).iter().copied()),
-                BLACK.stroke_width(2),
-            ))?
-            .label("mean torque")
-            .legend(line_legend(BLACK, 2));
-        if legend {
-            legend_box(&mut chart, SeriesLabelPosition::UpperRight)?;
+            .take(2)
+            .filter_map(|&(a, b, rising)| clip((a - 0.03, b + 0.06), full).map(|w| (w, rising, a)))
+            .collect();
+        if !windows.is_empty() {
+            let cols = bottom.split_evenly((1, windows.len()));
+            for (area, &(w, rising, start)) in cols.iter().zip(&windows) {
+                let rows = rows_in(&tr.t_s, w);
+                let yw = padded_range(
+                    slice(&tr.engine_torque_nm, &rows)
+                        .iter()
+                        .chain(slice(&tr.mean_torque_nm, &rows))
+                        .copied(),
+                    MIN_HALF_SPAN_NM,
+                );
+                let what = format!(
+                    "{} of the mean torque at {start:.3} s",
+                    if rising { "tip-in" } else { "tip-out" },
+                );
+                panel(area, &what, w, yw, false)?;
+            }
         }
-        Ok(())
-    };
-    panel(&top, "whole run", full, y, true)?;
-    let windows: Vec<((f64, f64), bool, f64)> = changes
-        .iter()
-        .take(2)
-        .filter_map(|&(a, b, rising)| clip((a - 0.03, b + 0.06), full).map(|w| (w, rising, a)))
-        .collect();
-    if !windows.is_empty() {
-        let cols = bottom.split_evenly((1, windows.len()));
-        for (area, &(w, rising, start)) in cols.iter().zip(&windows) {
-            let rows = rows_in(&tr.t_s, w);
-            let yw = padded_range(
-                slice(&tr.engine_torque_nm, &rows)
-                    .iter()
-                    .chain(slice(&tr.mean_torque_nm, &rows))
-                    .copied(),
-                MIN_HALF_SPAN_NM,
-            );
-            let what = format!(
-                "{} of the mean torque at {start:.3} s",
-                if rising { "tip-in" } else { "tip-out" },
-            );
-            panel(area, &what, w, yw, false)?;
-        }
+        root.present()?;
     }
-    root.present()?;
-    Ok(())
+    write_png(path, size, &buf)
 }
 
 // ---------------------------------------------------------------- speeds
@@ -415,119 +526,122 @@ fn speed_levels(cfg: &RunConfig) -> Vec<(f64, Vec<usize>)> {
 
 fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Result<(), DrawError> {
     let size = speeds_size(cfg);
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE)?;
-    let body = root.titled(&format!("{}: component speeds", r.name), (FONT, 24))?;
-    let levels = speed_levels(cfg);
-    let areas = body.split_evenly((levels.len() + 1, 1));
-    let full = time_range(&tr.t_s);
-    let n = tr.coordinates.len();
-    let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
-    // Room on the right of every panel for a legend column.
-    const LEGEND_W: i32 = 190;
-    let rpm_of = |i: usize| -> Vec<(f64, f64)> {
-        tr.t_s
-            .iter()
-            .copied()
-            .zip(tr.omega_of(i).map(|w| w * RAD_S_TO_RPM))
-            .collect()
-    };
-    for ((ratio, members), area) in levels.iter().zip(&areas) {
-        let members: Vec<usize> = members.iter().copied().filter(|&i| i < n).collect();
-        let series: Vec<Vec<(f64, f64)>> = members.iter().map(|&i| rpm_of(i)).collect();
-        let y = padded_range(series.iter().flatten().map(|p| p.1), MIN_HALF_SPAN_RPM);
-        let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
-        let caption =
-            format!("coordinates turning at ×{ratio:.4} the engine speed (rigid gearing)");
-        let mut chart = time_chart(&plot, &caption, "speed [rpm]", full, y)?;
-        let mut entries = Vec::new();
-        for (&i, pts) in members.iter().zip(&series) {
-            chart.draw_series(LineSeries::new(
-                pts.iter().copied(),
-                colour(i).stroke_width(2),
-            ))?;
-            entries.push((name(i).to_owned(), colour(i)));
-        }
-        side_legend(&legend, &entries, 8, 40)?;
-    }
-    // Wind-up rate: speed referred to the engine less the road-load coordinate's,
-    // which removes the rigid-body acceleration and leaves the shuffle.
-    if let Some(area) = areas.last() {
-        let u = cfg.model.rigid_shape.as_slice();
-        // With a gearbox, each row at the ratios of the gear it was in (the
-        // off-going one during a shift), so that the wind-up after a shift
-        // is again about zero.
-        let per_gear: Vec<Vec<f64>> = match &cfg.model.powertrain.gearbox {
-            Some(gb) if !tr.gear.is_empty() => (1..=gb.gear_count())
-                .map(|g| {
-                    crate::plant::drivetrain::model_in_gear(&cfg.model, g)
-                        .map_or_else(|_| u.to_vec(), |m| m.rigid_shape.as_slice().to_vec())
-                })
-                .collect(),
-            _ => Vec::new(),
-        };
-        let shape = |row: usize| -> &[f64] {
-            tr.gear
-                .get(row)
-                .and_then(|&g| per_gear.get(usize::from(g).wrapping_sub(1)))
-                .map_or(u, Vec::as_slice)
-        };
-        let road = cfg.model.powertrain.road_load_coordinate;
-        let w_road: Vec<f64> = if road < n {
-            tr.omega_of(road)
-                .enumerate()
-                .map(|(row, w)| w / shape(row).get(road).copied().unwrap_or(1.0))
+    let mut buf = rgb_buffer(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        let body = root.titled(&format!("{}: component speeds", r.name), (FONT, 24))?;
+        let levels = speed_levels(cfg);
+        let areas = body.split_evenly((levels.len() + 1, 1));
+        let full = time_range(&tr.t_s);
+        let n = tr.coordinates.len();
+        let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
+        // Room on the right of every panel for a legend column.
+        const LEGEND_W: i32 = 190;
+        let rpm_of = |i: usize| -> Vec<(f64, f64)> {
+            tr.t_s
+                .iter()
+                .copied()
+                .zip(tr.omega_of(i).map(|w| w * RAD_S_TO_RPM))
                 .collect()
-        } else {
-            vec![0.0; tr.len()]
         };
-        let others: Vec<usize> = (0..n.min(u.len()))
-            .filter(|&i| i != road && u[i] != 0.0)
-            .collect();
-        let series: Vec<Vec<(f64, f64)>> = others
-            .iter()
-            .map(|&i| {
-                tr.t_s
-                    .iter()
-                    .copied()
-                    .zip(
-                        tr.omega_of(i)
-                            .zip(&w_road)
-                            .enumerate()
-                            .map(|(row, (w, wr))| (w / shape(row)[i] - wr) * RAD_S_TO_RPM),
-                    )
-                    .collect()
-            })
-            .collect();
-        let y = padded_range(
-            series.iter().flatten().map(|p| p.1).chain([0.0]),
-            MIN_HALF_SPAN_RPM,
-        );
-        let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
-        let caption = format!(
-            "wind-up rate: speed referred to the engine less {}'s (the shuffle)",
-            name(road)
-        );
-        let mut chart = time_chart(
-            &plot,
-            &caption,
-            "Δ speed, referred to engine [rpm]",
-            full,
-            y,
-        )?;
-        zero_line(&mut chart, full, y)?;
-        let mut entries = Vec::new();
-        for (&i, pts) in others.iter().zip(&series) {
-            chart.draw_series(LineSeries::new(
-                pts.iter().copied(),
-                colour(i).stroke_width(2),
-            ))?;
-            entries.push((name(i).to_owned(), colour(i)));
+        for ((ratio, members), area) in levels.iter().zip(&areas) {
+            let members: Vec<usize> = members.iter().copied().filter(|&i| i < n).collect();
+            let series: Vec<Vec<(f64, f64)>> = members.iter().map(|&i| rpm_of(i)).collect();
+            let y = padded_range(series.iter().flatten().map(|p| p.1), MIN_HALF_SPAN_RPM);
+            let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
+            let caption =
+                format!("coordinates turning at ×{ratio:.4} the engine speed (rigid gearing)");
+            let mut chart = time_chart(&plot, &caption, "speed [rpm]", full, y)?;
+            let mut entries = Vec::new();
+            for (&i, pts) in members.iter().zip(&series) {
+                chart.draw_series(LineSeries::new(
+                    thin(pts.iter().copied(), full, WIDTH_PX),
+                    colour(i).stroke_width(2),
+                ))?;
+                entries.push((name(i).to_owned(), colour(i)));
+            }
+            side_legend(&legend, &entries, 8, 40)?;
         }
-        side_legend(&legend, &entries, 8, 40)?;
+        // Wind-up rate: speed referred to the engine less the road-load coordinate's,
+        // which removes the rigid-body acceleration and leaves the shuffle.
+        if let Some(area) = areas.last() {
+            let u = cfg.model.rigid_shape.as_slice();
+            // With a gearbox, each row at the ratios of the gear it was in (the
+            // off-going one during a shift), so that the wind-up after a shift
+            // is again about zero.
+            let per_gear: Vec<Vec<f64>> = match &cfg.model.powertrain.gearbox {
+                Some(gb) if !tr.gear.is_empty() => (1..=gb.gear_count())
+                    .map(|g| {
+                        crate::plant::drivetrain::model_in_gear(&cfg.model, g)
+                            .map_or_else(|_| u.to_vec(), |m| m.rigid_shape.as_slice().to_vec())
+                    })
+                    .collect(),
+                _ => Vec::new(),
+            };
+            let shape = |row: usize| -> &[f64] {
+                tr.gear
+                    .get(row)
+                    .and_then(|&g| per_gear.get(usize::from(g).wrapping_sub(1)))
+                    .map_or(u, Vec::as_slice)
+            };
+            let road = cfg.model.powertrain.road_load_coordinate;
+            let w_road: Vec<f64> = if road < n {
+                tr.omega_of(road)
+                    .enumerate()
+                    .map(|(row, w)| w / shape(row).get(road).copied().unwrap_or(1.0))
+                    .collect()
+            } else {
+                vec![0.0; tr.len()]
+            };
+            let others: Vec<usize> = (0..n.min(u.len()))
+                .filter(|&i| i != road && u[i] != 0.0)
+                .collect();
+            let series: Vec<Vec<(f64, f64)>> = others
+                .iter()
+                .map(|&i| {
+                    tr.t_s
+                        .iter()
+                        .copied()
+                        .zip(
+                            tr.omega_of(i)
+                                .zip(&w_road)
+                                .enumerate()
+                                .map(|(row, (w, wr))| (w / shape(row)[i] - wr) * RAD_S_TO_RPM),
+                        )
+                        .collect()
+                })
+                .collect();
+            let y = padded_range(
+                series.iter().flatten().map(|p| p.1).chain([0.0]),
+                MIN_HALF_SPAN_RPM,
+            );
+            let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
+            let caption = format!(
+                "wind-up rate: speed referred to the engine less {}'s (the shuffle)",
+                name(road)
+            );
+            let mut chart = time_chart(
+                &plot,
+                &caption,
+                "Δ speed, referred to engine [rpm]",
+                full,
+                y,
+            )?;
+            zero_line(&mut chart, full, y)?;
+            let mut entries = Vec::new();
+            for (&i, pts) in others.iter().zip(&series) {
+                chart.draw_series(LineSeries::new(
+                    thin(pts.iter().copied(), full, WIDTH_PX),
+                    colour(i).stroke_width(2),
+                ))?;
+                entries.push((name(i).to_owned(), colour(i)));
+            }
+            side_legend(&legend, &entries, 8, 40)?;
+        }
+        root.present()?;
     }
-    root.present()?;
-    Ok(())
+    write_png(path, size, &buf)
 }
 
 // ---------------------------------------------------------------- shaft twist
@@ -555,91 +669,98 @@ fn draw_shaft_twist(
     cfg: &RunConfig,
 ) -> Result<(), DrawError> {
     let size = shaft_twist_size(cfg);
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE)?;
-    let body = root.titled(
-        &format!("{}: shaft twist θ_a − θ_b (a → b)", r.name),
-        (FONT, 24),
-    )?;
-    let shafts = &cfg.model.powertrain.shafts;
-    let order = shaft_order(cfg);
-    let full = time_range(&tr.t_s);
-    let n = tr.coordinates.len();
-    let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
-    let mut rest = body;
-    for (k, &(s, tall)) in order.iter().enumerate() {
-        let shaft = &shafts[s];
-        let area = if k + 1 == order.len() {
-            rest.clone()
-        } else {
-            let (a, b) = rest.split_vertically(if tall { SHAFT_MAIN_PX } else { SHAFT_OTHER_PX });
-            rest = b;
-            a
-        };
-        let pts: Vec<(f64, f64)> = if shaft.a < n && shaft.b < n {
-            tr.t_s
-                .iter()
-                .copied()
-                .zip(
-                    tr.theta_of(shaft.a)
-                        .zip(tr.theta_of(shaft.b))
-                        .map(|(a, b)| (a - b).to_degrees()),
-                )
-                .collect()
-        } else {
-            Vec::new()
-        };
-        let y = padded_range(pts.iter().map(|p| p.1), MIN_HALF_SPAN_DEG);
-        let k_nm_per_deg = shaft.stiffness_nm_per_rad.to_radians();
-        let caption = format!(
-            "{} ({} → {}), k = {} N·m/rad",
-            shaft.name,
-            name(shaft.a),
-            name(shaft.b),
-            shaft.stiffness_nm_per_rad
-        );
-        let (y2a, y2b) = (y.0 * k_nm_per_deg, y.1 * k_nm_per_deg);
-        let y2 = if y2b > y2a { (y2a, y2b) } else { (0.0, 1.0) };
-        let mut chart = ChartBuilder::on(&area)
-            .caption(caption, (FONT, CAPTION_PT))
-            .margin(12)
-            .x_label_area_size(48)
-            .y_label_area_size(82)
-            .right_y_label_area_size(90)
-            .build_cartesian_2d(full.0..full.1, y.0..y.1)?
-            .set_secondary_coord(full.0..full.1, y2.0..y2.1);
-        let (span, span2) = (y.1 - y.0, y2.1 - y2.0);
-        let fmt = move |v: &f64| tick_label(*v, span);
-        let fmt2 = move |v: &f64| tick_label(*v, span2);
-        chart
-            .configure_mesh()
-            .x_desc("time [s]")
-            .y_desc("twist [deg]")
-            .y_label_formatter(&fmt)
-            .max_light_lines(2)
-            .label_style((FONT, LABEL_PT))
-            .axis_desc_style((FONT, DESC_PT))
-            .light_line_style(RGBColor(235, 235, 235))
-            .bold_line_style(RGBColor(205, 205, 205))
-            .draw()?;
-        chart
-            .configure_secondary_axes()
-            .y_desc("shaft torque [N·m]")
-            .y_label_formatter(&fmt2)
-            .label_style((FONT, LABEL_PT))
-            .axis_desc_style((FONT, DESC_PT))
-            .draw()?;
-        if y.0 < 0.0 && y.1 > 0.0 {
+    let mut buf = rgb_buffer(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        let body = root.titled(
+            &format!("{}: shaft twist θ_a − θ_b (a → b)", r.name),
+            (FONT, 24),
+        )?;
+        let shafts = &cfg.model.powertrain.shafts;
+        let order = shaft_order(cfg);
+        let full = time_range(&tr.t_s);
+        let n = tr.coordinates.len();
+        let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
+        let mut rest = body;
+        for (k, &(s, tall)) in order.iter().enumerate() {
+            let shaft = &shafts[s];
+            let area = if k + 1 == order.len() {
+                rest.clone()
+            } else {
+                let (a, b) =
+                    rest.split_vertically(if tall { SHAFT_MAIN_PX } else { SHAFT_OTHER_PX });
+                rest = b;
+                a
+            };
+            let pts: Vec<(f64, f64)> = if shaft.a < n && shaft.b < n {
+                tr.t_s
+                    .iter()
+                    .copied()
+                    .zip(
+                        tr.theta_of(shaft.a)
+                            .zip(tr.theta_of(shaft.b))
+                            .map(|(a, b)| (a - b).to_degrees()),
+                    )
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            let y = padded_range(pts.iter().map(|p| p.1), MIN_HALF_SPAN_DEG);
+            let k_nm_per_deg = shaft.stiffness_nm_per_rad.to_radians();
+            let caption = format!(
+                "{} ({} → {}), k = {} N·m/rad",
+                shaft.name,
+                name(shaft.a),
+                name(shaft.b),
+                shaft.stiffness_nm_per_rad
+            );
+            let (y2a, y2b) = (y.0 * k_nm_per_deg, y.1 * k_nm_per_deg);
+            let y2 = if y2b > y2a { (y2a, y2b) } else { (0.0, 1.0) };
+            let mut chart = ChartBuilder::on(&area)
+                .caption(caption, (FONT, CAPTION_PT))
+                .margin(12)
+                .x_label_area_size(48)
+                .y_label_area_size(82)
+                .right_y_label_area_size(90)
+                .build_cartesian_2d(full.0..full.1, y.0..y.1)?
+                .set_secondary_coord(full.0..full.1, y2.0..y2.1);
+            let (span, span2) = (y.1 - y.0, y2.1 - y2.0);
+            let fmt = move |v: &f64| tick_label(*v, span);
+            let fmt2 = move |v: &f64| tick_label(*v, span2);
+            chart
+                .configure_mesh()
+                .x_desc("time [s]")
+                .y_desc("twist [deg]")
+                .y_label_formatter(&fmt)
+                .max_light_lines(2)
+                .label_style((FONT, LABEL_PT))
+                .axis_desc_style((FONT, DESC_PT))
+                .light_line_style(RGBColor(235, 235, 235))
+                .bold_line_style(RGBColor(205, 205, 205))
+                .draw()?;
+            chart
+                .configure_secondary_axes()
+                .y_desc("shaft torque [N·m]")
+                .y_label_formatter(&fmt2)
+                .label_style((FONT, LABEL_PT))
+                .axis_desc_style((FONT, DESC_PT))
+                .draw()?;
+            if y.0 < 0.0 && y.1 > 0.0 {
+                chart.draw_series(LineSeries::new(
+                    [(full.0, 0.0), (full.1, 0.0)],
+                    BLACK.mix(0.6).stroke_width(1),
+                ))?;
+            }
+            let c = if tall { colour(3) } else { colour(0) };
             chart.draw_series(LineSeries::new(
-                [(full.0, 0.0), (full.1, 0.0)],
-                BLACK.mix(0.6).stroke_width(1),
+                thin(pts, full, WIDTH_PX),
+                c.stroke_width(2),
             ))?;
         }
-        let c = if tall { colour(3) } else { colour(0) };
-        chart.draw_series(LineSeries::new(pts, c.stroke_width(2)))?;
+        root.present()?;
     }
-    root.present()?;
-    Ok(())
+    write_png(path, size, &buf)
 }
 
 // ---------------------------------------------------------------- meshes
@@ -785,15 +906,18 @@ fn draw_mesh(
     cfg: &RunConfig,
     m: usize,
 ) -> Result<(), DrawError> {
-    let root = BitMapBackend::new(path, mesh_size()).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mesh_name = tr.meshes.get(m).map_or("?", String::as_str);
-    let lash_m = cfg.model.powertrain.meshes.get(m).map_or(0.0, |x| x.lash_m);
-    let half_mm = 0.5 * lash_m * 1e3;
-    let events: Vec<&ClunkEvent> = r.events.iter().filter(|e| e.mesh == m).collect();
-    let counts = r.impacts_per_mesh().get(m).copied().unwrap_or_default();
-    let raw = r.raw_impacts.get(m).copied().unwrap_or(0);
-    let body = root.titled(
+    let size = mesh_size();
+    let mut buf = rgb_buffer(size);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mesh_name = tr.meshes.get(m).map_or("?", String::as_str);
+        let lash_m = cfg.model.powertrain.meshes.get(m).map_or(0.0, |x| x.lash_m);
+        let half_mm = 0.5 * lash_m * 1e3;
+        let events: Vec<&ClunkEvent> = r.events.iter().filter(|e| e.mesh == m).collect();
+        let counts = r.impacts_per_mesh().get(m).copied().unwrap_or_default();
+        let raw = r.raw_impacts.get(m).copied().unwrap_or(0);
+        let body = root.titled(
         &format!(
             "{}: mesh {mesh_name}, relative displacement x_rel: {} clunk events ({} double-, {} single-sided), {raw} raw re-entries",
             r.name,
@@ -803,132 +927,136 @@ fn draw_mesh(
         ),
         (FONT, 20),
     )?;
-    let x_mm: Vec<f64> = tr.x_rel_of(m).map(|x| x * 1e3).collect();
-    let full = time_range(&tr.t_s);
-    let series_in = |w: (f64, f64)| -> Vec<(f64, f64)> {
-        let rows = rows_in(&tr.t_s, w);
-        tr.t_s[rows.clone()]
+        let x_mm: Vec<f64> = tr.x_rel_of(m).map(|x| x * 1e3).collect();
+        let full = time_range(&tr.t_s);
+        let series_in = |w: (f64, f64)| -> Vec<(f64, f64)> {
+            let rows = rows_in(&tr.t_s, w);
+            tr.t_s[rows.clone()]
+                .iter()
+                .copied()
+                .zip(x_mm.get(rows).unwrap_or(&[]).iter().copied())
+                .collect()
+        };
+
+        // Where to look closer: the first event, else the first change of contact state.
+        let k = tr.meshes.len().max(1);
+        let first_change = tr
+            .contact
             .iter()
-            .copied()
-            .zip(x_mm.get(rows).unwrap_or(&[]).iter().copied())
-            .collect()
-    };
+            .skip(m)
+            .step_by(k)
+            .zip(&tr.t_s)
+            .scan(None, |prev: &mut Option<i8>, (&c, &t)| {
+                let changed = prev.is_some_and(|p| p != c);
+                *prev = Some(c);
+                Some((changed, t))
+            })
+            .find_map(|(changed, t)| changed.then_some(t));
+        let focus = events.first().map(|e| e.t_s).or(first_change);
+        let (top, bottom) = if focus.is_some() {
+            body.split_vertically(MAIN_PANEL_PX)
+        } else {
+            (body.clone(), body.clone())
+        };
 
-    // Where to look closer: the first event, else the first change of contact state.
-    let k = tr.meshes.len().max(1);
-    let first_change = tr
-        .contact
-        .iter()
-        .skip(m)
-        .step_by(k)
-        .zip(&tr.t_s)
-        .scan(None, |prev: &mut Option<i8>, (&c, &t)| {
-            let changed = prev.is_some_and(|p| p != c);
-            *prev = Some(c);
-            Some((changed, t))
-        })
-        .find_map(|(changed, t)| changed.then_some(t));
-    let focus = events.first().map(|e| e.t_s).or(first_change);
-    let (top, bottom) = if focus.is_some() {
-        body.split_vertically(MAIN_PANEL_PX)
-    } else {
-        (body.clone(), body.clone())
-    };
+        // One panel of x_rel over `x`; `y` defaults to the data and both lash lines.
+        let panel = |area: &Area<'_>,
+                     caption: &str,
+                     x: (f64, f64),
+                     y: Option<(f64, f64)>,
+                     legend: bool|
+         -> Result<(), DrawError> {
+            let pts = series_in(x);
+            let y = y.unwrap_or_else(|| {
+                padded_range(
+                    pts.iter().map(|p| p.1).chain([-half_mm, half_mm]),
+                    MIN_HALF_SPAN_MM,
+                )
+            });
+            let mut chart = time_chart(area, caption, "x_rel [mm]", x, y)?;
+            if half_mm > 0.0 {
+                chart.draw_series([Rectangle::new(
+                    [(x.0, (-half_mm).max(y.0)), (x.1, half_mm.min(y.1))],
+                    RGBColor(120, 120, 120).mix(0.08).filled(),
+                )])?;
+            }
+            let mut labelled = false;
+            for v in [half_mm, -half_mm] {
+                if !(y.0..=y.1).contains(&v) {
+                    continue;
+                }
+                let s = chart.draw_series(DashedLineSeries::new(
+                    [(x.0, v), (x.1, v)],
+                    10,
+                    6,
+                    LASH_COLOUR.stroke_width(2),
+                ))?;
+                if legend && !labelled {
+                    s.label(format!("±lash/2 = ±{half_mm:.3} mm"))
+                        .legend(line_legend(LASH_COLOUR, 2));
+                    labelled = true;
+                }
+            }
+            for (j, run) in clip_y(&pts, y).into_iter().enumerate() {
+                let s = chart.draw_series(LineSeries::new(
+                    thin(run, x, WIDTH_PX),
+                    BLACK.stroke_width(1),
+                ))?;
+                if legend && j == 0 {
+                    s.label("x_rel = r_driving θ_driving − r_driven θ_driven")
+                        .legend(line_legend(BLACK, 2));
+                }
+            }
+            draw_events(&mut chart, &events, half_mm, (x, y), legend, legend)?;
+            if legend {
+                legend_box(&mut chart, SeriesLabelPosition::MiddleLeft)?;
+            }
+            Ok(())
+        };
 
-    // One panel of x_rel over `x`; `y` defaults to the data and both lash lines.
-    let panel = |area: &Area<'_>,
-                 caption: &str,
-                 x: (f64, f64),
-                 y: Option<(f64, f64)>,
-                 legend: bool|
-     -> Result<(), DrawError> {
-        let pts = series_in(x);
-        let y = y.unwrap_or_else(|| {
-            padded_range(
-                pts.iter().map(|p| p.1).chain([-half_mm, half_mm]),
-                MIN_HALF_SPAN_MM,
-            )
-        });
-        let mut chart = time_chart(area, caption, "x_rel [mm]", x, y)?;
-        if half_mm > 0.0 {
-            chart.draw_series([Rectangle::new(
-                [(x.0, (-half_mm).max(y.0)), (x.1, half_mm.min(y.1))],
-                RGBColor(120, 120, 120).mix(0.08).filled(),
-            )])?;
-        }
-        let mut labelled = false;
-        for v in [half_mm, -half_mm] {
-            if !(y.0..=y.1).contains(&v) {
-                continue;
+        panel(
+            &top,
+            "whole run (shaded: inside the lash, no mesh force; labels: impact velocity)",
+            full,
+            None,
+            true,
+        )?;
+        if let Some(t1) = focus {
+            let cols = bottom.split_evenly((1, 2));
+            // The first events: up to 300 ms (about one and a half shuffle periods) after the first.
+            let last = events
+                .iter()
+                .map(|e| e.t_s)
+                .filter(|&t| t <= t1 + 0.3)
+                .fold(t1, f64::max);
+            if let Some(w) = clip((t1 - 0.03, (last + 0.03).max(t1 + 0.08)), full) {
+                panel(&cols[0], "first events", w, None, false)?;
             }
-            let s = chart.draw_series(DashedLineSeries::new(
-                [(x.0, v), (x.1, v)],
-                10,
-                6,
-                LASH_COLOUR.stroke_width(2),
-            ))?;
-            if legend && !labelled {
-                s.label(format!("±lash/2 = ±{half_mm:.3} mm"))
-                    .legend(line_legend(LASH_COLOUR, 2));
-                labelled = true;
-            }
-        }
-        for (j, run) in clip_y(&pts, y).into_iter().enumerate() {
-            let s = chart.draw_series(LineSeries::new(run, BLACK.stroke_width(1)))?;
-            if legend && j == 0 {
-                s.label("x_rel = r_driving θ_driving − r_driven θ_driven")
-                    .legend(line_legend(BLACK, 2));
+            // The first impact's burst of rebounds: y fitted to the motion after the impact,
+            // so the approach across the lash leaves through the edge.
+            if let Some(w) = clip((t1 - 0.001, t1 + 0.010), full) {
+                let flank = events.first().map_or(0.0, |e| e.flank.sign() * half_mm);
+                let after = series_in((t1, w.1));
+                let y = padded_range(after.iter().map(|p| p.1).chain([flank]), MIN_HALF_SPAN_MM);
+                panel(
+                    &cols[1],
+                    &match tr.t_s.get(..2) {
+                        // Rebounds faster than the trace's rows are not resolved: say how fine it is.
+                        Some([a, b]) => format!(
+                            "first impact at {t1:.4} s: rebounds (a row every {:.2} ms)",
+                            (b - a) * 1e3
+                        ),
+                        _ => format!("first impact at {t1:.4} s: rebounds"),
+                    },
+                    w,
+                    Some(y),
+                    false,
+                )?;
             }
         }
-        draw_events(&mut chart, &events, half_mm, (x, y), legend, legend)?;
-        if legend {
-            legend_box(&mut chart, SeriesLabelPosition::MiddleLeft)?;
-        }
-        Ok(())
-    };
-
-    panel(
-        &top,
-        "whole run (shaded: inside the lash, no mesh force; labels: impact velocity)",
-        full,
-        None,
-        true,
-    )?;
-    if let Some(t1) = focus {
-        let cols = bottom.split_evenly((1, 2));
-        // The first events: up to 300 ms (about one and a half shuffle periods) after the first.
-        let last = events
-            .iter()
-            .map(|e| e.t_s)
-            .filter(|&t| t <= t1 + 0.3)
-            .fold(t1, f64::max);
-        if let Some(w) = clip((t1 - 0.03, (last + 0.03).max(t1 + 0.08)), full) {
-            panel(&cols[0], "first events", w, None, false)?;
-        }
-        // The first impact's burst of rebounds: y fitted to the motion after the impact,
-        // so the approach across the lash leaves through the edge.
-        if let Some(w) = clip((t1 - 0.001, t1 + 0.010), full) {
-            let flank = events.first().map_or(0.0, |e| e.flank.sign() * half_mm);
-            let after = series_in((t1, w.1));
-            let y = padded_range(after.iter().map(|p| p.1).chain([flank]), MIN_HALF_SPAN_MM);
-            panel(
-                &cols[1],
-                &match tr.t_s.get(..2) {
-                    // Rebounds faster than the trace's rows are not resolved: say how fine it is.
-                    Some([a, b]) => format!(
-                        "first impact at {t1:.4} s: rebounds (a row every {:.2} ms)",
-                        (b - a) * 1e3
-                    ),
-                    _ => format!("first impact at {t1:.4} s: rebounds"),
-                },
-                w,
-                Some(y),
-                false,
-            )?;
-        }
+        root.present()?;
     }
-    root.present()?;
-    Ok(())
+    write_png(path, size, &buf)
 }
 
 #[cfg(test)]
@@ -978,5 +1106,32 @@ mod tests {
         assert_eq!(tick_label(0.05, 0.45), "0.05");
         assert_eq!(tick_label(1500.0, 250.0), "1500");
         assert_eq!(tick_label(2e-9, 1e-8), "2.00e-9");
+    }
+
+    #[test]
+    fn a_thinned_line_keeps_its_envelope_per_column_and_its_ends() {
+        // 20 000 points of a fast oscillation over 1 s, drawn 100 px wide.
+        let pts: Vec<(f64, f64)> = (0..20_000)
+            .map(|k| {
+                let t = k as f64 * 5e-5;
+                (t, (900.0 * t).sin() + t)
+            })
+            .collect();
+        let out = thin(pts.iter().copied(), (0.2, 0.8), 100);
+        assert!(out.len() <= 4 * 101 + 2, "{}", out.len());
+        // The nearest point outside on either side, then the first and last inside.
+        assert!(out[0].0 < 0.2 && out[1].0 >= 0.2);
+        assert!(out[out.len() - 1].0 > 0.8 && out[out.len() - 2].0 <= 0.8);
+        // In every column (as `thin` bins them) the lowest and highest point survive.
+        let envelope = |v: &[(f64, f64)]| {
+            let mut m = vec![(f64::INFINITY, f64::NEG_INFINITY); 101];
+            for p in v.iter().filter(|p| p.0 >= 0.2 && p.0 <= 0.8) {
+                let c = ((p.0 - 0.2) * (100.0 / (0.8 - 0.2))) as usize;
+                m[c] = (m[c].0.min(p.1), m[c].1.max(p.1));
+            }
+            m
+        };
+        assert_eq!(envelope(&pts), envelope(&out));
+        assert!(out.windows(2).all(|w| w[0].0 <= w[1].0));
     }
 }
