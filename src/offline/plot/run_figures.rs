@@ -379,6 +379,26 @@ fn zero_line(chart: &mut Chart<'_, '_>, x: (f64, f64), y: (f64, f64)) -> Result<
 }
 
 /// A legend column drawn beside a chart, in pixels of `area`.
+/// One line per coordinate `members[k]` through `series[k]`, in its colour;
+/// the legend's entries.
+fn speed_lines<'n>(
+    chart: &mut Chart<'_, '_>,
+    members: &[usize],
+    series: &[Vec<(f64, f64)>],
+    x: (f64, f64),
+    name: &dyn Fn(usize) -> &'n str,
+) -> Result<Vec<(String, RGBColor)>, DrawError> {
+    let mut entries = Vec::new();
+    for (&i, pts) in members.iter().zip(series) {
+        chart.draw_series(LineSeries::new(
+            thin(pts.iter().copied(), x, WIDTH_PX),
+            colour(i).stroke_width(2),
+        ))?;
+        entries.push((name(i).to_owned(), colour(i)));
+    }
+    Ok(entries)
+}
+
 fn side_legend(
     area: &Area<'_>,
     entries: &[(String, RGBColor)],
@@ -553,14 +573,7 @@ fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Resul
             let caption =
                 format!("coordinates turning at ×{ratio:.4} the engine speed (rigid gearing)");
             let mut chart = time_chart(&plot, &caption, "speed [rpm]", full, y)?;
-            let mut entries = Vec::new();
-            for (&i, pts) in members.iter().zip(&series) {
-                chart.draw_series(LineSeries::new(
-                    thin(pts.iter().copied(), full, WIDTH_PX),
-                    colour(i).stroke_width(2),
-                ))?;
-                entries.push((name(i).to_owned(), colour(i)));
-            }
+            let entries = speed_lines(&mut chart, &members, &series, full, &name)?;
             side_legend(&legend, &entries, 8, 40)?;
         }
         // Wind-up rate: speed referred to the engine less the road-load coordinate's,
@@ -629,14 +642,7 @@ fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Resul
                 y,
             )?;
             zero_line(&mut chart, full, y)?;
-            let mut entries = Vec::new();
-            for (&i, pts) in others.iter().zip(&series) {
-                chart.draw_series(LineSeries::new(
-                    thin(pts.iter().copied(), full, WIDTH_PX),
-                    colour(i).stroke_width(2),
-                ))?;
-                entries.push((name(i).to_owned(), colour(i)));
-            }
+            let entries = speed_lines(&mut chart, &others, &series, full, &name)?;
             side_legend(&legend, &entries, 8, 40)?;
         }
         root.present()?;
