@@ -125,9 +125,21 @@ fn thin(pts: impl IntoIterator<Item = (f64, f64)>, x: (f64, f64), columns: u32) 
     out
 }
 
-/// A white-to-be RGB buffer for a figure of `size` px.
-fn rgb_buffer(size: (u32, u32)) -> Vec<u8> {
-    vec![0; size.0 as usize * size.1 as usize * 3]
+/// Draws a figure of `size` px on white into its own RGB buffer (so that
+/// figures can be drawn on several cores) and writes it to `path` as a PNG.
+fn figure(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Area<'_>) -> Result<(), DrawError>,
+) -> Result<(), DrawError> {
+    let mut buf = vec![0; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        draw(&root)?;
+        root.present()?;
+    }
+    write_png(path, size, &buf)
 }
 
 /// Writes an RGB buffer as a PNG, fast: one filter (`Paeth`) for every row
@@ -437,10 +449,7 @@ fn draw_engine_torque(
     cfg: &RunConfig,
 ) -> Result<(), DrawError> {
     let size = engine_torque_size();
-    let mut buf = rgb_buffer(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
-        root.fill(&WHITE)?;
+    figure(path, size, |root| {
         let body = root.titled(
             &format!("{}: engine torque (orders 1, 3, 6 on the mean)", r.name),
             (FONT, 24),
@@ -519,9 +528,8 @@ fn draw_engine_torque(
                 panel(area, &what, w, yw, false)?;
             }
         }
-        root.present()?;
-    }
-    write_png(path, size, &buf)
+        Ok(())
+    })
 }
 
 // ---------------------------------------------------------------- speeds
@@ -546,10 +554,7 @@ fn speed_levels(cfg: &RunConfig) -> Vec<(f64, Vec<usize>)> {
 
 fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Result<(), DrawError> {
     let size = speeds_size(cfg);
-    let mut buf = rgb_buffer(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
-        root.fill(&WHITE)?;
+    figure(path, size, |root| {
         let body = root.titled(&format!("{}: component speeds", r.name), (FONT, 24))?;
         let levels = speed_levels(cfg);
         let areas = body.split_evenly((levels.len() + 1, 1));
@@ -645,9 +650,8 @@ fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Resul
             let entries = speed_lines(&mut chart, &others, &series, full, &name)?;
             side_legend(&legend, &entries, 8, 40)?;
         }
-        root.present()?;
-    }
-    write_png(path, size, &buf)
+        Ok(())
+    })
 }
 
 // ---------------------------------------------------------------- shaft twist
@@ -675,10 +679,7 @@ fn draw_shaft_twist(
     cfg: &RunConfig,
 ) -> Result<(), DrawError> {
     let size = shaft_twist_size(cfg);
-    let mut buf = rgb_buffer(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
-        root.fill(&WHITE)?;
+    figure(path, size, |root| {
         let body = root.titled(
             &format!("{}: shaft twist θ_a − θ_b (a → b)", r.name),
             (FONT, 24),
@@ -764,9 +765,8 @@ fn draw_shaft_twist(
                 c.stroke_width(2),
             ))?;
         }
-        root.present()?;
-    }
-    write_png(path, size, &buf)
+        Ok(())
+    })
 }
 
 // ---------------------------------------------------------------- meshes
@@ -913,10 +913,7 @@ fn draw_mesh(
     m: usize,
 ) -> Result<(), DrawError> {
     let size = mesh_size();
-    let mut buf = rgb_buffer(size);
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
-        root.fill(&WHITE)?;
+    figure(path, size, |root| {
         let mesh_name = tr.meshes.get(m).map_or("?", String::as_str);
         let lash_m = cfg.model.powertrain.meshes.get(m).map_or(0.0, |x| x.lash_m);
         let half_mm = 0.5 * lash_m * 1e3;
@@ -1060,9 +1057,8 @@ fn draw_mesh(
                 )?;
             }
         }
-        root.present()?;
-    }
-    write_png(path, size, &buf)
+        Ok(())
+    })
 }
 
 #[cfg(test)]
