@@ -35,8 +35,8 @@ pub fn run(a: Args) -> Result<()> {
         },
     )
     .with_context(|| format!("simulating {}", cfg.name))?;
-    // The files and the figures on both cores (each figure on its own).
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    // The files and the figures on both cores (each figure on its own;
+    // each side creates the directory, which tolerates the other doing so).
     let (files, figures) = rayon::join(
         || sim::output::write_run(&a.out, &r, cfg.solver.scheme.name(), cfg.solver.step_s),
         || plot::run_figures::write_plots(&a.out, &r, &cfg),

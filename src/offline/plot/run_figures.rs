@@ -473,28 +473,20 @@ fn draw_engine_torque(
             let rows = rows_in(&tr.t_s, x);
             let mut chart = time_chart(area, caption, "torque [N·m]", x, y)?;
             let t = &tr.t_s[rows.clone()];
+            let line = |v: &[f64]| {
+                let v = slice(v, &rows);
+                thin(t.iter().copied().zip(v.iter().copied()), x, WIDTH_PX)
+            };
             chart
                 .draw_series(LineSeries::new(
-                    thin(
-                        t.iter()
-                            .copied()
-                            .zip(slice(&tr.engine_torque_nm, &rows).iter().copied()),
-                        x,
-                        WIDTH_PX,
-                    ),
+                    line(&tr.engine_torque_nm),
                     colour(0).stroke_width(1),
                 ))?
                 .label("engine torque with harmonics")
                 .legend(line_legend(colour(0), 2));
             chart
                 .draw_series(LineSeries::new(
-                    thin(
-                        t.iter()
-                            .copied()
-                            .zip(slice(&tr.mean_torque_nm, &rows).iter().copied()),
-                        x,
-                        WIDTH_PX,
-                    ),
+                    line(&tr.mean_torque_nm),
                     BLACK.stroke_width(2),
                 ))?
                 .label("mean torque")

@@ -177,6 +177,7 @@ impl Model {
         let t_eff = &t - &iu * accel;
         // Flank of each mesh from the sign of its force in the lash-free solution.
         let theta0 = solve_pinned(&self.k_full, &t_eff, p.engine_coordinate)?;
+        let erring = p.meshes.iter().any(|m| m.transmission_error.is_some());
         let with_offsets = |at: &nalgebra::DVector<f64>| {
             let mut rhs = t_eff.clone();
             for m in &p.meshes {
@@ -188,15 +189,14 @@ impl Model {
                 if m.transmission_error.is_some() {
                     f += m.stiffness_n_per_m * m.error_m(at.as_slice());
                 }
-                rhs[m.driving] += m.r_driving_m * f;
-                rhs[m.driven] -= m.r_driven_m * f;
+                add_mesh_force(&mut rhs, m, f);
             }
             solve_pinned(&self.k_full, &rhs, p.engine_coordinate)
         };
         let mut theta = with_offsets(&theta0)?;
         // The error's angle moves by the twist the offsets add: once more at
         // the solved angles (its phase then moves by microradians).
-        if p.meshes.iter().any(|m| m.transmission_error.is_some()) {
+        if erring {
             theta = with_offsets(&theta)?;
         }
         for m in &p.meshes {
@@ -210,16 +210,14 @@ impl Model {
         // periodic, not static. Start on its quasi-static path, the speeds
         // the static offsets' rates add (`K θ̇ = Σ g k ė`), so that the teeth
         // do not start with the error's whole rate against the flank.
-        if p.meshes.iter().any(|m| m.transmission_error.is_some()) {
+        if erring {
             let mut rhs = nalgebra::DVector::zeros(self.dof());
             for m in &p.meshes {
                 let Some(te) = m.transmission_error.as_ref() else {
                     continue;
                 };
                 let rate = te.slope_m_per_rad(theta[m.driving]) * omega[m.driving];
-                let f = m.stiffness_n_per_m * rate;
-                rhs[m.driving] += m.r_driving_m * f;
-                rhs[m.driven] -= m.r_driven_m * f;
+                add_mesh_force(&mut rhs, m, m.stiffness_n_per_m * rate);
             }
             let theta_dot = solve_pinned(&self.k_full, &rhs, p.engine_coordinate)?;
             for (w, d) in omega.iter_mut().zip(theta_dot.iter()) {
@@ -384,6 +382,14 @@ pub(crate) fn add_mesh_stiffness(k: &mut DMatrix<f64>, m: &Mesh, scale: f64) {
 }
 
 /// Solves the singular free-chain system `K θ = f` with `θ[pin] = 0`.
+/// Adds a mesh force `f` (N, along the line of action) to the torques `rhs`:
+/// `+r_driving f` on the driving and `−r_driven f` on the driven coordinate
+/// (the right-hand side of `K θ = …` for the mesh's offset).
+fn add_mesh_force(rhs: &mut DVector<f64>, m: &Mesh, f: f64) {
+    rhs[m.driving] += m.r_driving_m * f;
+    rhs[m.driven] -= m.r_driven_m * f;
+}
+
 fn solve_pinned(
     k: &DMatrix<f64>,
     f: &DVector<f64>,

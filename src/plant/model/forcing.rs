@@ -162,7 +162,7 @@ mod tests {
     #[test]
     fn sin_cos_tracker_stays_exact_over_long_runs() {
         let run = || {
-            let mut tr = SinCosTracker::new();
+            let mut tr: SinCosTracker = SinCosTracker::new();
             let (mut th, mut worst, mut sum) = (0.3_f64, 0.0_f64, 0.0_f64);
             for k in 0..3_000_000u64 {
                 // Engine speed sweeping 20..620 rad/s at h = 1e-5 s, both directions.
@@ -183,9 +183,24 @@ mod tests {
         let (worst, sum) = run();
         assert!(worst < 1e-14, "worst error {worst:e}");
         assert_eq!(sum.to_bits(), run().1.to_bits(), "deterministic");
-        let mut tr = SinCosTracker::new();
+        let mut tr: SinCosTracker = SinCosTracker::new();
         assert!(tr.sin_cos(f64::NAN).0.is_nan());
         assert_eq!(tr.sin_cos(1.0), 1.0_f64.sin_cos(), "NaN forces a resync");
+    }
+
+    /// The wide tracker (a mesh angle's) at steps up to its limit, varying, both ways.
+    #[test]
+    fn the_wide_tracker_follows_sin_cos_at_large_steps() {
+        let mut t = WideSinCosTracker::new();
+        let mut worst: f64 = 0.0;
+        let mut phi = 0.3;
+        for k in 0..100_000 {
+            phi += 0.25 * (0.37 * k as f64).sin();
+            let (s, c) = t.sin_cos(phi);
+            let (es, ec) = phi.sin_cos();
+            worst = worst.max((s - es).abs()).max((c - ec).abs());
+        }
+        assert!(worst < 1e-14, "{worst:e}");
     }
 }
 
@@ -317,26 +332,36 @@ impl EngineHarmonics {
 /// calls, and whenever the angle jumps (a start, a whole-turn rebase, a long
 /// step). The result is a pure function of the calls since the last
 /// [`SinCosTracker::reset`], so runs replay bit for bit.
+///
+/// `WIDE` takes larger steps with a longer series: a mesh angle moves ten
+/// teeth's worth faster than the engine's (36 teeth at 6 000 rpm move it
+/// 0.23 rad per 10 µs step), where the engine's 0.05 rad would evaluate
+/// `sin_cos` afresh every step. The engine keeps the short series, so that
+/// its runs stay what they were bit for bit.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SinCosTracker {
+pub struct SinCosTracker<const WIDE: bool = false> {
     theta: f64,
     sin: f64,
     cos: f64,
     age: u32,
 }
 
-impl Default for SinCosTracker {
+/// The tracker of a mesh angle ([`SinCosTracker`] with `WIDE`).
+pub type WideSinCosTracker = SinCosTracker<true>;
+
+impl<const WIDE: bool> Default for SinCosTracker<WIDE> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl SinCosTracker {
+impl<const WIDE: bool> SinCosTracker<WIDE> {
     /// Calls between fresh `sin_cos` evaluations.
     pub const RESYNC_CALLS: u32 = 32;
-    /// Largest angle change taken by rotation, rad (the first omitted Taylor
-    /// term, `δ⁹/9!`, is then below 6e-18).
-    pub const MAX_DELTA_RAD: f64 = 0.05;
+    /// Largest angle change taken by rotation, rad: 0.05, the first omitted
+    /// Taylor term `δ⁹/9!` then below 6e-18; `WIDE`, 0.25 with the series to
+    /// `δ¹¹`, the first omitted term below 3e-18.
+    pub const MAX_DELTA_RAD: f64 = if WIDE { 0.25 } else { 0.05 };
 
     /// A tracker whose first call evaluates `sin_cos` afresh.
     pub const fn new() -> Self {
@@ -362,8 +387,25 @@ impl SinCosTracker {
             let d2 = d * d;
             // sin δ and cos δ − 1, by Horner in δ²; keeping cos δ − 1 small keeps the
             // rotation's update a small correction to the carried pair.
-            let sd = d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0))));
-            let cm = d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0))));
+            let (sd, cm) = if WIDE {
+                (
+                    d * (1.0
+                        + d2 * (-1.0 / 6.0
+                            + d2 * (1.0 / 120.0
+                                + d2 * (-1.0 / 5040.0
+                                    + d2 * (1.0 / 362_880.0 + d2 * (-1.0 / 39_916_800.0)))))),
+                    d2 * (-0.5
+                        + d2 * (1.0 / 24.0
+                            + d2 * (-1.0 / 720.0
+                                + d2 * (1.0 / 40320.0
+                                    + d2 * (-1.0 / 3_628_800.0 + d2 * (1.0 / 479_001_600.0)))))),
+                )
+            } else {
+                (
+                    d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0)))),
+                    d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0)))),
+                )
+            };
             let (s, c) = (self.sin, self.cos);
             self.sin = s + (s * cm + c * sd);
             self.cos = c + (c * cm - s * sd);

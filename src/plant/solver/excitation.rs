@@ -16,6 +16,7 @@
 //! `2π frac(z u turns)`.
 
 use super::{Block, LANES};
+use crate::plant::model::forcing::WideSinCosTracker;
 use crate::plant::model::transmission_error::{TransmissionError, MAX_TE_ORDER};
 
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
@@ -37,7 +38,7 @@ pub(super) struct MeshErrorK {
     coef: [(f64, f64); MAX_TE_ORDER as usize + 1],
     max_order: usize,
     /// `(sin φ, cos φ)` of the predicted mesh angle, carried from step to step.
-    tracker: MeshAngle,
+    tracker: WideSinCosTracker,
     /// The mesh angle of the whole engine turns removed, rad in `[0, 2π)`.
     offset_rad: f64,
     /// `e` and `de/dθ_driving` at the last evaluation (the end of the last step).
@@ -75,7 +76,7 @@ impl MeshErrorK {
             u,
             coef: te.sin_cos_coefficients(),
             max_order: te.max_order() as usize,
-            tracker: MeshAngle::new(),
+            tracker: WideSinCosTracker::new(),
             offset_rad: 0.0,
             e: 0.0,
             slope: 0.0,
@@ -113,7 +114,7 @@ impl MeshErrorK {
 
     /// Forgets the carried sine and cosine (a new state, not a continued one).
     pub fn reset(&mut self) {
-        self.tracker = MeshAngle::new();
+        self.tracker.reset();
     }
 
     /// The driving gear's angle and speed from the modal state `q`, `w`.
@@ -127,87 +128,5 @@ impl MeshErrorK {
             }
         }
         (tl.iter().sum(), wl.iter().sum())
-    }
-}
-
-/// `(sin φ, cos φ)` carried along the mesh angle, as
-/// [`crate::plant::model::forcing::SinCosTracker`] carries the engine's, with a
-/// longer series for the larger steps of a mesh angle: 36 teeth at
-/// 6 000 rpm move it 0.23 rad per 10 µs step, where the engine's tracker
-/// (0.05 rad) would evaluate `sin_cos` afresh every step. Each call rotates
-/// the last pair by `δ`, its sine and cosine by their Taylor series to
-/// `δ¹¹` (the first omitted term below 3e-18 for `|δ| ≤ 0.25`); a fresh
-/// `sin_cos` every [`MeshAngle::RESYNC_CALLS`] calls and on larger jumps
-/// bounds the rotations' round-off, and makes the result a pure function of
-/// the calls since the last reset.
-#[derive(Debug, Clone, Copy)]
-struct MeshAngle {
-    phi: f64,
-    sin: f64,
-    cos: f64,
-    age: u32,
-}
-
-impl MeshAngle {
-    const RESYNC_CALLS: u32 = 32;
-    const MAX_DELTA_RAD: f64 = 0.25;
-
-    const fn new() -> Self {
-        Self {
-            phi: f64::NAN,
-            sin: f64::NAN,
-            cos: f64::NAN,
-            age: Self::RESYNC_CALLS,
-        }
-    }
-
-    #[inline]
-    fn sin_cos(&mut self, phi: f64) -> (f64, f64) {
-        let d = phi - self.phi;
-        // A NaN angle (or the fresh state) fails the comparison and resyncs.
-        if self.age < Self::RESYNC_CALLS && d.abs() <= Self::MAX_DELTA_RAD {
-            let d2 = d * d;
-            let sd = d
-                * (1.0
-                    + d2 * (-1.0 / 6.0
-                        + d2 * (1.0 / 120.0
-                            + d2 * (-1.0 / 5040.0
-                                + d2 * (1.0 / 362_880.0 + d2 * (-1.0 / 39_916_800.0))))));
-            let cm = d2
-                * (-0.5
-                    + d2 * (1.0 / 24.0
-                        + d2 * (-1.0 / 720.0
-                            + d2 * (1.0 / 40320.0
-                                + d2 * (-1.0 / 3_628_800.0 + d2 * (1.0 / 479_001_600.0))))));
-            let (s, c) = (self.sin, self.cos);
-            self.sin = s + (s * cm + c * sd);
-            self.cos = c + (c * cm - s * sd);
-            self.age += 1;
-        } else {
-            (self.sin, self.cos) = phi.sin_cos();
-            self.age = 0;
-        }
-        self.phi = phi;
-        (self.sin, self.cos)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::MeshAngle;
-
-    #[test]
-    fn the_mesh_angle_tracker_follows_sin_cos_at_large_steps() {
-        let mut t = MeshAngle::new();
-        let mut worst: f64 = 0.0;
-        let mut phi = 0.3;
-        for k in 0..100_000 {
-            // Steps up to the limit, varying, both ways.
-            phi += 0.25 * (0.37 * k as f64).sin();
-            let (s, c) = t.sin_cos(phi);
-            let (es, ec) = phi.sin_cos();
-            worst = worst.max((s - es).abs()).max((c - ec).abs());
-        }
-        assert!(worst < 1e-14, "{worst:e}");
     }
 }

@@ -1162,20 +1162,14 @@ impl Stepper {
         }
     }
 
-    /// The driving coordinate of mesh `im`'s transmission error.
-    fn error_driving(&self, im: usize) -> usize {
-        self.mesh_errors
-            .iter()
-            .find(|te| te.row == im)
-            .map_or(0, |te| te.driving)
+    /// Mesh `mesh`'s transmission error, if it has one.
+    fn mesh_error(&self, mesh: usize) -> Option<&MeshErrorK> {
+        self.mesh_errors.iter().find(|te| te.row == mesh)
     }
 
     /// Mesh `mesh`'s static transmission error at the end of the last step, m (0 for a perfect mesh).
     pub fn mesh_error_m(&self, mesh: usize) -> f64 {
-        self.mesh_errors
-            .iter()
-            .find(|te| te.row == mesh)
-            .map_or(0.0, |te| te.e)
+        self.mesh_error(mesh).map_or(0.0, |te| te.e)
     }
 
     /// Recomputes `pq` and `pw` from the state.
@@ -1504,10 +1498,11 @@ impl Stepper {
                 let edge = new.sign() * self.rows[im].half_lash;
                 let sp = self.error_span[im];
                 let (y0, y1) = (x0[im] - sp.e0, self.pq[im] - sp.e1);
-                let yv1 = if sp.slope1 != 0.0 {
-                    self.pw[im] - sp.slope1 * self.omega(self.error_driving(im))
-                } else {
-                    self.pw[im]
+                let yv1 = match self.mesh_error(im) {
+                    Some(te) if sp.slope1 != 0.0 => {
+                        self.pw[im] - sp.slope1 * self.omega(te.driving)
+                    }
+                    _ => self.pw[im],
                 };
                 let (tau, v) = if old == Contact::Free {
                     let a0 = if prev_free { (yv0 - v_prev) / h } else { 0.0 };
