@@ -11,10 +11,11 @@
 //!    the same priority, interval and duration: wake-up latency p50 / p99 / max
 //!    for both, the node's compute time per frame, and their ratios.
 //! 2. Command-to-response latency, from the node's own record: for each
-//!    command that changed the throttle, the frames from the one it took
-//!    effect in to the first speed frame computed with it in force (+1 for
-//!    the wait for the next wake-up, the worst case of a command arriving just
-//!    after one).
+//!    command that changed the throttle, the frame periods from its arrival
+//!    (at worst just after the wake-up before the one that read it) to the
+//!    first speed frame computed with it in force. 1 means the wake-up that
+//!    read the command acted on it and sent the speed frame computed with it,
+//!    within its compute time (above).
 //!
 //! Under `cargo test --all-targets` (no `--bench`) it runs 1 s of each as a smoke test.
 
@@ -169,10 +170,11 @@ fn main() -> anyhow::Result<()> {
         println!("\nCommand-to-response: no throttle changes in this run");
     } else {
         println!(
-            "\nCommand-to-response (throttle change → first speed frame computed with it, incl. the wait for the wake-up), {} changes: median {} frames, max {} frames (speed frames every {} ms)",
+            "\nCommand-to-response (throttle change, from its worst-case arrival to the first speed frame computed with it), {} changes: median {} frames, max {} frames, {} answered by the wake-up that read them (speed frames every {} ms)",
             lat.len(),
             lat[lat.len() / 2],
             lat[lat.len() - 1],
+            lat.iter().filter(|&&l| l == 1).count(),
             codec.message(MessageKind::ShaftSpeeds).cycle_time_ms()
         );
     }

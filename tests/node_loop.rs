@@ -528,3 +528,93 @@ fn a_run_away_state_enters_fault_and_never_sends_a_nan() {
             .collect();
     assert_eq!(status.last().unwrap().state, NodeState::Fault);
 }
+
+/// Command to response in one frame: a command read at a wake-up acts in the
+/// frame computed at that wake-up, and the speed frame sent at its end is
+/// computed with it. Two twins run the same frames; at frame 40 (a speed
+/// frame is due) one reads a throttle step, the other the old throttle.
+#[test]
+fn a_command_read_at_a_wake_up_acts_in_that_frame_and_its_speed_frame_carries_it() {
+    use driveline_hil::plant::model::forcing::PiecewiseLinear;
+    let cfg = load_embedded(&[]).unwrap();
+    let codec = Codec::for_config(&cfg).unwrap();
+    let speeds_id = codec.message(MessageKind::ShaftSpeeds).id();
+    let map = || {
+        driveline_hil::can::map::CompiledMap::for_config(&cfg)
+            .unwrap()
+            .map
+    };
+    // Equal up to 39 ms; one steps to full throttle at 40 ms.
+    let (mut tcu_a, mut tcu_b) = (
+        TcuStandIn::new(
+            map(),
+            PiecewiseLinear::new(vec![(0.0, 20.0), (0.039, 20.0), (0.04, 100.0)]),
+            FaultPlan::default(),
+        ),
+        TcuStandIn::new(
+            map(),
+            PiecewiseLinear::new(vec![(0.0, 20.0)]),
+            FaultPlan::default(),
+        ),
+    );
+    let (mut a, mut b) = (core_for(&cfg), core_for(&cfg));
+    struct Kept(Vec<CanFrame>);
+    impl NodeSink for Kept {
+        fn send(&mut self, f: CanFrame) {
+            self.0.push(f);
+        }
+    }
+    for k in 0..=40u64 {
+        let (mut sa, mut sb) = (Kept(Vec::new()), Kept(Vec::new()));
+        if k % 10 == 0 {
+            let t = k as f64 * 1e-3;
+            assert!(matches!(
+                a.receive(&tcu_a.frame_at(t).unwrap(), &mut sa),
+                RxOutcome::Accepted(_)
+            ));
+            assert!(matches!(
+                b.receive(&tcu_b.frame_at(t).unwrap(), &mut sb),
+                RxOutcome::Accepted(_)
+            ));
+        }
+        let before = a.mean_torque_nm();
+        a.run_frame(true, &mut sa);
+        b.run_frame(true, &mut sb);
+        let speeds = |s: &Kept| -> Vec<CanFrame> {
+            s.0.iter()
+                .copied()
+                .filter(|f| f.standard_id() == Some(speeds_id))
+                .collect()
+        };
+        if k < 40 {
+            assert_eq!(a.throttle_pct(), b.throttle_pct(), "frame {k}");
+            assert_eq!(speeds(&sa), speeds(&sb), "frame {k}");
+            continue;
+        }
+        // The frame that read the step computed with it ...
+        assert_eq!(a.throttle_pct(), 100.0);
+        assert_eq!(b.throttle_pct(), 20.0);
+        assert!(a.mean_torque_nm() > before && a.mean_torque_nm() > b.mean_torque_nm());
+        assert!(a.speeds().shaft_rpm[0] > b.speeds().shaft_rpm[0]);
+        // ... and its speed frames, sent at its end, are the ones computed with it.
+        let (fa, fb) = (speeds(&sa), speeds(&sb));
+        assert_eq!(fa.len(), 2, "both speed pages are due at frame 40");
+        // A millisecond of the engine's torque lag moves the turbine by less
+        // than the signal's 0.25 rpm, so the pages show it as the speeds the
+        // core holds after the frame's steps, which differ in the twins.
+        let mut rx = driveline_hil::can::E2eReceiver::new();
+        let driveline_hil::can::SpeedsPage::Shaft(shaft) =
+            codec.decode_speeds(&fa[0], &mut rx).unwrap()
+        else {
+            panic!("the shaft page goes first")
+        };
+        let rpm = shaft.turbine_speed_rpm;
+        assert!(
+            (rpm - a.speeds().shaft_rpm[0]).abs() <= 0.125,
+            "the page encodes the speeds after the frame: {rpm} vs {:?}",
+            a.speeds()
+        );
+        assert_ne!(a.speeds().shaft_rpm, b.speeds().shaft_rpm);
+        assert_eq!(fb.len(), 2);
+    }
+}

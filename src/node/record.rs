@@ -249,10 +249,16 @@ pub fn read_candump_log(path: &Path) -> Result<Vec<(f64, String, CanFrame)>, Rec
     Ok(out)
 }
 
-/// Command-to-response latencies of a recorded run, in frames: for each command
-/// that changed the requested value, from the frame it took effect in to the
-/// first frame with id `speed_id` computed with it in force, plus one frame for
-/// the wait from the command's arrival to the next wake-up (the worst case).
+/// Command-to-response latencies of a recorded run, in frame periods: for each
+/// command that changed the requested value, the worst case from its arrival
+/// to the first frame with id `speed_id` computed with it in force.
+///
+/// A command that takes effect in frame `k` was read at the wake-up that
+/// computes frame `k`, and arrived at worst just after the wake-up before it:
+/// one period of waiting. A speed frame of frame `s ≥ k` leaves at the end
+/// of wake-up `s`, `s − k` periods after the one that read the command (plus
+/// that wake-up's compute time, which the executive's statistics give). So
+/// the latency is `s − k + 1`: 1 when the command's own wake-up answers it.
 /// `tx` is `tx.log` as read by [`read_candump_log`].
 pub fn command_to_response_frames(
     log: &CommandLog,
@@ -272,7 +278,7 @@ pub fn command_to_response_frames(
         let value = f.data().get(2..).unwrap_or(&[]);
         if last.is_some_and(|l| l != value) {
             if let Some(&sf) = speed_frames.iter().find(|&&sf| sf >= *k) {
-                out.push(sf - k + 2);
+                out.push(sf - k + 1);
             }
         }
         last = Some(value);
@@ -371,6 +377,35 @@ mod tests {
             step_s: 1e-5,
             scheme: "trapezoidal".into(),
         }
+    }
+
+    #[test]
+    fn command_to_response_counts_from_the_worst_case_arrival() {
+        let f = |text: &str| text.parse::<CanFrame>().unwrap();
+        let log = CommandLog {
+            header: header(),
+            // Value changes at frames 10 (answered by its own wake-up's speed
+            // frame) and 13 (answered by the next cycle's, at frame 20); the
+            // repeat at 30 is no change.
+            commands: vec![
+                (0, f("100#0000C800")),
+                (10, f("100#1101C900")),
+                (13, f("100#2202CA00")),
+                (30, f("100#3303CA00")),
+            ],
+            quiet: vec![],
+            frames: Some(40),
+        };
+        // tx.log stamps a frame at its end: frame k at (k + 1) periods.
+        let tx: Vec<_> = [0u64, 10, 20, 30]
+            .iter()
+            .map(|&k| ((k + 1) as f64 * 1e-3, "x".to_owned(), f("210#00")))
+            .chain([(0.0115, "x".to_owned(), f("230#00"))])
+            .collect();
+        assert_eq!(
+            command_to_response_frames(&log, &tx, 0x210, 1e-3),
+            vec![1, 8]
+        );
     }
 
     #[test]
