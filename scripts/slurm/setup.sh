@@ -38,7 +38,9 @@ cannot() { log "$*"; exit 77; }
 
 mkdir -p "$dir"
 # One setup at a time: tests in parallel processes may call this together.
-exec 9>"$dir/setup.lock"
+# A lock opened for reading does for flock: a user who may not write the
+# directory that root set up can still find the cluster running there.
+{ exec 9>>"$dir/setup.lock"; } 2>/dev/null || exec 9<"$dir/setup.lock"
 flock 9
 
 # --- 1. packages -------------------------------------------------------------
@@ -87,11 +89,6 @@ if ((${#missing[@]})); then
 fi
 
 # --- 2. the config -------------------------------------------------------------
-mkdir -p "$dir"/{state,spool,run,log}
-# munged refuses a key, socket or log in a directory others may write to;
-# others may pass through it (0711), so that any user's sbatch reaches the
-# socket. The key itself is root's only (0400).
-install -d -m 0711 "$dir/munge"
 conf=$dir/slurm.conf
 host=$(hostname -s)
 cpus=$(nproc)
@@ -99,7 +96,9 @@ cpus=$(nproc)
 # sweeps need little, and memory is not a scheduled resource here (CR_Core).
 mem_mb=$(awk '/^MemTotal:/ { print int($2 / 1024) }' /proc/meminfo)
 ((mem_mb > 1024)) && mem_mb=1024
-new=$(mktemp "$dir/slurm.conf.XXXXXX")
+new=$(mktemp "$dir/slurm.conf.XXXXXX" 2>/dev/null || mktemp)
+trap 'rm -f "$new"' EXIT
+chmod 0644 "$new" # every user's sbatch reads it
 cat >"$new" <<EOF
 # Written by scripts/slurm/setup.sh; rewritten on every run.
 ClusterName=driveline
@@ -147,22 +146,14 @@ DependencyParameters=kill_invalid_depend
 NodeName=$host NodeAddr=127.0.0.1 CPUs=$cpus RealMemory=$mem_mb State=UNKNOWN
 PartitionName=main Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF
-changed=0
-if cmp -s "$new" "$conf"; then
-    rm -f "$new"
-else
-    mv "$new" "$conf"
-    changed=1
-fi
+changed=1
+cmp -s "$new" "$conf" && changed=0
+[[ ! -O $conf ]] || chmod 0644 "$conf"
 export SLURM_CONF=$conf
 
-key=$dir/munge/munge.key
-if [[ ! -s $key ]]; then
-    (umask 077 && dd if=/dev/urandom of="$key" bs=1024 count=1 status=none)
-fi
-chmod 0400 "$key"
-
 # --- 3. the daemons ----------------------------------------------------------
+# Each is started with the lock's descriptor closed (9>&-): a daemon keeping
+# it would hold the lock for as long as it runs.
 # Ours are known by their pid files; a daemon of the same name that another
 # config started is left alone.
 pid_of() { # NAME PIDFILE: the pid if that daemon is running, else fail
@@ -198,8 +189,20 @@ if ((!changed)) && pid_of munged "$munge_pid" >/dev/null && pid_of slurmctld "$c
 fi
 
 if [[ $(id -u) != 0 ]]; then
-    cannot "the cluster is not up and slurmd must run as root"
+    cannot "the cluster in $dir is not up (or its config is out of date) and slurmd must run as root"
 fi
+
+mkdir -p "$dir"/{state,spool,run,log}
+# munged refuses a key, socket or log in a directory others may write to;
+# others may pass through it (0711), so that any user's sbatch reaches the
+# socket. The key itself is root's only (0400).
+install -d -m 0711 "$dir/munge"
+((changed)) && mv "$new" "$conf"
+key=$dir/munge/munge.key
+if [[ ! -s $key ]]; then
+    (umask 077 && dd if=/dev/urandom of="$key" bs=1024 count=1 status=none)
+fi
+chmod 0400 "$key"
 
 show_logs() {
     local f
@@ -223,7 +226,7 @@ if ! pid_of munged "$munge_pid" >/dev/null || ! munge_ok; then
     # nothing else we do here; its own checks on the key's directory stay.
     munged --force --socket="$dir/munge/munge.socket" --key-file="$key" \
         --pid-file="$munge_pid" --log-file="$dir/munge/munged.log" \
-        --seed-file="$dir/munge/munged.seed" || fail "munged did not start"
+        --seed-file="$dir/munge/munged.seed" 9>&- || fail "munged did not start"
     for ((i = 0; i < 50; i++)); do
         munge_ok && break
         sleep 0.1
@@ -233,11 +236,11 @@ fi
 
 if ! pid_of slurmctld "$ctld_pid" >/dev/null; then
     log "starting slurmctld (log: $dir/log/slurmctld.log)"
-    slurmctld || fail "slurmctld did not start"
+    slurmctld 9>&- || fail "slurmctld did not start"
 fi
 if ! pid_of slurmd "$slurmd_pid" >/dev/null; then
     log "starting slurmd (log: $dir/log/slurmd.log)"
-    slurmd || fail "slurmd did not start"
+    slurmd 9>&- || fail "slurmd did not start"
 fi
 
 # slurmctld marks the node down if it came back with the daemons stopped and
