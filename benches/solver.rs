@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use driveline_hil::config::{self, Override, RunConfig};
 use driveline_hil::offline::sim::{self, SimOptions};
-use driveline_hil::plant::solver::{Scheme, SolverCounts, Stepper};
+use driveline_hil::plant::solver::{Kernel, Scheme, SolverCounts, Stepper};
 use reference::{Method, ReferenceSettings};
 
 const STEP_S: f64 = 1e-5;
@@ -38,31 +38,41 @@ fn main() -> anyhow::Result<()> {
     println!(
         "# Solver cost: paper baseline, {sim_s} s at h = {STEP_S:e} s, median of {reps} (min)\n"
     );
-    println!("| scheme | ns/step, step loop | ns/step, sim::run loop | real-time factor (sim::run) | active-set iterations/step (beyond one per step) | contact switches | fallbacks | order-1 steps |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| scheme | kernel | ns/step, step loop | ns/step, sim::run loop | real-time factor (sim::run) | active-set iterations/step (beyond one per step) | contact switches | fallbacks | order-1 steps |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let mut cfgs = Vec::new();
-    for scheme in Scheme::ALL {
-        cfgs.push(config::load_embedded(&[
-            Override {
-                name: "solver.scheme".into(),
-                value: scheme.name().into(),
-            },
-            Override {
-                name: "solver.step_s".into(),
-                value: format!("{STEP_S:e}"),
-            },
-        ])?);
+    // Every scheme with the kernel `auto` picks, and each again with the
+    // scalar step (the same where `auto` picks it).
+    for kernel in Kernel::ALL {
+        for scheme in Scheme::ALL {
+            cfgs.push(config::load_embedded(&[
+                Override {
+                    name: "solver.scheme".into(),
+                    value: scheme.name().into(),
+                },
+                Override {
+                    name: "solver.step_s".into(),
+                    value: format!("{STEP_S:e}"),
+                },
+                Override {
+                    name: "solver.kernel".into(),
+                    value: kernel.name().into(),
+                },
+            ])?);
+        }
     }
     // Round-robin over the schemes, so that a load change on a shared machine
     // hits every scheme alike.
     let mut bare = vec![Vec::with_capacity(reps); cfgs.len()];
     let mut full = vec![Vec::with_capacity(reps); cfgs.len()];
     let mut counts = vec![SolverCounts::default(); cfgs.len()];
+    let mut kernels = vec![""; cfgs.len()];
     for _ in 0..reps {
         for (k, cfg) in cfgs.iter().enumerate() {
-            let (d, c) = step_loop(cfg)?;
+            let (d, c, name) = step_loop(cfg)?;
             bare[k].push(d.as_secs_f64());
             counts[k] = c;
+            kernels[k] = name;
             full[k].push(sim::run(cfg, SimOptions { decimate: 0 })?.wall_time_s);
         }
     }
@@ -72,8 +82,9 @@ fn main() -> anyhow::Result<()> {
         let (bm, bmin) = median_min(&mut bare[k]);
         let (fm, fmin) = median_min(&mut full[k]);
         println!(
-            "| {} | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.1} | {:.5} ({}) | {} | {} | {} |",
+            "| {} | {} | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.1} | {:.5} ({}) | {} | {} | {} |",
             cfg.solver.scheme.name(),
+            kernels[k],
             bm / steps * 1e9,
             bmin / steps * 1e9,
             fm / steps * 1e9,
@@ -122,7 +133,7 @@ fn main() -> anyhow::Result<()> {
 }
 
 /// The bare stepping loop: what a real-time frame spends in the solver.
-fn step_loop(cfg: &RunConfig) -> anyhow::Result<(Duration, SolverCounts)> {
+fn step_loop(cfg: &RunConfig) -> anyhow::Result<(Duration, SolverCounts, &'static str)> {
     let model = &cfg.model;
     let profile = &cfg.scenario.mean_torque;
     let mut st = Stepper::new(model, cfg.solver)?;
@@ -136,7 +147,7 @@ fn step_loop(cfg: &RunConfig) -> anyhow::Result<(Duration, SolverCounts)> {
     }
     let d = t0.elapsed();
     anyhow::ensure!(st.is_finite(), "{} diverged", cfg.solver.scheme.name());
-    Ok((d, st.counts()))
+    Ok((d, st.counts(), st.kernel_name()))
 }
 
 fn median_min(v: &mut [f64]) -> (f64, f64) {

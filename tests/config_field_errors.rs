@@ -864,6 +864,13 @@ fn cases() -> Vec<Case> {
             "unknown scheme `rk4`",
         ),
         case(
+            "solver.kernel",
+            "solver.kernel",
+            "\"avx512\"",
+            "solver.kernel",
+            "unknown kernel `avx512` (one of: auto, scalar)",
+        ),
+        case(
             "solver.step_s",
             "solver.step_s",
             "0.0",

@@ -38,7 +38,10 @@ const RATIOS: [f64; 6] = [2.60, 1.50, 1.08, 0.85, 0.70, 0.58];
 #[test]
 fn the_six_speed_car_in_2nd_is_the_paper_baseline_bit_for_bit() {
     let six = load("hil-configs/vehicle/six-speed.toml", &[]);
-    let base = load("hil-configs/paper/baseline.toml", &[]);
+    // The same step: a gear's clutch row keeps the six-speed car on the
+    // scalar step, which the baseline would leave for the fused one (equal
+    // to rounding, `tests/solver_kernels.rs`) where the CPU has it.
+    let base = load("hil-configs/paper/baseline.toml", &["solver.kernel=scalar"]);
     assert_eq!(six.initial_gear, Some(2));
     let a = sim::run(&six, SimOptions { decimate: 100 }).unwrap();
     let b = sim::run(&base, SimOptions { decimate: 100 }).unwrap();

@@ -395,6 +395,9 @@ pub struct SolverSpec {
     pub step_s: f64,
     /// Active-set iterations before the exhaustive fallback.
     pub max_active_set_iterations: u32,
+    /// `auto` (the fused AVX2 + FMA step where the CPU and the model allow
+    /// it) or `scalar` (the scalar step everywhere).
+    pub kernel: String,
 }
 
 impl Default for SolverSpec {
@@ -403,6 +406,7 @@ impl Default for SolverSpec {
             scheme: crate::plant::solver::Scheme::DEFAULT.name().to_owned(),
             step_s: 1e-5,
             max_active_set_iterations: 8,
+            kernel: crate::plant::solver::Kernel::Auto.name().to_owned(),
         }
     }
 }

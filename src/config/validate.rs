@@ -13,7 +13,7 @@ use crate::plant::model::{
     Brake, Clutch, Coordinate, GearState, Gearbox, Harmonic, Loads, MeanTorqueProfile, Mesh, Model,
     ModelError, Powertrain, Shaft, TeHarmonic, ThrottleMap, TorqueConverter, TransmissionError,
 };
-use crate::plant::solver::{Scheme, SolverSettings};
+use crate::plant::solver::{Kernel, Scheme, SolverSettings};
 
 struct Check<'a> {
     file: &'a Path,
@@ -671,10 +671,25 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         },
         Ok,
     )?;
+    let kernel = Kernel::from_name(&s.kernel).map_or_else(
+        || {
+            let names: Vec<&str> = Kernel::ALL.iter().map(|k| k.name()).collect();
+            ck.fail(
+                "solver.kernel",
+                format!(
+                    "unknown kernel `{}` (one of: {})",
+                    s.kernel,
+                    names.join(", ")
+                ),
+            )
+        },
+        Ok,
+    )?;
     let solver = SolverSettings {
         scheme,
         step_s: ck.positive("solver.step_s", s.step_s)?,
         max_active_set_iterations: s.max_active_set_iterations.max(1),
+        kernel,
     };
     let clunk = ClunkSettings {
         merge_window_s: ck.non_negative("clunk.merge_window_s", spec.clunk.merge_window_s)?,

@@ -71,6 +71,7 @@
 mod clutch;
 mod contact;
 mod excitation;
+mod fused;
 
 pub use clutch::{ClutchState, ClutchTransition};
 pub use contact::{Contact, RawImpact};
@@ -82,6 +83,7 @@ use crate::plant::model::Model;
 use clutch::zero_crossing;
 use contact::{free_flight_crossing, hermite_crossing};
 use excitation::{ErrorSpan, MeshErrorK};
+use fused::Fused;
 
 pub use crate::plant::limits::MAX_MESHES;
 
@@ -131,6 +133,8 @@ pub struct SolverSettings {
     pub step_s: f64,
     /// Active-set iterations before the exhaustive fallback.
     pub max_active_set_iterations: u32,
+    /// Which implementation of the step may run.
+    pub kernel: Kernel,
 }
 
 impl Default for SolverSettings {
@@ -139,7 +143,52 @@ impl Default for SolverSettings {
             scheme: Scheme::DEFAULT,
             step_s: 1e-5,
             max_active_set_iterations: 8,
+            kernel: Kernel::Auto,
         }
+    }
+}
+
+/// Which implementation of the step runs (`solver.kernel` in a config).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Kernel {
+    /// The fused AVX2 + FMA step (`fused.rs`) where the CPU has both and the
+    /// model allows it (the trapezoidal rule without clutches), the scalar
+    /// step elsewhere.
+    #[default]
+    Auto,
+    /// The scalar step everywhere: the fallback, and the oracle the fused
+    /// step is tested against.
+    Scalar,
+}
+
+impl Kernel {
+    /// Every kernel setting.
+    pub const ALL: [Kernel; 2] = [Kernel::Auto, Kernel::Scalar];
+
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Auto => "auto",
+            Kernel::Scalar => "scalar",
+        }
+    }
+
+    /// Parses a config name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+/// Whether this CPU runs the fused step (AVX2 and FMA, detected at run time:
+/// the shipped build targets plain x86-64).
+pub fn fused_step_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -478,15 +527,22 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 const LANES: usize = 2;
 type Block = [f64; LANES];
 
-/// `v` in blocks of [`LANES`], zero-padded.
+/// `v` in blocks of [`LANES`], zero-padded to a whole number of the fused
+/// step's vectors ([`fused::V`] coordinates).
 fn blocks(v: &[f64]) -> Vec<Block> {
-    v.chunks(LANES)
+    let mut b: Vec<Block> = v
+        .chunks(LANES)
         .map(|c| {
             let mut b = [0.0; LANES];
             b[..c.len()].copy_from_slice(c);
             b
         })
-        .collect()
+        .collect();
+    b.resize(
+        v.len().div_ceil(fused::V) * (fused::V / LANES),
+        [0.0; LANES],
+    );
+    b
 }
 
 /// Sum of a block's lanes.
@@ -527,8 +583,10 @@ pub struct Stepper {
     psi: Vec<f64>,
     /// `ψᵀ I` row-major (modal projection of a physical state).
     psi_inv: Vec<f64>,
-    /// Number of [`Block`]s per coordinate vector.
+    /// Number of [`Block`]s per coordinate vector (padded to whole [`fused::V`]s).
     nb: usize,
+    /// The fused step's coefficients, when it runs (see [`Kernel`]).
+    fused: Option<Fused>,
     /// Modal damping `2ξω` and stiffness `ω²`.
     d: Vec<Block>,
     lambda: Vec<Block>,
@@ -669,7 +727,9 @@ impl Stepper {
                 g[r * n + rigid_mode] = 0.0;
             }
         }
-        let nb = n.div_ceil(LANES);
+        // Whole vectors of the fused step: the scalar loops run over the
+        // padding too, whose zeros add nothing.
+        let nb = n.div_ceil(fused::V) * (fused::V / LANES);
         let mut g_rows = vec![[0.0; LANES]; MAX_ROWS * nb];
         for im in 0..m {
             g_rows[im * nb..(im + 1) * nb].copy_from_slice(&blocks(&g[im * n..(im + 1) * n]));
@@ -779,6 +839,24 @@ impl Stepper {
         let engine = p.engine_coordinate;
         // The rigid-body mode: ψ₀ ∝ u, so one engine turn is 2π / ψ(engine, 0) in q₀.
         let turn_q = TWO_PI / psi_m[(engine, 0)];
+        let (d_blocks, lambda_blocks) = (blocks(&d), blocks(&lambda));
+        let fused = (settings.kernel == Kernel::Auto
+            && settings.scheme == Scheme::Trapezoidal
+            && p.clutches.is_empty()
+            && fused_step_available())
+        .then(|| {
+            Fused::new(
+                h,
+                variants[0].beta,
+                n_meshes,
+                &d_blocks,
+                &lambda_blocks,
+                &variants[0].inv_d,
+                &engine_row,
+                &road_row,
+                &g_rows,
+            )
+        });
         Ok(Self {
             settings,
             n,
@@ -847,8 +925,9 @@ impl Stepper {
             psi,
             psi_inv,
             nb,
-            d: blocks(&d),
-            lambda: blocks(&lambda),
+            fused,
+            d: d_blocks,
+            lambda: lambda_blocks,
             g_rows,
             engine_row,
             road_row,
@@ -1175,14 +1254,17 @@ impl Stepper {
     /// Recomputes `pq` and `pw` from the state.
     fn project(&mut self) {
         let nb = self.nb;
-        let (q, w) = (self.q.as_flattened(), self.w.as_flattened());
+        // Over whole blocks of `LANES`, not the padding to whole vectors:
+        // `dot`'s partial sums then fall as they did before that padding.
+        let n = self.n.div_ceil(LANES) * LANES;
+        let (q, w) = (&self.q.as_flattened()[..n], &self.w.as_flattened()[..n]);
         for r in 0..PROJ {
             let row = match r {
                 ROW_ENGINE => &self.engine_row,
                 ROW_ROAD => &self.road_row,
                 _ => &self.g_rows[r * nb..(r + 1) * nb],
             };
-            let row = row.as_flattened();
+            let row = &row.as_flattened()[..n];
             self.pq[r] = dot(row, q);
             self.pw[r] = dot(row, w);
         }
@@ -1199,28 +1281,54 @@ impl Stepper {
     /// mesh projections), one writes the end state (and its projections); the
     /// active-set iteration between them works on M-vectors alone.
     pub fn step(&mut self, mean_torque_nm: f64) -> StepReport {
+        #[cfg(target_arch = "x86_64")]
+        if self.fused.is_some() {
+            // SAFETY: `fused` is built only where `fused_step_available`
+            // found AVX2 and FMA on this CPU.
+            return unsafe { self.step_fused(mean_torque_nm) };
+        }
         // Monomorphised per mesh count, so that every per-coordinate loop over
         // the meshes has its exact, constant length.
         // Without clutches every row is a mesh, and the row loops keep their
         // constant length (`CLUTCHES = false` compiles the clutch code out).
         match (self.rows.len(), self.n_meshes == self.rows.len()) {
-            (0, _) => self.step_m::<0, false>(mean_torque_nm),
-            (1, true) => self.step_m::<1, false>(mean_torque_nm),
-            (2, true) => self.step_m::<2, false>(mean_torque_nm),
-            (3, true) => self.step_m::<3, false>(mean_torque_nm),
-            (_, true) => self.step_m::<MAX_MESHES, false>(mean_torque_nm),
-            (1, false) => self.step_m::<1, true>(mean_torque_nm),
-            (2, false) => self.step_m::<2, true>(mean_torque_nm),
-            (3, false) => self.step_m::<3, true>(mean_torque_nm),
-            (4, false) => self.step_m::<4, true>(mean_torque_nm),
-            (5, false) => self.step_m::<5, true>(mean_torque_nm),
-            (6, false) => self.step_m::<6, true>(mean_torque_nm),
-            (_, false) => self.step_m::<MAX_ROWS, true>(mean_torque_nm),
+            (0, _) => self.step_m::<0, false, false>(mean_torque_nm),
+            (1, true) => self.step_m::<1, false, false>(mean_torque_nm),
+            (2, true) => self.step_m::<2, false, false>(mean_torque_nm),
+            (3, true) => self.step_m::<3, false, false>(mean_torque_nm),
+            (_, true) => self.step_m::<MAX_MESHES, false, false>(mean_torque_nm),
+            (1, false) => self.step_m::<1, true, false>(mean_torque_nm),
+            (2, false) => self.step_m::<2, true, false>(mean_torque_nm),
+            (3, false) => self.step_m::<3, true, false>(mean_torque_nm),
+            (4, false) => self.step_m::<4, true, false>(mean_torque_nm),
+            (5, false) => self.step_m::<5, true, false>(mean_torque_nm),
+            (6, false) => self.step_m::<6, true, false>(mean_torque_nm),
+            (_, false) => self.step_m::<MAX_ROWS, true, false>(mean_torque_nm),
         }
     }
 
+    /// [`Stepper::step`] with the fused passes (`fused.rs`), compiled for AVX2
+    /// and FMA: the whole step is inlined here, so its lane loops become
+    /// AVX2 vectors and `mul_add` the FMA instruction.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn step_fused(&mut self, mean_torque_nm: f64) -> StepReport {
+        match self.rows.len() {
+            0 => self.step_m::<0, false, true>(mean_torque_nm),
+            1 => self.step_m::<1, false, true>(mean_torque_nm),
+            2 => self.step_m::<2, false, true>(mean_torque_nm),
+            3 => self.step_m::<3, false, true>(mean_torque_nm),
+            _ => self.step_m::<MAX_MESHES, false, true>(mean_torque_nm),
+        }
+    }
+
+    /// One step over `M` rows; `FUSED`: with the fused passes (only for the
+    /// trapezoidal rule without clutches, from [`Stepper::step_fused`]).
     #[inline(always)]
-    fn step_m<const M: usize, const CLUTCHES: bool>(&mut self, mean_torque_nm: f64) -> StepReport {
+    fn step_m<const M: usize, const CLUTCHES: bool, const FUSED: bool>(
+        &mut self,
+        mean_torque_nm: f64,
+    ) -> StepReport {
         let nb = self.nb;
         let m = M;
         let h = self.settings.step_s;
@@ -1274,9 +1382,65 @@ impl Stepper {
         let g: [&[Block]; M] = std::array::from_fn(|r| &self.g_rows[r * nb..(r + 1) * nb]);
         let (pe, pr) = (&self.engine_row[..nb], &self.road_row[..nb]);
 
+        // Trapezoidal: R(qₙ, ωₙ) needs the engine torque now and each mesh's defect f̃(x₀).
+        // The torque now is the one the last step used at its end (harmonics at the
+        // predicted angle, which differs from the reached one by O(h²)): one
+        // harmonic evaluation per step instead of two, and the order is kept.
+        let te0 = self.engine_torque_end_nm;
+        let mut defect = [0.0; MAX_ROWS];
+        for im in 0..m {
+            let row = &meshes[im];
+            if CLUTCHES && row.clutch {
+                // A clutch's torque at the start is the one the last step ended with.
+                let s0 = self.contact[im];
+                let stuck = s0 == Contact::Free;
+                defect[im] = row.clutch_defect0(s0, x0[im]) + row.damping(stuck) * v0[im];
+                continue;
+            }
+            defect[im] = row.defect(x0[im]);
+            // The contact damping's force at the start, `c v₀` while
+            // touching (classified again only for a damped mesh).
+            if row.c > 0.0 && row.classify(x0[im]) != Contact::Free {
+                defect[im] += row.c * v0[im];
+            }
+        }
+        // The fused step's per-step scalars: the engine's and the road's
+        // weights in `y` (see `fused.rs`).
+        let hh = 0.5 * h;
+        let (s_e, s_r) = (hh * te0 + beta * te_end, (hh + beta) * road_t);
+
         // Pass 1: q̂, a, and y = D⁻¹ (a + β (ψᵀT_end − λ q̂)), with z = ĝᵀ y.
         let mut z = [0.0; MAX_ROWS];
-        {
+        if FUSED {
+            // z from the state's dot products and constants; no y.
+            #[cfg(target_arch = "x86_64")]
+            let zd = {
+                let f = self
+                    .fused
+                    .as_ref()
+                    .expect("the fused step has its coefficients");
+                // SAFETY: `FUSED` steps run only inside `step_fused`, compiled
+                // for AVX2 and FMA, which `fused_step_available` found.
+                unsafe { f.z_dots::<M>(fused::v4(&self.w), fused::v4(&self.q)) }
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let zd: [f64; M] = unreachable!("the fused step runs on x86-64 only");
+            let f = self
+                .fused
+                .as_ref()
+                .expect("the fused step has its coefficients");
+            let hm = &self.variants[vi].h;
+            for r in 0..M {
+                let mut zr = zd[r] + s_e * f.he[r] + s_r * f.hr[r];
+                for k in 0..M {
+                    zr -= hh * hm[r][k] * defect[k];
+                }
+                if braking {
+                    zr += f.gbf[r];
+                }
+                z[r] = zr;
+            }
+        } else {
             let var = &self.variants[vi];
             let (q, w, qp, wp) = (
                 &self.q[..nb],
@@ -1287,32 +1451,10 @@ impl Stepper {
             let (q_hat, y) = (&mut self.q_hat[..nb], &mut self.y[..nb]);
             let (d, lambda, inv_d) = (&self.d[..nb], &self.lambda[..nb], &var.inv_d[..nb]);
             let bf = &self.brake_force[..nb];
-            // Trapezoidal: R(qₙ, ωₙ) needs the engine torque now and each mesh's defect f̃(x₀).
-            // The torque now is the one the last step used at its end (harmonics at the
-            // predicted angle, which differs from the reached one by O(h²)): one
-            // harmonic evaluation per step instead of two, and the order is kept.
-            let te0 = self.engine_torque_end_nm;
-            let mut defect = [0.0; MAX_ROWS];
-            for im in 0..m {
-                let row = &meshes[im];
-                if CLUTCHES && row.clutch {
-                    // A clutch's torque at the start is the one the last step ended with.
-                    let s0 = self.contact[im];
-                    let stuck = s0 == Contact::Free;
-                    defect[im] = row.clutch_defect0(s0, x0[im]) + row.damping(stuck) * v0[im];
-                    continue;
-                }
-                defect[im] = row.defect(x0[im]);
-                // The contact damping's force at the start, `c v₀` while
-                // touching (classified again only for a damped mesh).
-                if row.c > 0.0 && row.classify(x0[im]) != Contact::Free {
-                    defect[im] += row.c * v0[im];
-                }
-            }
             // One loop per scheme (the branch outside it), each ending in the
             // shared `y = D⁻¹ (a + β t)` and its mesh projections; `a_qh` gives
             // coordinate (block c, lane l)'s `a` and `q̂`.
-            let (hh, be, te, rt) = (0.5 * h, beta, te_end, road_t);
+            let (be, te, rt) = (beta, te_end, road_t);
             let mut zl = [[0.0; LANES]; M];
             // A macro rather than a closure taking a closure, so that each scheme's
             // loop is compiled (and vectorised) with its `a_qh` inlined.
@@ -1420,7 +1562,37 @@ impl Stepper {
         std::mem::swap(&mut self.q, &mut self.q_prev);
         std::mem::swap(&mut self.w, &mut self.w_prev);
         self.pq_prev = self.pq;
-        {
+        if FUSED {
+            let f = self
+                .fused
+                .as_ref()
+                .expect("the fused step has its coefficients");
+            let forcing = fused::Forcing::<M> {
+                s_e,
+                s_r,
+                hh,
+                beta,
+                u: std::array::from_fn(|r| end.coef[r] - hh * defect[r]),
+            };
+            let (w0, q0) = (fused::v4(&self.w_prev), fused::v4(&self.q_prev));
+            let (w1, q1) = (fused::v4_mut(&mut self.w), fused::v4_mut(&mut self.q));
+            // SAFETY: as for `z_dots` above.
+            #[cfg(target_arch = "x86_64")]
+            let p = unsafe {
+                if braking {
+                    f.advance::<M, true>(w0, q0, w1, q1, &forcing)
+                } else {
+                    f.advance::<M, false>(w0, q0, w1, q1, &forcing)
+                }
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let p: fused::Projections<M> = unreachable!("the fused step runs on x86-64 only");
+            self.pq[..M].copy_from_slice(&p.pq);
+            self.pw[..M].copy_from_slice(&p.pw);
+            self.pq[ROW_ENGINE] = p.qe;
+            self.pw[ROW_ENGINE] = p.we;
+            self.pw[ROW_ROAD] = p.wr;
+        } else {
             let var = &self.variants[vi];
             let g: [&[Block]; M] = std::array::from_fn(|r| &self.g_rows[r * nb..(r + 1) * nb]);
             let (pe, pr) = (&self.engine_row[..nb], &self.road_row[..nb]);
@@ -1576,7 +1748,7 @@ impl Stepper {
     }
 
     /// End-of-step mesh states implied by a guess, with M×M products only.
-    #[inline]
+    #[inline(always)]
     fn end_state<const M: usize, const CLUTCHES: bool>(
         &self,
         vi: usize,
@@ -1655,12 +1827,19 @@ impl Stepper {
     }
 
     /// Removes whole engine turns from the rigid-body coordinate (see the module docs).
+    #[inline(always)]
     fn rebase(&mut self) {
         // Inside [0, 0.99·2π) the quotient's floor is certainly zero: a compare
-        // per step instead of a division and a floor (NaN takes the full path).
-        if (0.0..0.99 * TWO_PI).contains(&self.pq[ROW_ENGINE]) {
-            return;
+        // per step, inlined, instead of a call, a division and a floor (NaN
+        // takes the full path).
+        if !(0.0..0.99 * TWO_PI).contains(&self.pq[ROW_ENGINE]) {
+            self.rebase_turns();
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn rebase_turns(&mut self) {
         let turns = (self.pq[ROW_ENGINE] / TWO_PI).floor();
         if turns != 0.0 {
             let r = self.rigid_mode;
@@ -1958,6 +2137,20 @@ impl Stepper {
             for (v, r) in bf.iter_mut().zip(&self.brake_rows[b * n..(b + 1) * n]) {
                 *v += t * r;
             }
+        }
+        if let Some(f) = &mut self.fused {
+            let h = self.settings.step_s;
+            let beta = self.variants[0].beta;
+            f.set_brake_force(&self.brake_force, &self.variants[0].inv_d, 0.5 * h, beta);
+        }
+    }
+
+    /// The step that runs: `fused avx2+fma` or `scalar` (see [`Kernel`]).
+    pub fn kernel_name(&self) -> &'static str {
+        if self.fused.is_some() {
+            "fused avx2+fma"
+        } else {
+            "scalar"
         }
     }
 
