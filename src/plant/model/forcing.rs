@@ -275,7 +275,7 @@ impl EngineHarmonics {
         } else {
             (0.0, 1.0)
         };
-        self.torque_from_sin_cos(mean_torque_nm, theta_engine_rad, sc)
+        self.torque_from_sin_cos::<false>(mean_torque_nm, theta_engine_rad, sc)
     }
 
     /// As [`EngineHarmonics::torque_nm`], with `(sin θ, cos θ)` carried from the
@@ -288,16 +288,30 @@ impl EngineHarmonics {
         mean_torque_nm: f64,
         theta_engine_rad: f64,
     ) -> f64 {
+        self.torque_nm_tracked_with::<false>(tracker, mean_torque_nm, theta_engine_rad)
+    }
+
+    /// [`EngineHarmonics::torque_nm_tracked`] with every product and sum
+    /// fused (`FMA`): for code compiled with the FMA feature only (the fused
+    /// solver step), where it halves the chain of dependent operations;
+    /// elsewhere `mul_add` would be a library call. Without `FMA`, the same.
+    #[inline(always)]
+    pub fn torque_nm_tracked_with<const FMA: bool>(
+        &self,
+        tracker: &mut SinCosTracker,
+        mean_torque_nm: f64,
+        theta_engine_rad: f64,
+    ) -> f64 {
         let sc = if self.max_order > 0 {
-            tracker.sin_cos(theta_engine_rad)
+            tracker.sin_cos_with::<FMA>(theta_engine_rad)
         } else {
             (0.0, 1.0)
         };
-        self.torque_from_sin_cos(mean_torque_nm, theta_engine_rad, sc)
+        self.torque_from_sin_cos::<FMA>(mean_torque_nm, theta_engine_rad, sc)
     }
 
-    #[inline]
-    fn torque_from_sin_cos(
+    #[inline(always)]
+    fn torque_from_sin_cos<const FMA: bool>(
         &self,
         mean_torque_nm: f64,
         theta_engine_rad: f64,
@@ -311,16 +325,28 @@ impl EngineHarmonics {
             // Its round-off grows like k² ε, about 1e-14 at the highest order taken.
             let two_c = 2.0 * c1;
             let (mut prev, mut sk) = (0.0, s1);
-            factor += self.by_order[1] * s1;
+            factor = madd::<FMA>(self.by_order[1], s1, factor);
             for a in &self.by_order[2..=self.max_order] {
-                (prev, sk) = (sk, two_c * sk - prev);
-                factor += a * sk;
+                (prev, sk) = (sk, madd::<FMA>(two_c, sk, -prev));
+                factor = madd::<FMA>(*a, sk, factor);
             }
         }
         for (h, phase) in self.other.iter().zip(&self.other_phase_rad) {
             factor += h.amplitude * (h.order * theta_engine_rad + phase).sin();
         }
         mean_torque_nm * factor
+    }
+}
+
+/// `a·b + c`: fused (one rounding) when `FMA`, for code compiled with the FMA
+/// feature only (elsewhere `mul_add` is a library call); without, exactly
+/// `a * b + c`.
+#[inline(always)]
+fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
     }
 }
 
@@ -381,6 +407,13 @@ impl<const WIDE: bool> SinCosTracker<WIDE> {
     /// `(sin θ, cos θ)`, to within a few 1e-15.
     #[inline]
     pub fn sin_cos(&mut self, theta: f64) -> (f64, f64) {
+        self.sin_cos_with::<false>(theta)
+    }
+
+    /// [`SinCosTracker::sin_cos`], fused when `FMA` (as
+    /// [`EngineHarmonics::torque_nm_tracked_with`]).
+    #[inline(always)]
+    pub fn sin_cos_with<const FMA: bool>(&mut self, theta: f64) -> (f64, f64) {
         let d = theta - self.theta;
         // A NaN angle (or the fresh state) fails the comparison and resyncs.
         if self.age < Self::RESYNC_CALLS && d.abs() <= Self::MAX_DELTA_RAD {
@@ -401,14 +434,18 @@ impl<const WIDE: bool> SinCosTracker<WIDE> {
                                     + d2 * (-1.0 / 3_628_800.0 + d2 * (1.0 / 479_001_600.0)))))),
                 )
             } else {
+                // Horner in δ², `k₀ + δ²(k₁ + δ²(k₂ + δ² k₃))`.
+                let p = |k: [f64; 4]| {
+                    madd::<FMA>(d2, madd::<FMA>(d2, madd::<FMA>(d2, k[3], k[2]), k[1]), k[0])
+                };
                 (
-                    d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0)))),
-                    d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0)))),
+                    d * p([1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0]),
+                    d2 * p([-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0]),
                 )
             };
             let (s, c) = (self.sin, self.cos);
-            self.sin = s + (s * cm + c * sd);
-            self.cos = c + (c * cm - s * sd);
+            self.sin = s + madd::<FMA>(s, cm, c * sd);
+            self.cos = c + madd::<FMA>(c, cm, -(s * sd));
             self.age += 1;
         } else {
             (self.sin, self.cos) = theta.sin_cos();

@@ -33,7 +33,7 @@
 //! compiles to the FMA instruction and the lane loops to AVX2 vectors (called
 //! elsewhere, `mul_add` would be a library call).
 
-use super::{Block, MAX_MESHES};
+use super::{Block, MAX_MESHES, MAX_ROWS};
 
 /// One AVX2 vector of coordinates.
 pub(super) const V: usize = 4;
@@ -77,6 +77,8 @@ pub(super) struct Fused {
     /// `ĝ_rᵀD⁻¹ψ_e`, `ĝ_rᵀD⁻¹ψ_r`.
     pub he: [f64; MAX_MESHES],
     pub hr: [f64; MAX_MESHES],
+    /// `h/2 · H`: the start defects' weights in `z`.
+    pub hh_h: [[f64; MAX_MESHES]; MAX_MESHES],
     /// The brakes' share of `ω_end`, `(h/2 + β) D⁻¹ f_b` (their forcing is
     /// the same at both ends of the step), and its projections `ĝ_rᵀ·`.
     bfd: Vec<Vec4>,
@@ -110,7 +112,8 @@ fn dot4(a: &Vec4, b: &Vec4) -> f64 {
 }
 
 impl Fused {
-    /// Combines the coefficients for the trapezoidal rule with `β = h/2`.
+    /// Combines the coefficients for the trapezoidal rule with `β = h/2`
+    /// and its `H = ĝᵀD⁻¹ĝ` (`hm`).
     /// Every slice is in the stepper's blocks (padded to whole vectors):
     /// `d`, `lambda`, `inv_d`, the engine and road rows, and `g` (row `r` at
     /// blocks `r·nb..`).
@@ -118,6 +121,7 @@ impl Fused {
     pub fn new(
         h: f64,
         beta: f64,
+        hm: &[[f64; MAX_ROWS]; MAX_ROWS],
         meshes: usize,
         d: &[Block],
         lambda: &[Block],
@@ -164,6 +168,7 @@ impl Fused {
             k,
             he,
             hr,
+            hh_h: std::array::from_fn(|r| std::array::from_fn(|c| hh * hm[r][c])),
             bfd: vec![[0.0; V]; nv],
             gbf: [0.0; MAX_MESHES],
         }

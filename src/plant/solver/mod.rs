@@ -848,6 +848,7 @@ impl Stepper {
             Fused::new(
                 h,
                 variants[0].beta,
+                &variants[0].h,
                 n_meshes,
                 &d_blocks,
                 &lambda_blocks,
@@ -1362,7 +1363,7 @@ impl Stepper {
         // Engine torque at the end: harmonics at the predicted engine angle, so
         // that the forcing keeps the scheme's order. The angle moves little per
         // step, so its sine and cosine are carried from the last step's.
-        let te_end = self.harmonics.torque_nm_tracked(
+        let te_end = self.harmonics.torque_nm_tracked_with::<FUSED>(
             &mut self.engine_angle,
             mean_torque_nm,
             theta_e + h * self.pw[ROW_ENGINE],
@@ -1429,16 +1430,17 @@ impl Stepper {
                 .fused
                 .as_ref()
                 .expect("the fused step has its coefficients");
-            let hm = &self.variants[vi].h;
             for r in 0..M {
-                let mut zr = zd[r] + s_e * f.he[r] + s_r * f.hr[r];
+                let mut zr = zd[r] + s_r * f.hr[r];
                 for k in 0..M {
-                    zr -= hh * hm[r][k] * defect[k];
+                    zr -= f.hh_h[r][k] * defect[k];
                 }
                 if braking {
                     zr += f.gbf[r];
                 }
-                z[r] = zr;
+                // The engine torque last: its harmonics end the longest chain
+                // of the step (the angle from the last step's end state).
+                z[r] = zr + s_e * f.he[r];
             }
         } else {
             let var = &self.variants[vi];
