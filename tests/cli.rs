@@ -82,6 +82,50 @@ fn sim_writes_trace_events_summary_and_plots() {
     }
 }
 
+/// `driveline sim` streams `trace.csv` while it steps; the file must be
+/// what `write_run` writes from the finished trace, byte for byte, on a
+/// model with every kind of column (clutches, a converter, a gearbox).
+#[test]
+fn the_streamed_trace_is_the_written_trace() {
+    use driveline_hil::offline::sim::{self, output, SimOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = "hil-configs/vehicle/converter-upshift.toml";
+    ok(&[
+        "sim",
+        "--config",
+        cfg_path,
+        "--decimate",
+        "7",
+        "--out",
+        dir.path().join("cli").to_str().unwrap(),
+    ]);
+    let cfg =
+        driveline_hil::config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join(cfg_path), &[])
+            .unwrap();
+    let r = sim::run(&cfg, SimOptions { decimate: 7 }).unwrap();
+    let written = dir.path().join("written.csv");
+    output::write_trace(&written, r.trace.as_ref().unwrap()).unwrap();
+    let (a, b) = (
+        std::fs::read(dir.path().join("cli/trace.csv")).unwrap(),
+        std::fs::read(&written).unwrap(),
+    );
+    assert!(a.len() > 100_000, "a whole trace: {} bytes", a.len());
+    assert!(a == b, "the streamed trace.csv differs from write_trace's");
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("cli/summary.json")).unwrap(),
+    )
+    .unwrap();
+    let (stepping, command) = (
+        s["wall_time_s"].as_f64().unwrap(),
+        s["command_wall_time_s"].as_f64().unwrap(),
+    );
+    assert!(command > stepping, "{command} s vs {stepping} s");
+    assert!(s["wall_time_covers"]
+        .as_str()
+        .unwrap()
+        .contains("stepping loop"));
+}
+
 #[test]
 fn study_runs_every_variation() {
     let dir = tempfile::tempdir().unwrap();

@@ -1,6 +1,7 @@
 //! `driveline sim`: a config's scenario offline, with its files and figures.
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use anyhow::{Context, Result};
 
@@ -27,22 +28,53 @@ pub struct Args {
 
 /// Runs the scenario, writes trace, events, summary and plots, prints the summary.
 pub fn run(a: Args) -> Result<()> {
+    let started = Instant::now();
     let cfg = config::load_or_embedded(a.config.as_deref(), &a.set)?;
-    let r = sim::run(
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    // trace.csv is formatted and written on the other core while the run
+    // steps on this one.
+    let mut trace = (a.decimate > 0)
+        .then(|| sim::output::TraceStreamer::create(&a.out.join("trace.csv")))
+        .transpose()?;
+    let run = sim::run_observed(
         &cfg,
         SimOptions {
             decimate: a.decimate,
         },
-    )
-    .with_context(|| format!("simulating {}", cfg.name))?;
-    // The files and the figures on both cores (each figure on its own;
-    // each side creates the directory, which tolerates the other doing so).
+        &mut |tr| {
+            if let Some(t) = trace.as_mut() {
+                t.push(tr);
+            }
+        },
+    );
+    let r = match run {
+        Ok(r) => r,
+        Err(e) => {
+            // No half of a trace beside the error.
+            if let Some(t) = trace {
+                let _ = t.finish();
+                let _ = std::fs::remove_file(a.out.join("trace.csv"));
+            }
+            return Err(e).with_context(|| format!("simulating {}", cfg.name));
+        }
+    };
+    // The rest of the files and the figures on both cores (each figure on
+    // its own); the summary last, with the whole command's time.
     let (files, figures) = rayon::join(
-        || sim::output::write_run(&a.out, &r, cfg.solver.scheme.name(), cfg.solver.step_s),
+        || -> Result<()> {
+            if let Some(t) = trace {
+                t.finish()?;
+            }
+            sim::output::write_events_files(&a.out, &r)?;
+            Ok(())
+        },
         || plot::run_figures::write_plots(&a.out, &r, &cfg),
     );
     files?;
     figures?;
+    let mut summary = sim::output::Summary::new(&r, cfg.solver.scheme.name(), cfg.solver.step_s);
+    summary.command_wall_time_s = Some(started.elapsed().as_secs_f64());
+    sim::output::write_summary(&a.out, &summary)?;
     print!("{}", sim::describe(&r));
     println!("wrote {}", a.out.display());
     Ok(())

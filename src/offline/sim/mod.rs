@@ -276,6 +276,17 @@ impl SimResult {
 
 /// Runs a config's scenario offline.
 pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
+    run_observed(cfg, opts, &mut |_| {})
+}
+
+/// [`run`], calling `on_row` with the trace after each row it keeps (the
+/// first at t = 0): `driveline sim` writes `trace.csv` from it while the run
+/// goes on ([`output::TraceStreamer`]).
+pub fn run_observed(
+    cfg: &RunConfig,
+    opts: SimOptions,
+    on_row: &mut dyn FnMut(&Trace),
+) -> Result<SimResult, SimError> {
     let model = &cfg.model;
     let mut st = Drivetrain::new(model, cfg.solver)?;
     let profile = &cfg.scenario.mean_torque;
@@ -337,6 +348,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
     });
     if let Some(tr) = trace.as_mut() {
         tr.push(&st);
+        on_row(tr);
     }
     let mut events = Vec::new();
     let mut collect = |n: ClunkNotice| {
@@ -419,6 +431,7 @@ pub fn run(cfg: &RunConfig, opts: SimOptions) -> Result<SimResult, SimError> {
         if let Some(tr) = trace.as_mut() {
             if (k as usize).is_multiple_of(opts.decimate) {
                 tr.push(&st);
+                on_row(tr);
             }
         }
         if let Some(o) = orders.as_mut() {

@@ -1,5 +1,6 @@
 //! The files of an offline run: `trace.csv`, `events.csv` and `summary.json`.
 
+use std::io::Write as _;
 use std::path::Path;
 
 use serde::Serialize;
@@ -84,9 +85,16 @@ pub struct Summary {
     pub mesh_orders: Vec<super::mesh_order::MeshOrderContent>,
     /// Simulated time, s.
     pub simulated_time_s: f64,
-    /// Wall-clock time of the stepping loop, s.
+    /// Wall-clock time of the stepping loop, s (see `wall_time_covers`).
     pub wall_time_s: f64,
-    /// Simulated over wall-clock time.
+    /// What `wall_time_s` covers, in words, so that the file says it.
+    pub wall_time_covers: &'static str,
+    /// The whole `driveline sim` command, from reading the config to the
+    /// last file and figure written (not the process start), s; absent
+    /// where the summary is written without the command.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub command_wall_time_s: Option<f64>,
+    /// Simulated over wall-clock time (of the stepping loop).
     pub realtime_factor: f64,
     /// Scheme name.
     pub scheme: String,
@@ -95,6 +103,10 @@ pub struct Summary {
     /// Solver work counts.
     pub solver: SolverCounts,
 }
+
+/// `summary.json`'s `wall_time_covers`.
+pub const WALL_TIME_COVERS: &str = "the stepping loop: not the config, the model's assembly, \
+     the files or the figures (command_wall_time_s, where present, is the whole command)";
 
 /// One clutch of `summary.json`.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -178,6 +190,8 @@ impl Summary {
             mesh_orders: r.mesh_orders.clone(),
             simulated_time_s: r.simulated_time_s,
             wall_time_s: r.wall_time_s,
+            wall_time_covers: WALL_TIME_COVERS,
+            command_wall_time_s: None,
             realtime_factor: r.realtime_factor(),
             scheme: scheme.to_owned(),
             step_s,
@@ -193,15 +207,24 @@ pub fn write_run(dir: &Path, r: &SimResult, scheme: &str, step_s: f64) -> Result
     if let Some(tr) = &r.trace {
         write_trace(&dir.join("trace.csv"), tr)?;
     }
+    write_events_files(dir, r)?;
+    write_summary(dir, &Summary::new(r, scheme, step_s))
+}
+
+/// Writes `events.csv` and (with clutches) `clutch_events.csv` into `dir`.
+pub fn write_events_files(dir: &Path, r: &SimResult) -> Result<(), OutputError> {
     write_events(&dir.join("events.csv"), r)?;
     if !r.clutch_names.is_empty() {
         write_clutch_events(&dir.join("clutch_events.csv"), r)?;
     }
-    let path = dir.join("summary.json");
-    let json =
-        serde_json::to_string_pretty(&Summary::new(r, scheme, step_s)).expect("summary serialises");
-    std::fs::write(&path, json + "\n").map_err(io(&path))?;
     Ok(())
+}
+
+/// Writes `summary.json` into `dir`.
+pub fn write_summary(dir: &Path, summary: &Summary) -> Result<(), OutputError> {
+    let path = dir.join("summary.json");
+    let json = serde_json::to_string_pretty(summary).expect("summary serialises");
+    std::fs::write(&path, json + "\n").map_err(io(&path))
 }
 
 /// `t_s,engine_torque_nm,mean_torque_nm,theta_<c>_rad…,omega_<c>_rad_s…,xrel_<m>_m,contact_<m>…,`
@@ -209,77 +232,224 @@ pub fn write_run(dir: &Path, r: &SimResult, scheme: &str, step_s: f64) -> Result
 /// `sr_<c>,pump_torque_<c>_nm,turbine_torque_<c>_nm`, then with a gearbox
 /// `gear,shift_phase`.
 pub fn write_trace(path: &Path, tr: &Trace) -> Result<(), OutputError> {
-    let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
-    let mut header = vec![
-        "t_s".to_owned(),
-        "engine_torque_nm".into(),
-        "mean_torque_nm".into(),
-    ];
-    header.extend(tr.coordinates.iter().map(|c| format!("theta_{c}_rad")));
-    header.extend(tr.coordinates.iter().map(|c| format!("omega_{c}_rad_s")));
-    for m in &tr.meshes {
-        header.push(format!("xrel_{m}_m"));
-        header.push(format!("contact_{m}"));
-    }
-    for c in &tr.clutches {
-        header.push(format!("slip_{c}_rad_s"));
-        header.push(format!("torque_{c}_nm"));
-        header.push(format!("state_{c}"));
-    }
-    let nc = tr.clutches.len();
-    if let Some(c) = &tr.converter {
-        header.push(format!("sr_{c}"));
-        header.push(format!("pump_torque_{c}_nm"));
-        header.push(format!("turbine_torque_{c}_nm"));
-    }
-    let gears = !tr.gear.is_empty();
-    if gears {
-        header.push("gear".into());
-        header.push("shift_phase".into());
-    }
-    w.write_record(&header).map_err(csv_err(path))?;
-    let (n, k) = (tr.coordinates.len(), tr.meshes.len());
-    // Each field formatted into a reused buffer and written as it is: no
-    // `String` per field. `ryu` prints the shortest string that round-trips
-    // (as `Display` does, but in exponent form for tiny and huge values).
-    let (mut fb, mut ib) = (ryu::Buffer::new(), itoa::Buffer::new());
-    for row in 0..tr.len() {
-        let mut put = |w: &mut csv::Writer<std::fs::File>, v: f64| w.write_field(fb.format(v));
-        put(&mut w, tr.t_s[row]).map_err(csv_err(path))?;
-        put(&mut w, tr.engine_torque_nm[row]).map_err(csv_err(path))?;
-        put(&mut w, tr.mean_torque_nm[row]).map_err(csv_err(path))?;
-        for &v in tr.theta_rad[row * n..(row + 1) * n]
-            .iter()
-            .chain(&tr.omega_rad_s[row * n..(row + 1) * n])
-        {
-            put(&mut w, v).map_err(csv_err(path))?;
+    let layout = TraceCsv::new(tr);
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(io(path))?);
+    f.write_all(&layout.header).map_err(io(path))?;
+    let (mut values, mut text) = (Vec::new(), Vec::new());
+    for start in (0..tr.len()).step_by(ROWS_PER_BATCH) {
+        values.clear();
+        text.clear();
+        for row in start..(start + ROWS_PER_BATCH).min(tr.len()) {
+            TraceCsv::row_values(tr, row, &mut values);
         }
-        for m in 0..k {
-            put(&mut w, tr.x_rel_m[row * k + m]).map_err(csv_err(path))?;
-            w.write_field(ib.format(tr.contact[row * k + m]))
-                .map_err(csv_err(path))?;
+        layout.format_rows(&values, &mut text);
+        f.write_all(&text).map_err(io(path))?;
+    }
+    f.flush().map_err(io(path))
+}
+
+/// Rows formatted and written together.
+const ROWS_PER_BATCH: usize = 512;
+
+/// `trace.csv`'s columns: the header line, and which fields are integers
+/// (codes and gears; the rest are floats). A row's fields are taken as f64
+/// ([`TraceCsv::row_values`], the integers exactly) and formatted into a
+/// reused buffer ([`TraceCsv::format_rows`]): `ryu`'s shortest round-trip
+/// form for floats (what `Display` prints, but in exponent form for tiny
+/// and huge values), `itoa` for integers, no `String` per field.
+#[derive(Debug, Clone)]
+pub struct TraceCsv {
+    header: Vec<u8>,
+    ints: Vec<bool>,
+}
+
+impl TraceCsv {
+    /// The columns of `tr` (its names and element counts; rows are not read).
+    pub fn new(tr: &Trace) -> Self {
+        let mut header = vec![
+            "t_s".to_owned(),
+            "engine_torque_nm".into(),
+            "mean_torque_nm".into(),
+        ];
+        header.extend(tr.coordinates.iter().map(|c| format!("theta_{c}_rad")));
+        header.extend(tr.coordinates.iter().map(|c| format!("omega_{c}_rad_s")));
+        let mut ints = vec![false; header.len()];
+        for m in &tr.meshes {
+            header.push(format!("xrel_{m}_m"));
+            header.push(format!("contact_{m}"));
+            ints.extend([false, true]);
         }
-        for c in 0..nc {
-            put(&mut w, tr.clutch_slip_rad_s[row * nc + c]).map_err(csv_err(path))?;
-            put(&mut w, tr.clutch_torque_nm[row * nc + c]).map_err(csv_err(path))?;
-            w.write_field(ib.format(tr.clutch_state[row * nc + c]))
-                .map_err(csv_err(path))?;
+        for c in &tr.clutches {
+            header.push(format!("slip_{c}_rad_s"));
+            header.push(format!("torque_{c}_nm"));
+            header.push(format!("state_{c}"));
+            ints.extend([false, false, true]);
+        }
+        if let Some(c) = &tr.converter {
+            header.push(format!("sr_{c}"));
+            header.push(format!("pump_torque_{c}_nm"));
+            header.push(format!("turbine_torque_{c}_nm"));
+            ints.extend([false; 3]);
+        }
+        if !tr.gear.is_empty() {
+            header.push("gear".into());
+            header.push("shift_phase".into());
+            ints.extend([true; 2]);
+        }
+        // The header through the CSV writer, which quotes a name that needs it.
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(&header).expect("a CSV record into memory");
+        let header = w.into_inner().expect("a CSV record into memory");
+        Self { header, ints }
+    }
+
+    /// Fields per row.
+    pub fn fields(&self) -> usize {
+        self.ints.len()
+    }
+
+    /// Appends row `row` of `tr`, field by field, to `out`.
+    pub fn row_values(tr: &Trace, row: usize, out: &mut Vec<f64>) {
+        let (n, k, nc) = (tr.coordinates.len(), tr.meshes.len(), tr.clutches.len());
+        out.extend([
+            tr.t_s[row],
+            tr.engine_torque_nm[row],
+            tr.mean_torque_nm[row],
+        ]);
+        out.extend_from_slice(&tr.theta_rad[row * n..(row + 1) * n]);
+        out.extend_from_slice(&tr.omega_rad_s[row * n..(row + 1) * n]);
+        for m in row * k..(row + 1) * k {
+            out.extend([tr.x_rel_m[m], f64::from(tr.contact[m])]);
+        }
+        for c in row * nc..(row + 1) * nc {
+            out.extend([
+                tr.clutch_slip_rad_s[c],
+                tr.clutch_torque_nm[c],
+                f64::from(tr.clutch_state[c]),
+            ]);
         }
         if tr.converter.is_some() {
-            put(&mut w, tr.converter_sr[row]).map_err(csv_err(path))?;
-            put(&mut w, tr.converter_pump_nm[row]).map_err(csv_err(path))?;
-            put(&mut w, tr.converter_turbine_nm[row]).map_err(csv_err(path))?;
+            out.extend([
+                tr.converter_sr[row],
+                tr.converter_pump_nm[row],
+                tr.converter_turbine_nm[row],
+            ]);
         }
-        if gears {
-            w.write_field(ib.format(tr.gear[row]))
-                .map_err(csv_err(path))?;
-            w.write_field(ib.format(tr.shift_phase[row]))
-                .map_err(csv_err(path))?;
+        if !tr.gear.is_empty() {
+            out.extend([f64::from(tr.gear[row]), f64::from(tr.shift_phase[row])]);
         }
-        w.write_record(None::<&[u8]>).map_err(csv_err(path))?;
     }
-    w.flush().map_err(io(path))?;
-    Ok(())
+
+    /// Appends the lines of `values` (whole rows of [`TraceCsv::fields`]) to `out`.
+    pub fn format_rows(&self, values: &[f64], out: &mut Vec<u8>) {
+        let (mut fb, mut ib) = (ryu::Buffer::new(), itoa::Buffer::new());
+        for row in values.chunks_exact(self.fields()) {
+            for (i, (&v, &int)) in row.iter().zip(&self.ints).enumerate() {
+                if i > 0 {
+                    out.push(b',');
+                }
+                let s = if int {
+                    // Codes and gears, exact in f64.
+                    ib.format(v as i64)
+                } else {
+                    fb.format(v)
+                };
+                out.extend_from_slice(s.as_bytes());
+            }
+            out.push(b'\n');
+        }
+    }
+}
+
+/// Writes `trace.csv` while the run goes on: [`TraceStreamer::push`] takes
+/// each row as [`crate::offline::sim::run_observed`] keeps it and hands
+/// batches of rows to a thread that formats and writes them. The stepping
+/// uses one core; formatting the rows (most of the file's cost) then takes
+/// the other instead of following the run.
+#[derive(Debug)]
+pub struct TraceStreamer {
+    path: std::path::PathBuf,
+    file: Option<std::fs::File>,
+    tx: Option<crossbeam::channel::Sender<Vec<f64>>>,
+    writer: Option<std::thread::JoinHandle<Result<(), OutputError>>>,
+    batch: Vec<f64>,
+    fields: usize,
+}
+
+impl TraceStreamer {
+    /// Creates `path` (its directory must exist); rows come with [`TraceStreamer::push`].
+    pub fn create(path: &Path) -> Result<Self, OutputError> {
+        Ok(Self {
+            path: path.to_owned(),
+            file: Some(std::fs::File::create(path).map_err(io(path))?),
+            tx: None,
+            writer: None,
+            batch: Vec::new(),
+            fields: 0,
+        })
+    }
+
+    /// Takes `tr`'s last row (call once after every row kept).
+    pub fn push(&mut self, tr: &Trace) {
+        if let Some(file) = self.file.take() {
+            // The first row: the columns are known, the writer starts.
+            let layout = TraceCsv::new(tr);
+            self.fields = layout.fields();
+            self.batch = Vec::with_capacity(ROWS_PER_BATCH * self.fields);
+            let (tx, rx) = crossbeam::channel::bounded::<Vec<f64>>(8);
+            let path = self.path.clone();
+            self.writer = Some(std::thread::spawn(move || {
+                let mut f = std::io::BufWriter::new(file);
+                f.write_all(&layout.header).map_err(io(&path))?;
+                let mut text = Vec::new();
+                for values in rx {
+                    text.clear();
+                    layout.format_rows(&values, &mut text);
+                    f.write_all(&text).map_err(io(&path))?;
+                }
+                f.flush().map_err(io(&path))
+            }));
+            self.tx = Some(tx);
+        }
+        if let Some(row) = tr.len().checked_sub(1) {
+            TraceCsv::row_values(tr, row, &mut self.batch);
+        }
+        if self.batch.len() >= ROWS_PER_BATCH * self.fields {
+            self.send();
+        }
+    }
+
+    fn send(&mut self) {
+        let full = std::mem::replace(
+            &mut self.batch,
+            Vec::with_capacity(ROWS_PER_BATCH * self.fields),
+        );
+        if let Some(tx) = &self.tx {
+            // A writer that stopped (an I/O error) reports it at `finish`.
+            let _ = tx.send(full);
+        }
+    }
+
+    /// Writes what is left and waits for the writer.
+    pub fn finish(mut self) -> Result<(), OutputError> {
+        if !self.batch.is_empty() {
+            self.send();
+        }
+        self.tx = None;
+        match self.writer.take() {
+            Some(w) => w.join().unwrap_or_else(|_| {
+                Err(OutputError::Io {
+                    path: self.path.clone(),
+                    source: std::io::Error::other("the trace writer panicked"),
+                })
+            }),
+            // No row came: an empty trace is the header alone, as write_trace writes it.
+            None => Err(OutputError::Io {
+                path: self.path.clone(),
+                source: std::io::Error::other("no trace row was kept"),
+            }),
+        }
+    }
 }
 
 /// `t_s,mesh,flank,sided,impact_velocity_m_s,rebounds,severity,manoeuvre,manoeuvre_start_s`.
