@@ -4,16 +4,25 @@
 //! cargo bench --bench solver
 //! ```
 //!
-//! For each scheme on the paper baseline at h = 1e-5 s: nanoseconds per step
-//! (the bare `Stepper::step` loop, and the offline loop of `offline::sim::run` with the
-//! clunk detector), the real-time factor, and the per-step work counts; then
-//! the reference integrator's wall time for the same 1.93 s. Each figure is the
-//! median of 25 repetitions (min in brackets). Prints a markdown table.
+//! For each scheme on the paper baseline at h = 1e-5 s, with the step that
+//! `solver.kernel = "auto"` picks (the fused AVX2 + FMA step for the
+//! trapezoidal rule where the CPU has it) and with the scalar step:
+//! nanoseconds per step (the bare `Stepper::step` loop, and the offline loop
+//! of `offline::sim::run` with the clunk detector), the real-time factor, and
+//! the per-step work counts; the trapezoidal rule again without the engine's
+//! harmonics (their chain of dependent operations, angle → sin/cos →
+//! torque, is what a step waits on); instructions per step by callgrind
+//! (where valgrind is installed: this VM has no hardware counters); the whole
+//! `driveline sim` command; then the reference integrator's wall time for the
+//! same 1.93 s. Each timing is the median of 25 repetitions (min in brackets;
+//! the command: of 9), round-robin so that a load change hits all alike.
+//! Prints markdown tables.
 
 #[path = "../tests/support/reference.rs"]
 mod reference;
 
 use std::hint::black_box;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use driveline_hil::config::{self, Override, RunConfig};
@@ -42,10 +51,27 @@ fn main() -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut cfgs = Vec::new();
     // Every scheme with the kernel `auto` picks, and each again with the
-    // scalar step (the same where `auto` picks it).
-    for kernel in Kernel::ALL {
-        for scheme in Scheme::ALL {
-            cfgs.push(config::load_embedded(&[
+    // scalar step (the same where `auto` picks it); then the trapezoidal
+    // rule without harmonics, both ways.
+    let no_harmonics: Vec<Override> = (0..3)
+        .map(|k| Override {
+            name: format!("engine.harmonics.{k}.amplitude"),
+            value: "0.0".into(),
+        })
+        .collect();
+    let (mut labels, mut sets) = (Vec::new(), Vec::new());
+    for (kernel, scheme, harmonics) in Kernel::ALL
+        .into_iter()
+        .flat_map(|k| Scheme::ALL.into_iter().map(move |s| (k, s, true)))
+        .chain(Kernel::ALL.map(|k| (k, Scheme::Trapezoidal, false)))
+    {
+        labels.push(if harmonics {
+            scheme.name().to_owned()
+        } else {
+            format!("{} without harmonics", scheme.name())
+        });
+        {
+            let mut o = vec![
                 Override {
                     name: "solver.scheme".into(),
                     value: scheme.name().into(),
@@ -58,7 +84,12 @@ fn main() -> anyhow::Result<()> {
                     name: "solver.kernel".into(),
                     value: kernel.name().into(),
                 },
-            ])?);
+            ];
+            if !harmonics {
+                o.extend(no_harmonics.iter().cloned());
+            }
+            cfgs.push(config::load_embedded(&o)?);
+            sets.push(o);
         }
     }
     // Round-robin over the schemes, so that a load change on a shared machine
@@ -76,14 +107,14 @@ fn main() -> anyhow::Result<()> {
             full[k].push(sim::run(cfg, SimOptions { decimate: 0 })?.wall_time_s);
         }
     }
-    for (k, cfg) in cfgs.iter().enumerate() {
+    for k in 0..cfgs.len() {
         let c = counts[k];
         let steps = c.steps as f64;
         let (bm, bmin) = median_min(&mut bare[k]);
         let (fm, fmin) = median_min(&mut full[k]);
         println!(
             "| {} | {} | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.1} | {:.5} ({}) | {} | {} | {} |",
-            cfg.solver.scheme.name(),
+            labels[k],
             kernels[k],
             bm / steps * 1e9,
             bmin / steps * 1e9,
@@ -97,6 +128,9 @@ fn main() -> anyhow::Result<()> {
             c.order_one_steps,
         );
     }
+
+    instructions(&cfgs, &sets, &labels, reps > 1)?;
+    whole_command(if reps > 1 { 9 } else { 1 })?;
 
     println!("\n| reference | rtol = atol | wall, s | real-time factor | steps | rejected | Newton iterations | switches located |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -127,6 +161,112 @@ fn main() -> anyhow::Result<()> {
             c.error_test_failures,
             c.nonlinear_iterations,
             c.roots
+        );
+    }
+    Ok(())
+}
+
+/// Instructions per `Stepper::step` by callgrind, for each config (under
+/// `--bench` only, and where valgrind is installed).
+fn instructions(
+    cfgs: &[RunConfig],
+    sets: &[Vec<Override>],
+    labels: &[String],
+    bench: bool,
+) -> anyhow::Result<()> {
+    let have = Command::new("valgrind")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !bench || !have {
+        println!(
+            "\n(instructions per step: {})",
+            if bench {
+                "valgrind is not installed"
+            } else {
+                "under --bench only"
+            }
+        );
+        return Ok(());
+    }
+    println!("\n| scheme | kernel | instructions/step (callgrind) |\n|---|---|---|");
+    let dir = tempfile::tempdir()?;
+    for ((cfg, set), label) in cfgs.iter().zip(sets).zip(labels) {
+        let out = Command::new("valgrind")
+            // `Stepper::step` alone: a second matching function (the fused
+            // step it calls) would toggle the collection off again.
+            .args(["--tool=callgrind", "--toggle-collect=*Stepper::step"])
+            .arg(format!(
+                "--callgrind-out-file={}",
+                dir.path().join("cg.out").display()
+            ))
+            .arg(env!("CARGO_BIN_EXE_driveline"))
+            .args(["sim", "--decimate", "0"])
+            .args(
+                set.iter()
+                    .flat_map(|o| ["--set".to_owned(), format!("{}={}", o.name, o.value)]),
+            )
+            .arg("--out")
+            .arg(dir.path().join("run"))
+            .output()?;
+        let text = String::from_utf8_lossy(&out.stderr);
+        let collected = text
+            .lines()
+            .find_map(|l| l.split("Collected :").nth(1))
+            .and_then(|n| n.trim().parse::<f64>().ok())
+            .ok_or_else(|| anyhow::anyhow!("callgrind said nothing of its count: {text}"))?;
+        let steps = (cfg.scenario.duration_s / cfg.solver.step_s).round();
+        let st = Stepper::new(&cfg.model, cfg.solver)?;
+        println!(
+            "| {label} | {} | {:.0} |",
+            st.kernel_name(),
+            collected / steps
+        );
+    }
+    Ok(())
+}
+
+/// The whole `driveline sim --out DIR` on the embedded baseline, default
+/// outputs, process start to exit, with the step `auto` picks and the scalar one.
+fn whole_command(reps: usize) -> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let mut walls = [Vec::new(), Vec::new()];
+    let mut inside = [Vec::new(), Vec::new()];
+    for _ in 0..reps {
+        for (k, kernel) in Kernel::ALL.iter().enumerate() {
+            let out = dir.path().join(kernel.name());
+            let t0 = Instant::now();
+            let status = Command::new(env!("CARGO_BIN_EXE_driveline"))
+                .args(["sim", "--set"])
+                .arg(format!("solver.kernel={}", kernel.name()))
+                .arg("--out")
+                .arg(&out)
+                .stdout(std::process::Stdio::null())
+                .status()?;
+            anyhow::ensure!(status.success(), "driveline sim failed");
+            walls[k].push(t0.elapsed().as_secs_f64());
+            let s: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+            inside[k].push((
+                s["wall_time_s"].as_f64().unwrap_or(f64::NAN),
+                s["command_wall_time_s"].as_f64().unwrap_or(f64::NAN),
+            ));
+        }
+    }
+    println!(
+        "\n| `driveline sim --out DIR`, baseline, default outputs | whole process, ms | command (summary.json), ms | stepping loop, ms |\n|---|---|---|---|"
+    );
+    for (k, kernel) in Kernel::ALL.iter().enumerate() {
+        let (w, wmin) = median_min(&mut walls[k]);
+        let mut c: Vec<f64> = inside[k].iter().map(|x| x.1).collect();
+        let mut st: Vec<f64> = inside[k].iter().map(|x| x.0).collect();
+        println!(
+            "| solver.kernel = {} | {:.1} ({:.1}) | {:.1} | {:.1} |",
+            kernel.name(),
+            w * 1e3,
+            wmin * 1e3,
+            median_min(&mut c).0 * 1e3,
+            median_min(&mut st).0 * 1e3
         );
     }
     Ok(())

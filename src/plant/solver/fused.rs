@@ -17,11 +17,18 @@
 //!
 //! so the coefficients are combined once, here, and the step needs:
 //! - before the iteration, only `z = ĝᵀ y`: the state's dot products with
-//!   `c_w ĝ_r` and `c_q ĝ_r` (one pass, [`Fused::z_dots`]) plus constants
-//!   (`ĝᵀD⁻¹ψ_e`, `ĝᵀD⁻¹ψ_r` and `H = ĝᵀD⁻¹ĝ`) times the per-step scalars;
+//!   `c_w ĝ_r` and `c_q ĝ_r` plus constants (`ĝᵀD⁻¹ψ_e`, `ĝᵀD⁻¹ψ_r` and
+//!   `H = ĝᵀD⁻¹ĝ`) times the per-step scalars. The dot products are taken
+//!   as the last step wrote the state, in its pass; a pass of their own
+//!   ([`Fused::z_dots`]) only after the state was set or rebased;
 //! - after it, one pass writing `ω_end = y + D⁻¹ Σ ĝ_r coef_r` and
 //!   `q_end = qₙ + h/2 ωₙ + β ω_end` with the projections the next step
-//!   starts from ([`Fused::advance`]); `y` itself is never stored.
+//!   starts from ([`Fused::advance`]); `y` itself is never stored. The
+//!   meshes' displacements and velocities at the end are the active-set
+//!   solution's own (`x = x̂ + β ĝᵀω_end`, `v = ĝᵀω_end`, the same to
+//!   rounding), so the pass projects on the engine and road rows alone,
+//!   and on the mesh directions every [`RESYNC_STEPS`] steps, which keeps
+//!   the rounding of the carried values from adding up.
 //!
 //! Four coordinates per AVX2 vector (the stepper's blocks are padded to a
 //! multiple of four), products and sums fused (FMA). The arithmetic is the
@@ -34,6 +41,9 @@
 //! elsewhere, `mul_add` would be a library call).
 
 use super::{Block, MAX_MESHES, MAX_ROWS};
+
+/// Steps between the mesh projections from the state (see the module docs).
+pub(super) const RESYNC_STEPS: u64 = 256;
 
 /// One AVX2 vector of coordinates.
 pub(super) const V: usize = 4;
@@ -97,11 +107,12 @@ pub(super) struct Forcing<const M: usize> {
 }
 
 /// The end state's projections: on the meshes (`q`, `ω`), the engine row
-/// (`q`, `ω`) and the road row (`ω`).
+/// (`q`, `ω`) and the road row (`ω`), and the next step's [`Fused::z_dots`].
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Projections<const M: usize> {
     pub pq: [f64; M],
     pub pw: [f64; M],
+    pub zd: [f64; M],
     pub qe: f64,
     pub we: f64,
     pub wr: f64,
@@ -216,11 +227,13 @@ impl Fused {
     }
 
     /// Writes the end state `w1`, `q1` from the start `w0`, `q0` and returns
-    /// its projections. `BRAKES`: whether the brakes' forcing is on.
+    /// its projections. `BRAKES`: whether the brakes' forcing is on;
+    /// `MESHES`: whether to project on the mesh directions too (else their
+    /// projections are zero: the active-set solution has them).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub fn advance<const M: usize, const BRAKES: bool>(
+    pub fn advance<const M: usize, const BRAKES: bool, const MESHES: bool>(
         &self,
         w0: &[Vec4],
         q0: &[Vec4],
@@ -244,6 +257,7 @@ impl Fused {
             u[r] = _mm256_set1_pd(f.u[r]);
         }
         let (mut pq, mut pw) = ([_mm256_setzero_pd(); M], [_mm256_setzero_pd(); M]);
+        let mut zd = [_mm256_setzero_pd(); M];
         let (mut qe, mut we, mut wr) = (
             _mm256_setzero_pd(),
             _mm256_setzero_pd(),
@@ -263,10 +277,17 @@ impl Fused {
                 wn = _mm256_add_pd(wn, ld(&self.bfd[c]));
             }
             let qn = _mm256_fmadd_pd(beta, wn, _mm256_fmadd_pd(hh, wv, qv));
+            if MESHES {
+                for r in 0..M {
+                    let g = ld(&kc.g[r]);
+                    pq[r] = _mm256_fmadd_pd(g, qn, pq[r]);
+                    pw[r] = _mm256_fmadd_pd(g, wn, pw[r]);
+                }
+            }
+            // The next step's z_dots, from the state as it is written.
             for r in 0..M {
-                let g = ld(&kc.g[r]);
-                pq[r] = _mm256_fmadd_pd(g, qn, pq[r]);
-                pw[r] = _mm256_fmadd_pd(g, wn, pw[r]);
+                zd[r] = _mm256_fmadd_pd(ld(&kc.cqg[r]), qn, zd[r]);
+                zd[r] = _mm256_fmadd_pd(ld(&kc.cwg[r]), wn, zd[r]);
             }
             let (pe, pr) = (ld(&kc.pe), ld(&kc.pr));
             qe = _mm256_fmadd_pd(pe, qn, qe);
@@ -278,13 +299,19 @@ impl Fused {
         let mut p = Projections {
             pq: [0.0; M],
             pw: [0.0; M],
+            zd: [0.0; M],
             qe: hsum(qe),
             we: hsum(we),
             wr: hsum(wr),
         };
+        if MESHES {
+            for r in 0..M {
+                p.pq[r] = hsum(pq[r]);
+                p.pw[r] = hsum(pw[r]);
+            }
+        }
         for r in 0..M {
-            p.pq[r] = hsum(pq[r]);
-            p.pw[r] = hsum(pw[r]);
+            p.zd[r] = hsum(zd[r]);
         }
         p
     }

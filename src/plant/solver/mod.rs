@@ -587,6 +587,12 @@ pub struct Stepper {
     nb: usize,
     /// The fused step's coefficients, when it runs (see [`Kernel`]).
     fused: Option<Fused>,
+    /// The fused step's dot products of the state (its part of `z`), taken
+    /// as the last step wrote it, and whether the state is still that one.
+    zd: [f64; MAX_MESHES],
+    zd_valid: bool,
+    /// Steps since the state was set (the fused step's resynchronisation).
+    since_set: u64,
     /// Modal damping `2ξω` and stiffness `ω²`.
     d: Vec<Block>,
     lambda: Vec<Block>,
@@ -927,6 +933,9 @@ impl Stepper {
             psi_inv,
             nb,
             fused,
+            zd: [0.0; MAX_MESHES],
+            zd_valid: false,
+            since_set: 0,
             d: d_blocks,
             lambda: lambda_blocks,
             g_rows,
@@ -1057,6 +1066,8 @@ impl Stepper {
             self.q[i / LANES][i % LANES] = qi;
             self.w[i / LANES][i % LANES] = dot(row, omega);
         }
+        self.zd_valid = false;
+        self.since_set = 0;
         self.engine_angle.reset();
         self.turns = shift_turns as i64 + more_turns;
         self.harmonics.set_whole_turns(self.turns);
@@ -1415,7 +1426,9 @@ impl Stepper {
         if FUSED {
             // z from the state's dot products and constants; no y.
             #[cfg(target_arch = "x86_64")]
-            let zd = {
+            let zd: [f64; M] = if self.zd_valid {
+                std::array::from_fn(|r| self.zd[r])
+            } else {
                 let f = self
                     .fused
                     .as_ref()
@@ -1579,18 +1592,30 @@ impl Stepper {
             let (w0, q0) = (fused::v4(&self.w_prev), fused::v4(&self.q_prev));
             let (w1, q1) = (fused::v4_mut(&mut self.w), fused::v4_mut(&mut self.q));
             // SAFETY: as for `z_dots` above.
+            // Counted from the state's setting, not from t = 0: a run set
+            // at ten hours then does what one set at ten seconds does.
+            let resync = self.since_set.is_multiple_of(fused::RESYNC_STEPS);
+            self.since_set += 1;
             #[cfg(target_arch = "x86_64")]
             let p = unsafe {
-                if braking {
-                    f.advance::<M, true>(w0, q0, w1, q1, &forcing)
-                } else {
-                    f.advance::<M, false>(w0, q0, w1, q1, &forcing)
+                match (braking, resync) {
+                    (true, true) => f.advance::<M, true, true>(w0, q0, w1, q1, &forcing),
+                    (true, false) => f.advance::<M, true, false>(w0, q0, w1, q1, &forcing),
+                    (false, true) => f.advance::<M, false, true>(w0, q0, w1, q1, &forcing),
+                    (false, false) => f.advance::<M, false, false>(w0, q0, w1, q1, &forcing),
                 }
             };
             #[cfg(not(target_arch = "x86_64"))]
             let p: fused::Projections<M> = unreachable!("the fused step runs on x86-64 only");
-            self.pq[..M].copy_from_slice(&p.pq);
-            self.pw[..M].copy_from_slice(&p.pw);
+            self.zd[..M].copy_from_slice(&p.zd);
+            self.zd_valid = true;
+            if resync {
+                self.pq[..M].copy_from_slice(&p.pq);
+                self.pw[..M].copy_from_slice(&p.pw);
+            } else {
+                self.pq[..M].copy_from_slice(&end.x[..M]);
+                self.pw[..M].copy_from_slice(&end.v[..M]);
+            }
             self.pq[ROW_ENGINE] = p.qe;
             self.pw[ROW_ENGINE] = p.we;
             self.pw[ROW_ROAD] = p.wr;
@@ -1842,6 +1867,10 @@ impl Stepper {
     #[cold]
     #[inline(never)]
     fn rebase_turns(&mut self) {
+        // The rigid coordinate moves: the fused step's dot products are
+        // taken afresh (its coefficient there is zero, but a model whose
+        // first mode were not rigid would not keep that).
+        self.zd_valid = false;
         let turns = (self.pq[ROW_ENGINE] / TWO_PI).floor();
         if turns != 0.0 {
             let r = self.rigid_mode;
