@@ -228,17 +228,21 @@ impl EngineHarmonics {
     /// Prepares a set of harmonics.
     pub fn new(harmonics: &[Harmonic]) -> Self {
         let mut by_order = [0.0; Self::MAX_ORDER + 1];
-        let mut max_order = 0;
         let mut other = Vec::new();
         for h in harmonics {
             if h.order.fract() == 0.0 && h.order >= 1.0 && h.order <= Self::MAX_ORDER as f64 {
-                let k = h.order as usize;
-                by_order[k] += h.amplitude;
-                max_order = max_order.max(k);
-            } else {
+                by_order[h.order as usize] += h.amplitude;
+            } else if h.amplitude != 0.0 {
                 other.push(*h);
             }
         }
+        // Up to the highest order that acts: a zero amplitude adds an exact
+        // zero, so leaving it out changes no torque, and without any the
+        // angle's sine and cosine are not needed at all.
+        let max_order = (1..=Self::MAX_ORDER)
+            .rev()
+            .find(|&k| by_order[k] != 0.0)
+            .unwrap_or(0);
         Self {
             by_order,
             max_order,
