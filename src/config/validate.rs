@@ -32,6 +32,27 @@ impl Check<'_> {
         })
     }
 
+    /// One of a fixed set of names (`what`: what the names are, for the
+    /// error, which lists them all).
+    fn named<T>(
+        &self,
+        field: &str,
+        what: &str,
+        name: &str,
+        parse: impl Fn(&str) -> Option<T>,
+        names: &[&str],
+    ) -> Result<T, ConfigError> {
+        parse(name).map_or_else(
+            || {
+                self.fail(
+                    field,
+                    format!("unknown {what} `{name}` (one of: {})", names.join(", ")),
+                )
+            },
+            Ok,
+        )
+    }
+
     fn finite(&self, field: &str, v: f64) -> Result<f64, ConfigError> {
         if v.is_finite() {
             Ok(v)
@@ -657,33 +678,19 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
     let initial_rpm = ck.finite("initial.engine_speed_rpm", spec.initial.engine_speed_rpm)?;
 
     let s = &spec.solver;
-    let scheme = Scheme::from_name(&s.scheme).map_or_else(
-        || {
-            let names: Vec<&str> = Scheme::ALL.iter().map(|s| s.name()).collect();
-            ck.fail(
-                "solver.scheme",
-                format!(
-                    "unknown scheme `{}` (one of: {})",
-                    s.scheme,
-                    names.join(", ")
-                ),
-            )
-        },
-        Ok,
+    let scheme = ck.named(
+        "solver.scheme",
+        "scheme",
+        &s.scheme,
+        Scheme::from_name,
+        &Scheme::ALL.map(Scheme::name),
     )?;
-    let kernel = Kernel::from_name(&s.kernel).map_or_else(
-        || {
-            let names: Vec<&str> = Kernel::ALL.iter().map(|k| k.name()).collect();
-            ck.fail(
-                "solver.kernel",
-                format!(
-                    "unknown kernel `{}` (one of: {})",
-                    s.kernel,
-                    names.join(", ")
-                ),
-            )
-        },
-        Ok,
+    let kernel = ck.named(
+        "solver.kernel",
+        "kernel",
+        &s.kernel,
+        Kernel::from_name,
+        &Kernel::ALL.map(Kernel::name),
     )?;
     let solver = SolverSettings {
         scheme,
