@@ -19,7 +19,9 @@
 # Ports: $SLURM_CTLD_PORT and $SLURMD_PORT, by default a pair in 17000–18999
 # chosen by $SLURM_DIR, not Slurm's 6817/6818: neither a system cluster's
 # daemons nor a second checkout's cluster (another target directory) take
-# them first.
+# them first. A running cluster of this directory keeps its pair; otherwise
+# the first free pair from there is taken (daemons of a deleted checkout at
+# the same path may still hold the directory's own).
 # Exit status: 0 ready; 77 impossible here (not root, no apt-get, or the
 # packages not to be had from the configured sources); anything else is a
 # failure, with the daemons' log tails on stderr.
@@ -30,8 +32,6 @@ repo=$(cd "$here/../.." && pwd)
 target=${CARGO_TARGET_DIR:-$repo/target}
 dir=$(realpath -m "${SLURM_DIR:-$target/slurm}")
 port=$((17000 + $(cksum <<<"$dir" | cut -d' ' -f1) % 1000 * 2))
-ctld_port=${SLURM_CTLD_PORT:-$port}
-slurmd_port=${SLURMD_PORT:-$((port + 1))}
 
 log() { echo "slurm setup: $*" >&2; }
 cannot() { log "$*"; exit 77; }
@@ -42,6 +42,27 @@ mkdir -p "$dir"
 # directory that root set up can still find the cluster running there.
 { exec 9>>"$dir/setup.lock"; } 2>/dev/null || exec 9<"$dir/setup.lock"
 flock 9
+
+# Something listens on 127.0.0.1:PORT.
+listening() { (exec 3<>"/dev/tcp/127.0.0.1/$1") 2>/dev/null; }
+# This directory's slurmctld is running (by its pid file).
+ours_running() {
+    local pid
+    [[ -s $dir/run/slurmctld.pid ]] && pid=$(<"$dir/run/slurmctld.pid") &&
+        [[ $pid =~ ^[0-9]+$ ]] && [[ $(cat "/proc/$pid/comm" 2>/dev/null) == slurmctld ]]
+}
+if [[ -z ${SLURM_CTLD_PORT:-} && -z ${SLURMD_PORT:-} ]]; then
+    if ours_running && [[ -s $dir/slurm.conf ]]; then
+        port=$(sed -n 's/^SlurmctldPort=//p' "$dir/slurm.conf")
+    else
+        for ((i = 0; i < 1000; i++)); do
+            listening "$port" || listening $((port + 1)) || break
+            port=$((17000 + (port - 17000 + 2) % 2000))
+        done
+    fi
+fi
+ctld_port=${SLURM_CTLD_PORT:-$port}
+slurmd_port=${SLURMD_PORT:-$((port + 1))}
 
 # --- 1. packages -------------------------------------------------------------
 commands=(slurmctld slurmd sbatch squeue scontrol sinfo munged munge unmunge)
