@@ -354,6 +354,17 @@ fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
+/// `k₀ + x (k₁ + x (k₂ + …))`, by Horner, each step a [`madd`]: without
+/// `FMA` exactly the nested `k₀ + x * (…)` (addition commutes).
+#[inline(always)]
+fn horner<const FMA: bool, const N: usize>(x: f64, k: [f64; N]) -> f64 {
+    let mut acc = k[N - 1];
+    for &ki in k[..N - 1].iter().rev() {
+        acc = madd::<FMA>(x, acc, ki);
+    }
+    acc
+}
+
 /// `(sin θ, cos θ)` carried along a slowly moving angle: each call rotates the
 /// last pair by the small difference `δ` (its sine and cosine by their Taylor
 /// series, exact to round-off for `|δ| ≤` [`SinCosTracker::MAX_DELTA_RAD`]),
@@ -426,25 +437,33 @@ impl<const WIDE: bool> SinCosTracker<WIDE> {
             // rotation's update a small correction to the carried pair.
             let (sd, cm) = if WIDE {
                 (
-                    d * (1.0
-                        + d2 * (-1.0 / 6.0
-                            + d2 * (1.0 / 120.0
-                                + d2 * (-1.0 / 5040.0
-                                    + d2 * (1.0 / 362_880.0 + d2 * (-1.0 / 39_916_800.0)))))),
-                    d2 * (-0.5
-                        + d2 * (1.0 / 24.0
-                            + d2 * (-1.0 / 720.0
-                                + d2 * (1.0 / 40320.0
-                                    + d2 * (-1.0 / 3_628_800.0 + d2 * (1.0 / 479_001_600.0)))))),
+                    d * horner::<FMA, 6>(
+                        d2,
+                        [
+                            1.0,
+                            -1.0 / 6.0,
+                            1.0 / 120.0,
+                            -1.0 / 5040.0,
+                            1.0 / 362_880.0,
+                            -1.0 / 39_916_800.0,
+                        ],
+                    ),
+                    d2 * horner::<FMA, 6>(
+                        d2,
+                        [
+                            -0.5,
+                            1.0 / 24.0,
+                            -1.0 / 720.0,
+                            1.0 / 40320.0,
+                            -1.0 / 3_628_800.0,
+                            1.0 / 479_001_600.0,
+                        ],
+                    ),
                 )
             } else {
-                // Horner in δ², `k₀ + δ²(k₁ + δ²(k₂ + δ² k₃))`.
-                let p = |k: [f64; 4]| {
-                    madd::<FMA>(d2, madd::<FMA>(d2, madd::<FMA>(d2, k[3], k[2]), k[1]), k[0])
-                };
                 (
-                    d * p([1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0]),
-                    d2 * p([-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0]),
+                    d * horner::<FMA, 4>(d2, [1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0]),
+                    d2 * horner::<FMA, 4>(d2, [-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0]),
                 )
             };
             let (s, c) = (self.sin, self.cos);

@@ -33,12 +33,11 @@
 //! Four coordinates per AVX2 vector (the stepper's blocks are padded to a
 //! multiple of four), products and sums fused (FMA). The arithmetic is the
 //! scalar step's, regrouped: the states agree to rounding, and the contact
-//! states, impacts and counts are the same (`tests/solver_kernels.rs`).
+//! switches and impacts are the same (`tests/solver_kernels.rs`).
 //!
-//! Everything here is `#[inline(always)]` and reached only from the stepper's
-//! `#[target_feature(enable = "avx2,fma")]` entry, so that `f64::mul_add`
-//! compiles to the FMA instruction and the lane loops to AVX2 vectors (called
-//! elsewhere, `mul_add` would be a library call).
+//! The passes are AVX2 and FMA intrinsics in `#[target_feature(enable =
+//! "avx2,fma")]` functions, called only from the stepper's entry of the same
+//! features (`Stepper::step_fused`), which `fused_step_available` guards.
 
 use super::{Block, MAX_MESHES, MAX_ROWS};
 
@@ -89,6 +88,9 @@ pub(super) struct Fused {
     pub hr: [f64; MAX_MESHES],
     /// `h/2 · H`: the start defects' weights in `z`.
     pub hh_h: [[f64; MAX_MESHES]; MAX_MESHES],
+    /// `h/2` and `β`.
+    hh: f64,
+    beta: f64,
     /// The brakes' share of `ω_end`, `(h/2 + β) D⁻¹ f_b` (their forcing is
     /// the same at both ends of the step), and its projections `ĝ_rᵀ·`.
     bfd: Vec<Vec4>,
@@ -100,8 +102,6 @@ pub(super) struct Fused {
 pub(super) struct Forcing<const M: usize> {
     pub s_e: f64,
     pub s_r: f64,
-    pub hh: f64,
-    pub beta: f64,
     /// Per mesh, `coef_r − h/2 f̃_r`: the weight of `D⁻¹ĝ_r` in `ω_end`.
     pub u: [f64; M],
 }
@@ -180,17 +180,19 @@ impl Fused {
             he,
             hr,
             hh_h: std::array::from_fn(|r| std::array::from_fn(|c| hh * hm[r][c])),
+            hh,
+            beta,
             bfd: vec![[0.0; V]; nv],
             gbf: [0.0; MAX_MESHES],
         }
     }
 
     /// Takes the brakes' modal forcing `f_b` (in blocks) after it changed.
-    pub fn set_brake_force(&mut self, bf: &[Block], inv_d: &[Block], hh: f64, beta: f64) {
+    pub fn set_brake_force(&mut self, bf: &[Block], inv_d: &[Block]) {
         let (bf, inv_d) = (v4(bf), v4(inv_d));
         for c in 0..self.nv {
             for l in 0..V {
-                self.bfd[c][l] = (hh + beta) * inv_d[c][l] * bf[c][l];
+                self.bfd[c][l] = (self.hh + self.beta) * inv_d[c][l] * bf[c][l];
             }
         }
         for r in 0..MAX_MESHES {
@@ -251,7 +253,7 @@ impl Fused {
             &self.k[..nv],
         );
         let (s_e, s_r) = (_mm256_set1_pd(f.s_e), _mm256_set1_pd(f.s_r));
-        let (hh, beta) = (_mm256_set1_pd(f.hh), _mm256_set1_pd(f.beta));
+        let (hh, beta) = (_mm256_set1_pd(self.hh), _mm256_set1_pd(self.beta));
         let mut u = [_mm256_setzero_pd(); M];
         for r in 0..M {
             u[r] = _mm256_set1_pd(f.u[r]);

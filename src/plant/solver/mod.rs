@@ -1425,24 +1425,20 @@ impl Stepper {
         let mut z = [0.0; MAX_ROWS];
         if FUSED {
             // z from the state's dot products and constants; no y.
+            let f = self
+                .fused
+                .as_ref()
+                .expect("the fused step has its coefficients");
             #[cfg(target_arch = "x86_64")]
             let zd: [f64; M] = if self.zd_valid {
                 std::array::from_fn(|r| self.zd[r])
             } else {
-                let f = self
-                    .fused
-                    .as_ref()
-                    .expect("the fused step has its coefficients");
                 // SAFETY: `FUSED` steps run only inside `step_fused`, compiled
                 // for AVX2 and FMA, which `fused_step_available` found.
                 unsafe { f.z_dots::<M>(fused::v4(&self.w), fused::v4(&self.q)) }
             };
             #[cfg(not(target_arch = "x86_64"))]
             let zd: [f64; M] = unreachable!("the fused step runs on x86-64 only");
-            let f = self
-                .fused
-                .as_ref()
-                .expect("the fused step has its coefficients");
             for r in 0..M {
                 let mut zr = zd[r] + s_r * f.hr[r];
                 for k in 0..M {
@@ -1585,17 +1581,15 @@ impl Stepper {
             let forcing = fused::Forcing::<M> {
                 s_e,
                 s_r,
-                hh,
-                beta,
                 u: std::array::from_fn(|r| end.coef[r] - hh * defect[r]),
             };
             let (w0, q0) = (fused::v4(&self.w_prev), fused::v4(&self.q_prev));
             let (w1, q1) = (fused::v4_mut(&mut self.w), fused::v4_mut(&mut self.q));
-            // SAFETY: as for `z_dots` above.
             // Counted from the state's setting, not from t = 0: a run set
             // at ten hours then does what one set at ten seconds does.
             let resync = self.since_set.is_multiple_of(fused::RESYNC_STEPS);
             self.since_set += 1;
+            // SAFETY: as for `z_dots` above.
             #[cfg(target_arch = "x86_64")]
             let p = unsafe {
                 match (braking, resync) {
@@ -2170,9 +2164,7 @@ impl Stepper {
             }
         }
         if let Some(f) = &mut self.fused {
-            let h = self.settings.step_s;
-            let beta = self.variants[0].beta;
-            f.set_brake_force(&self.brake_force, &self.variants[0].inv_d, 0.5 * h, beta);
+            f.set_brake_force(&self.brake_force, &self.variants[0].inv_d);
         }
     }
 
