@@ -5,6 +5,7 @@
 //! an optional decimated [`Trace`]) which [`output`] writes as CSV/JSON and
 //! [`crate::offline::plot::run_figures`] as PNG figures.
 
+pub mod batch;
 pub mod mesh_order;
 pub mod output;
 
@@ -16,6 +17,8 @@ use crate::plant::drivetrain::{Drivetrain, DrivetrainError, ShiftRecord};
 use crate::plant::manoeuvre::{with_window, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::solver::{ClutchTransition, SolverCounts, SolverError};
 use mesh_order::{MeshOrderContent, MeshOrderTracker};
+
+pub use batch::run_many;
 
 /// Errors of an offline run.
 #[derive(Debug, thiserror::Error)]
