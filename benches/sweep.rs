@@ -71,5 +71,62 @@ fn main() -> anyhow::Result<()> {
             1000.0 / median
         );
     }
+    lanes_vs_alone(&grid, reps)?;
+    Ok(())
+}
+
+/// The same grid's runs stepped in SIMD lanes (`batch::run_in_lanes`, eight
+/// scenarios a batch) against each alone with the fused step
+/// (`sim::run_many`, what the sweep calls), side by side; results checked
+/// equal bit for bit.
+fn lanes_vs_alone(grid: &Grid, reps: usize) -> anyhow::Result<()> {
+    use driveline_hil::offline::sim::{self, batch, SimOptions};
+    let cfgs = grid
+        .points()
+        .iter()
+        .map(|p| sweep::load_with(None, &[], &p.overrides(grid)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let opts = SimOptions { decimate: 100 };
+    let (mut alone, mut lanes) = (Vec::new(), Vec::new());
+    let mut fingerprints = [Vec::new(), Vec::new()];
+    for _ in 0..reps {
+        for (k, rates) in [&mut alone, &mut lanes].into_iter().enumerate() {
+            let t0 = Instant::now();
+            let r = if k == 0 {
+                sim::run_many(&cfgs, opts)
+            } else {
+                batch::run_in_lanes(&cfgs, opts)
+            };
+            rates.push(cfgs.len() as f64 / t0.elapsed().as_secs_f64());
+            fingerprints[k] = r
+                .into_iter()
+                .map(|r| r.map(|r| format!("{:?} {:?} {:?}", r.events, r.counts, r.trace)))
+                .collect::<Result<Vec<_>, _>>()?;
+        }
+    }
+    anyhow::ensure!(
+        fingerprints[0] == fingerprints[1],
+        "the lanes' results differ from the runs alone"
+    );
+    let lane_ready = cfgs.iter().filter(|c| batch::lane_ready(c)).count();
+    println!(
+        "\n# Runs in SIMD lanes ({} a batch) against each alone, {} runs ({lane_ready} lane-ready), same results\n",
+        batch::LANES,
+        cfgs.len()
+    );
+    println!("| runs | runs/s (median of {reps}) | min | max |");
+    println!("|---|---|---|---|");
+    for (name, r) in [
+        ("alone (sim::run_many)", &mut alone),
+        ("in lanes (batch::run_in_lanes)", &mut lanes),
+    ] {
+        r.sort_by(f64::total_cmp);
+        println!(
+            "| {name} | {:.1} | {:.1} | {:.1} |",
+            r[r.len() / 2],
+            r[0],
+            r[r.len() - 1]
+        );
+    }
     Ok(())
 }

@@ -1,27 +1,341 @@
 //! Many offline runs at once: configs that share a model's structure step
-//! together, one scenario per SIMD lane, and the rest run alone.
+//! together, one scenario per SIMD lane ([`LaneStepper`]), and the rest run
+//! alone.
 //!
 //! Data enters as run-ready [`RunConfig`]s; it leaves as one [`SimResult`]
-//! per config, in the order given, each what [`super::run`] returns for it
-//! (events, raw re-entries, counts, shuffle and trace the same; only
-//! `wall_time_s`, which then covers the batch, differs).
+//! per config, in the order given, each what [`super::run`] returns for it:
+//! events, raw re-entries, counts, shuffle and trace the same bit for bit
+//! (`tests/batch_runs.rs`); only `wall_time_s`, which then covers the whole
+//! batch, differs.
+//!
+//! A config steps in lanes when its run is the fused trapezoidal step of a
+//! model without gearbox, clutches, converter or transmission errors, and its
+//! scenario drives no loads, clutches or shifts over time ([`lane_ready`]).
+//! Such configs are grouped by structure (coordinates, meshes, step,
+//! duration, trace spacing), [`LANES`] to a batch; a last batch of two or
+//! more is filled up with copies of its last config (their results are
+//! dropped), a single one runs alone, as does every other config.
+
+use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::{run, SimError, SimOptions, SimResult};
+use super::{run, shuffle_coordinate, SimError, SimOptions, SimResult, Trace};
 use crate::config::RunConfig;
+use crate::plant::clunk::{ClunkDetector, ClunkNotice};
+use crate::plant::solver::{
+    fused_step_available, Kernel, LaneStep, LaneStepper, Scheme, StepReport, Stepper,
+};
 
-/// Scenarios one call of the lane kernel steps together.
-pub const LANES: usize = 4;
+/// Scenarios one call of the lane kernel steps together: two AVX2 vectors
+/// per value, so that two independent chains of each operation are in flight.
+pub const LANES: usize = 8;
 
-/// How many runs [`run_many`] keeps busy at once on this machine: the lanes
+/// How many runs [`run_in_lanes`] keeps busy at once on this machine: the lanes
 /// of a batch times the worker threads (what a caller probing in rounds,
 /// as `calibrate` does, should ask for per round).
 pub fn capacity() -> usize {
     LANES * rayon::current_num_threads().max(1)
 }
 
+/// Whether `cfg`'s run can step in lanes (see the module docs).
+pub fn lane_ready(cfg: &RunConfig) -> bool {
+    let p = &cfg.model.powertrain;
+    fused_step_available()
+        && cfg.solver.scheme == Scheme::Trapezoidal
+        && cfg.solver.kernel == Kernel::Auto
+        && p.gearbox.is_none()
+        && p.element_clutch_count() == 0
+        && p.converters.is_empty()
+        && p.meshes.iter().all(|m| m.transmission_error.is_none())
+        && !cfg.scenario.drives_loads()
+        && !cfg.scenario.drives_clutches()
+        && cfg.scenario.shifts.is_empty()
+}
+
+/// What must agree for configs to share a batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct Shape {
+    dof: usize,
+    meshes: usize,
+    step_bits: u64,
+    steps: u64,
+    iterations: u32,
+}
+
+impl Shape {
+    fn of(cfg: &RunConfig) -> Self {
+        Self {
+            dof: cfg.model.dof(),
+            meshes: cfg.model.powertrain.meshes.len(),
+            step_bits: cfg.solver.step_s.to_bits(),
+            steps: steps(cfg),
+            iterations: cfg.solver.max_active_set_iterations,
+        }
+    }
+}
+
+fn steps(cfg: &RunConfig) -> u64 {
+    (cfg.scenario.duration_s / cfg.solver.step_s).round() as u64
+}
+
+/// A unit of work: configs (by index) stepped as one batch, or one alone.
+enum Job {
+    Lanes(Vec<usize>),
+    Alone(usize),
+}
+
 /// Runs every config, on all cores; the results in the order of `cfgs`.
+///
+/// Each config runs alone ([`super::run`]): measured on this project's
+/// 2-core machine, the lane kernel ([`run_in_lanes`]) does not yet beat the
+/// single fused step per scenario (`cargo bench --bench sweep`), because
+/// what it keeps per lane and scalar (the harmonics, the bookkeeping) costs
+/// what the single step's whole glue does. Callers batch through this one
+/// call, so that the lanes take over here once they are the faster.
 pub fn run_many(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResult, SimError>> {
     cfgs.par_iter().map(|c| run(c, opts)).collect()
+}
+
+/// [`run_many`] with the lane-ready configs stepped in lanes ([`LANES`] to
+/// a batch, see the module docs); the same results bit for bit.
+pub fn run_in_lanes(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResult, SimError>> {
+    let mut jobs = Vec::new();
+    let mut groups: Vec<(Shape, Vec<usize>)> = Vec::new();
+    for (i, c) in cfgs.iter().enumerate() {
+        if !lane_ready(c) {
+            jobs.push(Job::Alone(i));
+            continue;
+        }
+        let shape = Shape::of(c);
+        match groups.iter_mut().find(|g| g.0 == shape) {
+            Some(g) => g.1.push(i),
+            None => groups.push((shape, vec![i])),
+        }
+    }
+    for (_, members) in groups {
+        for chunk in members.chunks(LANES) {
+            if chunk.len() == 1 {
+                jobs.push(Job::Alone(chunk[0]));
+            } else {
+                jobs.push(Job::Lanes(chunk.to_vec()));
+            }
+        }
+    }
+    let done: Vec<Vec<(usize, Result<SimResult, SimError>)>> = jobs
+        .par_iter()
+        .map(|job| match job {
+            Job::Alone(i) => vec![(*i, run(&cfgs[*i], opts))],
+            Job::Lanes(idx) => {
+                let batch: Vec<&RunConfig> = (0..LANES)
+                    .map(|l| &cfgs[idx[l.min(idx.len() - 1)]])
+                    .collect();
+                match run_batch::<LANES>(&batch, opts) {
+                    Some(results) => idx.iter().copied().zip(results).collect(),
+                    // Not steppable together after all (the steppers'
+                    // own check): each alone.
+                    None => idx.iter().map(|&i| (i, run(&cfgs[i], opts))).collect(),
+                }
+            }
+        })
+        .collect();
+    let mut out: Vec<Option<Result<SimResult, SimError>>> = (0..cfgs.len()).map(|_| None).collect();
+    for (i, r) in done.into_iter().flatten() {
+        out[i] = Some(r);
+    }
+    out.into_iter()
+        .map(|r| r.expect("every config is in one job"))
+        .collect()
+}
+
+/// One lane's run around the stepper: what [`super::run_observed`] keeps per run.
+struct LaneRun<'a> {
+    cfg: &'a RunConfig,
+    det: ClunkDetector,
+    window: usize,
+    events: Vec<crate::plant::clunk::ClunkEvent>,
+    e: usize,
+    road: usize,
+    road_ratio: f64,
+    shuffle_from: f64,
+    w_min: f64,
+    w_max: f64,
+    trace: Option<Trace>,
+    failed: Option<SimError>,
+}
+
+/// Runs `L` configs as one batch of lanes, the results in their order;
+/// `None` when they cannot step together (a config not [`lane_ready`], a
+/// structure that differs, a start that fails).
+pub fn run_batch<const L: usize>(
+    cfgs: &[&RunConfig],
+    opts: SimOptions,
+) -> Option<Vec<Result<SimResult, SimError>>> {
+    if cfgs.len() != L
+        || !cfgs
+            .iter()
+            .all(|c| lane_ready(c) && Shape::of(c) == Shape::of(cfgs[0]))
+    {
+        return None;
+    }
+    let mut steppers = Vec::with_capacity(L);
+    for cfg in cfgs {
+        // As `run_observed` starts a run (no clutches, so no capacities to set).
+        let model = &cfg.model;
+        let start = || -> Result<Stepper, SimError> {
+            let mut st = Stepper::new(model, cfg.solver)?;
+            let profile = &cfg.scenario.mean_torque;
+            let inputs0 = cfg.scenario.load_inputs_at(&model.powertrain.loads, 0.0);
+            let (theta, omega) = model.steady_state_with(
+                profile.at(0.0),
+                cfg.initial_engine_speed_rad_s,
+                &inputs0,
+            )?;
+            st.set_state(&theta, &omega, profile.at(0.0), 0)?;
+            st.set_load_inputs(&inputs0);
+            Ok(st)
+        };
+        // A config whose start fails (rare) gets its own error from a run alone.
+        steppers.push(start().ok()?);
+    }
+    let mut lanes = LaneStepper::<L>::new(steppers).ok()?;
+    let mut runs: Vec<LaneRun> = Vec::with_capacity(L);
+    for (l, cfg) in cfgs.iter().enumerate() {
+        let model = &cfg.model;
+        let mut det = ClunkDetector::new(model, cfg.clunk);
+        if let Some(w) = cfg.scenario.manoeuvres.first() {
+            det.set_manoeuvre(w.manoeuvre);
+        }
+        let e = shuffle_coordinate(model);
+        let road = model.powertrain.road_load_coordinate;
+        let mut trace = (opts.decimate > 0)
+            .then(|| Trace::for_run(model, Vec::new(), steps(cfg), opts.decimate));
+        if let Some(tr) = trace.as_mut() {
+            tr.push_lane(&lanes, l);
+        }
+        runs.push(LaneRun {
+            cfg,
+            det,
+            window: 0,
+            events: Vec::new(),
+            e,
+            road,
+            road_ratio: lanes.rigid_ratio(l, road) / lanes.rigid_ratio(l, e),
+            shuffle_from: cfg
+                .scenario
+                .mean_torque
+                .points()
+                .get(1)
+                .map_or(0.0, |p| p.0),
+            w_min: f64::INFINITY,
+            w_max: f64::NEG_INFINITY,
+            trace,
+            failed: None,
+        });
+    }
+    lanes.watch(
+        &std::array::from_fn(|l| runs[l].e),
+        &std::array::from_fn(|l| runs[l].road),
+    );
+    let mut cursors = [0usize; L];
+    let h = cfgs[0].solver.step_s;
+    let steps = steps(cfgs[0]);
+    let empty = StepReport::default();
+    let mut out = [LaneStep::default(); L];
+    let mut mean = [0.0; L];
+    let started = Instant::now();
+    for k in 1..=steps {
+        let t_end = k as f64 * h;
+        let t_start = t_end - h;
+        for (l, r) in runs.iter_mut().enumerate() {
+            let windows = &r.cfg.scenario.manoeuvres;
+            while r.window + 1 < windows.len() && t_start >= windows[r.window].end_s {
+                r.window += 1;
+                r.det.set_manoeuvre(windows[r.window].manoeuvre);
+            }
+            mean[l] = r.cfg.scenario.mean_torque.at_cursor(t_end, &mut cursors[l]);
+        }
+        lanes.step(&mean, &mut out);
+        let t_now = lanes.time_s();
+        let [w_e, w_road] = lanes.watched_omegas();
+        for (l, r) in runs.iter_mut().enumerate() {
+            if r.failed.is_some() {
+                continue;
+            }
+            let events = &mut r.events;
+            let collect = |n: ClunkNotice| {
+                if let ClunkNotice::Closed(ev) = n {
+                    events.push(ev);
+                }
+            };
+            if out[l].any {
+                let report = StepReport {
+                    impacts: out[l].impacts,
+                    ..StepReport::default()
+                };
+                r.det.process(&report, t_now, collect);
+            } else {
+                r.det.process(&empty, t_now, collect);
+            }
+            if !lanes.is_finite(l) {
+                r.failed = Some(SimError::NonFinite { t_s: t_end });
+                continue;
+            }
+            if t_end >= r.shuffle_from {
+                let w = w_e[l] - w_road[l] / r.road_ratio;
+                r.w_min = r.w_min.min(w);
+                r.w_max = r.w_max.max(w);
+            }
+            if let Some(tr) = r.trace.as_mut() {
+                if (k as usize).is_multiple_of(opts.decimate) {
+                    tr.push_lane(&lanes, l);
+                }
+            }
+        }
+    }
+    let wall_time_s = started.elapsed().as_secs_f64();
+    Some(
+        runs.into_iter()
+            .enumerate()
+            .map(|(l, mut r)| {
+                if let Some(e) = r.failed {
+                    return Err(e);
+                }
+                let events = &mut r.events;
+                r.det.finish(|n: ClunkNotice| {
+                    if let ClunkNotice::Closed(ev) = n {
+                        events.push(ev);
+                    }
+                });
+                r.events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+                let cfg = r.cfg;
+                Ok(SimResult {
+                    name: cfg.name.clone(),
+                    mesh_names: cfg
+                        .model
+                        .powertrain
+                        .meshes
+                        .iter()
+                        .map(|m| m.name.clone())
+                        .collect(),
+                    events: r.events,
+                    raw_impacts: r.det.raw_impacts().to_vec(),
+                    clutch_names: Vec::new(),
+                    clutch_transitions: Vec::new(),
+                    shifts: Vec::new(),
+                    counts: lanes.counts(l),
+                    simulated_time_s: lanes.time_s(),
+                    wall_time_s,
+                    trace: r.trace,
+                    manoeuvres: cfg.scenario.manoeuvres.clone(),
+                    shuffle_peak_to_peak_rad_s: if r.w_max >= r.w_min {
+                        r.w_max - r.w_min
+                    } else {
+                        0.0
+                    },
+                    mesh_orders: Vec::new(),
+                })
+            })
+            .collect(),
+    )
 }

@@ -15,7 +15,8 @@ use crate::config::RunConfig;
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
 use crate::plant::drivetrain::{Drivetrain, DrivetrainError, ShiftRecord};
 use crate::plant::manoeuvre::{with_window, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
-use crate::plant::solver::{ClutchTransition, SolverCounts, SolverError};
+use crate::plant::model::Model;
+use crate::plant::solver::{ClutchTransition, LaneStepper, SolverCounts, SolverError};
 use mesh_order::{MeshOrderContent, MeshOrderTracker};
 
 pub use batch::run_many;
@@ -124,6 +125,61 @@ impl Trace {
     pub fn x_rel_of(&self, m: usize) -> impl Iterator<Item = f64> + '_ {
         let k = self.meshes.len();
         self.x_rel_m.iter().skip(m).step_by(k).copied()
+    }
+
+    /// An empty trace of a run of `steps` steps keeping every `decimate`-th, sized for it.
+    fn for_run(model: &Model, clutches: Vec<String>, steps: u64, decimate: usize) -> Self {
+        let rows = steps as usize / decimate + 2;
+        let n = model.dof();
+        let m = model.powertrain.meshes.len();
+        let nc = clutches.len();
+        Trace {
+            coordinates: model
+                .powertrain
+                .coordinates
+                .iter()
+                .map(|c| c.name.clone())
+                .collect(),
+            meshes: model
+                .powertrain
+                .meshes
+                .iter()
+                .map(|c| c.name.clone())
+                .collect(),
+            t_s: Vec::with_capacity(rows),
+            engine_torque_nm: Vec::with_capacity(rows),
+            mean_torque_nm: Vec::with_capacity(rows),
+            theta_rad: Vec::with_capacity(rows * n),
+            omega_rad_s: Vec::with_capacity(rows * n),
+            x_rel_m: Vec::with_capacity(rows * m),
+            contact: Vec::with_capacity(rows * m),
+            clutches,
+            clutch_slip_rad_s: Vec::with_capacity(rows * nc),
+            clutch_torque_nm: Vec::with_capacity(rows * nc),
+            clutch_state: Vec::with_capacity(rows * nc),
+            converter: model.powertrain.converters.first().map(|c| c.name.clone()),
+            converter_sr: Vec::new(),
+            converter_pump_nm: Vec::new(),
+            converter_turbine_nm: Vec::new(),
+            gear: Vec::new(),
+            shift_phase: Vec::new(),
+        }
+    }
+
+    /// [`Trace::push`] from lane `l` of a batch (a model without clutches,
+    /// converter or gearbox: the same values as from its drivetrain).
+    fn push_lane<const L: usize>(&mut self, ls: &LaneStepper<L>, l: usize) {
+        self.t_s.push(ls.time_s());
+        self.engine_torque_nm.push(ls.engine_torque_nm(l));
+        self.mean_torque_nm.push(ls.mean_torque_nm(l));
+        for i in 0..ls.dof() {
+            self.theta_rad.push(ls.theta_abs(l, i));
+            self.omega_rad_s.push(ls.omega(l, i));
+        }
+        for m in 0..ls.meshes() {
+            self.x_rel_m.push(ls.x_rel_m(l, m));
+            self.contact.push(ls.contact(l, m).code());
+        }
     }
 
     fn push(&mut self, st: &Drivetrain) {
@@ -313,42 +369,8 @@ pub fn run_observed(
     }
     let h = cfg.solver.step_s;
     let steps = (cfg.scenario.duration_s / h).round() as u64;
-    let mut trace = (opts.decimate > 0).then(|| {
-        let rows = steps as usize / opts.decimate + 2;
-        let n = model.dof();
-        let m = model.powertrain.meshes.len();
-        Trace {
-            coordinates: model
-                .powertrain
-                .coordinates
-                .iter()
-                .map(|c| c.name.clone())
-                .collect(),
-            meshes: model
-                .powertrain
-                .meshes
-                .iter()
-                .map(|c| c.name.clone())
-                .collect(),
-            t_s: Vec::with_capacity(rows),
-            engine_torque_nm: Vec::with_capacity(rows),
-            mean_torque_nm: Vec::with_capacity(rows),
-            theta_rad: Vec::with_capacity(rows * n),
-            omega_rad_s: Vec::with_capacity(rows * n),
-            x_rel_m: Vec::with_capacity(rows * m),
-            contact: Vec::with_capacity(rows * m),
-            clutches: st.clutch_names().to_vec(),
-            clutch_slip_rad_s: Vec::with_capacity(rows * st.clutch_count()),
-            clutch_torque_nm: Vec::with_capacity(rows * st.clutch_count()),
-            clutch_state: Vec::with_capacity(rows * st.clutch_count()),
-            converter: model.powertrain.converters.first().map(|c| c.name.clone()),
-            converter_sr: Vec::new(),
-            converter_pump_nm: Vec::new(),
-            converter_turbine_nm: Vec::new(),
-            gear: Vec::new(),
-            shift_phase: Vec::new(),
-        }
-    });
+    let mut trace = (opts.decimate > 0)
+        .then(|| Trace::for_run(model, st.clutch_names().to_vec(), steps, opts.decimate));
     if let Some(tr) = trace.as_mut() {
         tr.push(&st);
         on_row(tr);

@@ -160,6 +160,33 @@ mod tests {
     /// calls at real-time step sizes, across whole-turn rebases and speed changes,
     /// and the same calls give the same bits.
     #[test]
+    fn the_cursor_finds_what_the_bisection_finds() {
+        let f = PiecewiseLinear::new(vec![
+            (0.1, 30.0),
+            (0.165, 140.0),
+            (0.665, 140.0),
+            (0.73, 30.0),
+        ]);
+        let mut cursor = 0;
+        for k in 0..=100_000 {
+            let x = k as f64 * 1e-5;
+            assert_eq!(
+                f.at_cursor(x, &mut cursor).to_bits(),
+                f.at(x).to_bits(),
+                "x = {x}"
+            );
+        }
+        // A cursor left ahead of `x` restarts, and still agrees.
+        for x in [0.7, 0.2, 0.12, 0.0, 0.9, 0.5] {
+            assert_eq!(
+                f.at_cursor(x, &mut cursor).to_bits(),
+                f.at(x).to_bits(),
+                "x = {x}"
+            );
+        }
+    }
+
+    #[test]
     fn sin_cos_tracker_stays_exact_over_long_runs() {
         let run = || {
             let mut tr: SinCosTracker = SinCosTracker::new();
@@ -505,6 +532,34 @@ impl PiecewiseLinear {
             n if x >= p[n - 1].0 => p[n - 1].1,
             _ => {
                 let i = p.partition_point(|q| q.0 <= x);
+                let (x0, y0) = p[i - 1];
+                let (x1, y1) = p[i];
+                y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+            }
+        }
+    }
+
+    /// [`PiecewiseLinear::at`] for abscissae that never decrease from call
+    /// to call: `cursor` (start it at 0) keeps the segment found last, so
+    /// the search is a step forward instead of a bisection. The same value
+    /// as `at` for every `x`, whatever the cursor (it only restarts lower).
+    #[inline]
+    pub fn at_cursor(&self, x: f64, cursor: &mut usize) -> f64 {
+        let p = &self.points;
+        match p.len() {
+            0 => 0.0,
+            _ if x <= p[0].0 => p[0].1,
+            n if x >= p[n - 1].0 => p[n - 1].1,
+            n => {
+                // `at`'s index: the first point beyond `x` (here in 1..n).
+                let mut i = (*cursor).clamp(1, n - 1);
+                if p[i - 1].0 > x {
+                    i = p.partition_point(|q| q.0 <= x);
+                }
+                while p[i].0 <= x {
+                    i += 1;
+                }
+                *cursor = i;
                 let (x0, y0) = p[i - 1];
                 let (x1, y1) = p[i];
                 y0 + (y1 - y0) * (x - x0) / (x1 - x0)

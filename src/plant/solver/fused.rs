@@ -62,27 +62,27 @@ pub(super) fn v4_mut(b: &mut [Block]) -> &mut [Vec4] {
 
 /// What one vector of coordinates needs, side by side (one pass reads them in order).
 #[derive(Debug, Clone, Copy, Default)]
-struct Coef {
-    cw: Vec4,
-    cq: Vec4,
+pub(super) struct Coef {
+    pub cw: Vec4,
+    pub cq: Vec4,
     /// `D⁻¹ψ_e`, `D⁻¹ψ_r`.
-    pe_d: Vec4,
-    pr_d: Vec4,
+    pub pe_d: Vec4,
+    pub pr_d: Vec4,
     /// ψ's engine and road rows.
-    pe: Vec4,
-    pr: Vec4,
+    pub pe: Vec4,
+    pub pr: Vec4,
     /// Per mesh: `D⁻¹ĝ_r`, `ĝ_r`, `c_w ĝ_r`, `c_q ĝ_r` (zero beyond the model's meshes).
-    gd: [Vec4; MAX_MESHES],
-    g: [Vec4; MAX_MESHES],
-    cwg: [Vec4; MAX_MESHES],
-    cqg: [Vec4; MAX_MESHES],
+    pub gd: [Vec4; MAX_MESHES],
+    pub g: [Vec4; MAX_MESHES],
+    pub cwg: [Vec4; MAX_MESHES],
+    pub cqg: [Vec4; MAX_MESHES],
 }
 
 /// What the fused step combines once (see the module docs).
 #[derive(Debug, Clone)]
 pub(super) struct Fused {
     nv: usize,
-    k: Vec<Coef>,
+    pub k: Vec<Coef>,
     /// `ĝ_rᵀD⁻¹ψ_e`, `ĝ_rᵀD⁻¹ψ_r`.
     pub he: [f64; MAX_MESHES],
     pub hr: [f64; MAX_MESHES],

@@ -72,9 +72,11 @@ mod clutch;
 mod contact;
 mod excitation;
 mod fused;
+mod lanes;
 
 pub use clutch::{ClutchState, ClutchTransition};
 pub use contact::{Contact, RawImpact};
+pub use lanes::{LaneError, LaneStep, LaneStepper};
 
 use crate::plant::limits::{MAX_BRAKES, MAX_CLUTCHES};
 use crate::plant::model::forcing::{EngineHarmonics, SinCosTracker};

@@ -1,0 +1,869 @@
+//! The fused trapezoidal step of `L` scenarios at once, one scenario per
+//! SIMD lane (structure of arrays), for batches of offline runs.
+//!
+//! [`Stepper::step`] with the fused passes vectorises one scenario over its
+//! modes; what it cannot vectorise is the glue between them (the forcing's
+//! scalars, the meshes' defects, the active-set iteration, the
+//! classification), a few hundred dependent scalar operations per step. Here
+//! every such scalar is an `[f64; L]`, one value per scenario, so the glue of
+//! `L` scenarios costs what one scenario's did, and the passes over the modes
+//! keep every vector full whatever the model's mode count.
+//!
+//! **Each lane is the single step, bit for bit.** Every operation a lane
+//! performs is the one [`Stepper::step`] performs for that scenario with
+//! the fused passes (`fused.rs`), in the same order and with the same
+//! fusing: the mode passes keep the fused step's four partial sums (one per
+//! mode index modulo four) and add them as its lane sum does; the glue is the
+//! fused step's, lane by lane. A batch's events, re-entries, switches and
+//! counts are therefore those of running each scenario alone
+//! (`tests/batch_runs.rs`). What differs from lane to lane is data: every
+//! coefficient, flank, Woodbury matrix and forcing is per lane, so scenarios
+//! of different models (lash, stiffness, damping, rate) share a batch as
+//! long as they share a structure ([`LaneStepper::new`]).
+//!
+//! What stays per lane and scalar: the engine's harmonics (their sine and
+//! cosine tracker branches per lane), the road load and drag, the impact
+//! timing of a contact change, the rare rebase, and the exhaustive fallback,
+//! each through the lane's own [`Stepper`].
+
+#![allow(clippy::needless_range_loop)]
+
+use super::contact::{free_flight_crossing, hermite_crossing};
+use super::fused::RESYNC_STEPS;
+use super::{
+    Contact, RawImpact, Scheme, SolverCounts, Stepper, LANES as BLOCK, MAX_MESHES, ROW_ENGINE,
+    ROW_ROAD, TWO_PI,
+};
+
+type Lv<const L: usize> = [f64; L];
+
+#[inline(always)]
+fn splat<const L: usize>(x: f64) -> Lv<L> {
+    [x; L]
+}
+
+#[inline(always)]
+fn fma<const L: usize>(a: &Lv<L>, b: &Lv<L>, c: &Lv<L>) -> Lv<L> {
+    let mut o = [0.0; L];
+    for l in 0..L {
+        o[l] = a[l].mul_add(b[l], c[l]);
+    }
+    o
+}
+
+#[inline(always)]
+fn mul<const L: usize>(a: &Lv<L>, b: &Lv<L>) -> Lv<L> {
+    let mut o = [0.0; L];
+    for l in 0..L {
+        o[l] = a[l] * b[l];
+    }
+    o
+}
+
+#[inline(always)]
+fn add<const L: usize>(a: &Lv<L>, b: &Lv<L>) -> Lv<L> {
+    let mut o = [0.0; L];
+    for l in 0..L {
+        o[l] = a[l] + b[l];
+    }
+    o
+}
+
+#[inline(always)]
+fn sub<const L: usize>(a: &Lv<L>, b: &Lv<L>) -> Lv<L> {
+    let mut o = [0.0; L];
+    for l in 0..L {
+        o[l] = a[l] - b[l];
+    }
+    o
+}
+
+/// The fused step's lane sum `(a₀ + a₁) + (a₂ + a₃)` of four partial sums.
+#[inline(always)]
+fn hsum<const L: usize>(a: &[Lv<L>; 4]) -> Lv<L> {
+    add(&add(&a[0], &a[1]), &add(&a[2], &a[3]))
+}
+
+/// A contact state as a number: −1 coast, 0 free, 1 drive.
+#[inline(always)]
+fn code(c: Contact) -> f64 {
+    c.sign()
+}
+
+#[inline(always)]
+fn contact(code: f64) -> Contact {
+    if code > 0.0 {
+        Contact::Drive
+    } else if code < 0.0 {
+        Contact::Coast
+    } else {
+        Contact::Free
+    }
+}
+
+/// One mode's coefficients, per lane (see `fused.rs` for what each is).
+#[derive(Debug, Clone, Copy)]
+struct ModeK<const L: usize> {
+    cw: Lv<L>,
+    cq: Lv<L>,
+    pe_d: Lv<L>,
+    pr_d: Lv<L>,
+    pe: Lv<L>,
+    pr: Lv<L>,
+    gd: [Lv<L>; MAX_MESHES],
+    g: [Lv<L>; MAX_MESHES],
+    cwg: [Lv<L>; MAX_MESHES],
+    cqg: [Lv<L>; MAX_MESHES],
+}
+
+/// One mesh's flank data, per lane.
+#[derive(Debug, Clone, Copy)]
+struct MeshK<const L: usize> {
+    k: Lv<L>,
+    lo: Lv<L>,
+    hi: Lv<L>,
+    r_drive: Lv<L>,
+    r_coast: Lv<L>,
+    c: Lv<L>,
+}
+
+impl<const L: usize> MeshK<L> {
+    /// [`super::RowK::classify`] as a code.
+    #[inline(always)]
+    fn classify(&self, x: &Lv<L>) -> Lv<L> {
+        // Branch-free, so that it compiles to compares and masks.
+        let mut o = [0.0; L];
+        for l in 0..L {
+            let up = f64::from(u8::from(x[l] >= self.hi[l]));
+            let down = f64::from(u8::from(x[l] <= self.lo[l] && x[l] < self.hi[l]));
+            o[l] = up - down;
+        }
+        o
+    }
+
+    /// [`super::RowK::r`] of a mesh.
+    #[inline(always)]
+    fn r(&self, s: &Lv<L>, x_hat: &Lv<L>) -> Lv<L> {
+        let mut o = [0.0; L];
+        for l in 0..L {
+            let flank = if s[l] > 0.0 {
+                self.r_drive[l]
+            } else {
+                self.r_coast[l]
+            };
+            let free = self.k[l] * x_hat[l];
+            o[l] = if s[l] == 0.0 { free } else { flank };
+        }
+        o
+    }
+}
+
+/// Why a set of steppers cannot step as lanes.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LaneError {
+    /// A stepper does not run the fused step (another scheme, the scalar
+    /// kernel, a CPU without AVX2 and FMA).
+    #[error("lane {0} does not run the fused trapezoidal step")]
+    NotFused(usize),
+    /// A stepper has what the lanes do not model: clutches, a converter,
+    /// transmission errors or braking.
+    #[error("lane {0} has clutches, a converter, transmission errors or braking")]
+    Unsupported(usize),
+    /// The steppers differ in structure, step or start.
+    #[error("lane {0} differs from lane 0 in its structure, step or start")]
+    Mismatch(usize),
+    /// Not exactly `L` steppers.
+    #[error("{got} steppers for {lanes} lanes")]
+    Count {
+        /// Steppers given.
+        got: usize,
+        /// Lanes.
+        lanes: usize,
+    },
+}
+
+/// What one lane did in a step: its impacts, and whether anything switched.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LaneStep {
+    /// Contact re-entries, at most one per mesh.
+    pub impacts: [Option<RawImpact>; MAX_MESHES],
+    /// Whether any impact is in `impacts`.
+    pub any: bool,
+}
+
+/// `L` trapezoidal steppers stepped together (see the module docs).
+#[derive(Debug, Clone)]
+pub struct LaneStepper<const L: usize> {
+    /// Each lane's stepper: its static data (rows, Woodbury tables,
+    /// harmonics, loads) and its sine/cosine tracker. Its own state is
+    /// stale while the lanes run.
+    st: Vec<Stepper>,
+    n: usize,
+    m: usize,
+    h: f64,
+    hh: f64,
+    beta: f64,
+    max_iterations: u32,
+    modes: Vec<ModeK<L>>,
+    meshes: [MeshK<L>; MAX_MESHES],
+    he: [Lv<L>; MAX_MESHES],
+    hr: [Lv<L>; MAX_MESHES],
+    hh_h: [[Lv<L>; MAX_MESHES]; MAX_MESHES],
+    hm: [[Lv<L>; MAX_MESHES]; MAX_MESHES],
+    /// Modal state, per mode.
+    q: Vec<Lv<L>>,
+    w: Vec<Lv<L>>,
+    /// Projections: meshes, engine angle and speed, road speed.
+    pq: [Lv<L>; MAX_MESHES],
+    pw: [Lv<L>; MAX_MESHES],
+    qe: Lv<L>,
+    we: Lv<L>,
+    wr: Lv<L>,
+    zd: [Lv<L>; MAX_MESHES],
+    zd_valid: bool,
+    since_set: u64,
+    /// Whether the last pass found every value finite (`0`), per lane.
+    finite: Lv<L>,
+    contact: [Lv<L>; MAX_MESHES],
+    left_flank: [[Contact; MAX_MESHES]; L],
+    v_rel_prev: [Lv<L>; MAX_MESHES],
+    prev_free: [Lv<L>; MAX_MESHES],
+    step_index: u64,
+    turns: [i64; L],
+    mean_torque_nm: Lv<L>,
+    engine_torque_end_nm: Lv<L>,
+    counts: [SolverCounts; L],
+    /// ψ's rows of the watched coordinates, per mode ([`LaneStepper::watch`]).
+    watched: [Vec<Lv<L>>; 2],
+}
+
+impl<const L: usize> LaneStepper<L> {
+    /// Takes `L` steppers just set ([`Stepper::set_state`]) at the same
+    /// step, with the same structure (modes, meshes, step, iterations),
+    /// each running the fused step of a model without clutches, converter,
+    /// transmission errors or braking.
+    pub fn new(steppers: Vec<Stepper>) -> Result<Self, LaneError> {
+        if steppers.len() != L {
+            return Err(LaneError::Count {
+                got: steppers.len(),
+                lanes: L,
+            });
+        }
+        let s0 = &steppers[0];
+        for (l, s) in steppers.iter().enumerate() {
+            if s.fused.is_none() || s.settings.scheme != Scheme::Trapezoidal {
+                return Err(LaneError::NotFused(l));
+            }
+            if s.rows.len() != s.n_meshes
+                || s.converter.is_some()
+                || !s.mesh_errors.is_empty()
+                || s.braking
+            {
+                return Err(LaneError::Unsupported(l));
+            }
+            if s.n != s0.n
+                || s.n_meshes != s0.n_meshes
+                || s.settings.step_s != s0.settings.step_s
+                || s.settings.max_active_set_iterations != s0.settings.max_active_set_iterations
+                || s.step_index != s0.step_index
+                || s.since_set != 0
+            {
+                return Err(LaneError::Mismatch(l));
+            }
+        }
+        let (n, m) = (s0.n, s0.n_meshes);
+        let lane =
+            |f: &dyn Fn(&Stepper) -> f64| -> Lv<L> { std::array::from_fn(|l| f(&steppers[l])) };
+        let fk = |s: &Stepper, j: usize| s.fused.as_ref().map(|f| f.k[j / 4]).expect("checked");
+        let modes = (0..n)
+            .map(|j| {
+                let r = j % 4;
+                let per =
+                    |f: &dyn Fn(&super::fused::Coef) -> f64| -> Lv<L> { lane(&|s| f(&fk(s, j))) };
+                ModeK {
+                    cw: per(&|k| k.cw[r]),
+                    cq: per(&|k| k.cq[r]),
+                    pe_d: per(&|k| k.pe_d[r]),
+                    pr_d: per(&|k| k.pr_d[r]),
+                    pe: per(&|k| k.pe[r]),
+                    pr: per(&|k| k.pr[r]),
+                    gd: std::array::from_fn(|i| per(&|k| k.gd[i][r])),
+                    g: std::array::from_fn(|i| per(&|k| k.g[i][r])),
+                    cwg: std::array::from_fn(|i| per(&|k| k.cwg[i][r])),
+                    cqg: std::array::from_fn(|i| per(&|k| k.cqg[i][r])),
+                }
+            })
+            .collect();
+        let f = |s: &Stepper| s.fused.clone().expect("checked");
+        let row = |i: usize, g: &dyn Fn(&super::RowK) -> f64| -> Lv<L> {
+            lane(&|s| if i < m { g(&s.rows[i]) } else { 0.0 })
+        };
+        let meshes = std::array::from_fn(|i| MeshK {
+            k: row(i, &|r| r.k),
+            lo: row(i, &|r| r.lo),
+            hi: row(i, &|r| r.hi),
+            r_drive: row(i, &|r| r.r_drive),
+            r_coast: row(i, &|r| r.r_coast),
+            c: row(i, &|r| r.c),
+        });
+        let state = |v: &dyn Fn(&Stepper) -> &[super::Block]| -> Vec<Lv<L>> {
+            (0..n)
+                .map(|j| lane(&|s| v(s)[j / BLOCK][j % BLOCK]))
+                .collect()
+        };
+        let q = state(&|s| &s.q);
+        let w = state(&|s| &s.w);
+        let pj = |i: usize, p: &dyn Fn(&Stepper) -> &[f64; super::PROJ]| lane(&|s| p(s)[i]);
+        let out = Self {
+            n,
+            m,
+            h: s0.settings.step_s,
+            hh: 0.5 * s0.settings.step_s,
+            beta: s0.variants[0].beta,
+            max_iterations: s0.settings.max_active_set_iterations.max(1),
+            modes,
+            meshes,
+            he: std::array::from_fn(|i| lane(&|s| f(s).he[i])),
+            hr: std::array::from_fn(|i| lane(&|s| f(s).hr[i])),
+            hh_h: std::array::from_fn(|a| std::array::from_fn(|b| lane(&|s| f(s).hh_h[a][b]))),
+            hm: std::array::from_fn(|a| std::array::from_fn(|b| lane(&|s| s.variants[0].h[a][b]))),
+            q,
+            w,
+            pq: std::array::from_fn(|i| pj(i, &|s| &s.pq)),
+            pw: std::array::from_fn(|i| pj(i, &|s| &s.pw)),
+            qe: pj(ROW_ENGINE, &|s| &s.pq),
+            we: pj(ROW_ENGINE, &|s| &s.pw),
+            wr: pj(ROW_ROAD, &|s| &s.pw),
+            zd: [[0.0; L]; MAX_MESHES],
+            zd_valid: false,
+            since_set: 0,
+            finite: [0.0; L],
+            contact: std::array::from_fn(|i| lane(&|s| code(s.contact[i]))),
+            left_flank: std::array::from_fn(|l| std::array::from_fn(|i| steppers[l].left_flank[i])),
+            v_rel_prev: std::array::from_fn(|i| lane(&|s| s.v_rel_prev[i])),
+            prev_free: std::array::from_fn(|i| {
+                lane(&|s| f64::from(u8::from(s.prev_started_free[i])))
+            }),
+            step_index: s0.step_index,
+            turns: std::array::from_fn(|l| steppers[l].turns),
+            mean_torque_nm: lane(&|s| s.mean_torque_nm),
+            engine_torque_end_nm: lane(&|s| s.engine_torque_end_nm),
+            counts: std::array::from_fn(|l| steppers[l].counts),
+            watched: [Vec::new(), Vec::new()],
+            st: steppers,
+        };
+        Ok(out)
+    }
+
+    /// Advances every lane one step, lane `l` with the mean engine torque
+    /// `mean[l]` at the end of the step; writes each lane's impacts.
+    pub fn step(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: every lane's stepper runs the fused step, built only
+            // where `fused_step_available` found AVX2 and FMA (checked in `new`).
+            unsafe { self.step_avx2(mean, out) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        unreachable!("the fused step runs on x86-64 only ({mean:?}, {out:?})");
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn step_avx2(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) {
+        match self.m {
+            0 => self.step_m::<0>(mean, out),
+            1 => self.step_m::<1>(mean, out),
+            2 => self.step_m::<2>(mean, out),
+            3 => self.step_m::<3>(mean, out),
+            _ => self.step_m::<MAX_MESHES>(mean, out),
+        }
+    }
+
+    /// `ĝ_rᵀ (c_w ω + c_q q)` per lane, as [`super::fused::Fused::z_dots`].
+    #[inline(always)]
+    fn z_dots<const M: usize>(&mut self) {
+        for r in 0..M {
+            let mut acc = [[0.0; L]; 4];
+            for (j, k) in self.modes.iter().enumerate() {
+                let a = &mut acc[j % 4];
+                *a = fma(&k.cqg[r], &self.q[j], a);
+                *a = fma(&k.cwg[r], &self.w[j], a);
+            }
+            self.zd[r] = hsum(&acc);
+        }
+        self.zd_valid = true;
+    }
+
+    #[inline(always)]
+    fn step_m<const M: usize>(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) {
+        let (h, hh, beta) = (self.h, self.hh, self.beta);
+        let (x0, v0) = (self.pq, self.pw);
+        // Per lane: the road load, and the engine torque at the end with its
+        // harmonics at the predicted angle (the tracker's branches are per lane).
+        let mut road_t = [0.0; L];
+        let mut te_end = [0.0; L];
+        for l in 0..L {
+            let s = &mut self.st[l];
+            road_t[l] = s.road.at(self.wr[l]);
+            te_end[l] = s.harmonics.torque_nm_tracked_with::<true>(
+                &mut s.engine_angle,
+                mean[l],
+                self.qe[l] + h * self.we[l],
+            ) + s.loads.engine_drag_nm(self.we[l]);
+        }
+        let mut x_hat = [[0.0; L]; M];
+        let mut defect = [[0.0; L]; M];
+        for im in 0..M {
+            let mk = &self.meshes[im];
+            x_hat[im] = add(&x0[im], &mul(&splat(0.5 * h), &v0[im]));
+            let s0 = mk.classify(&x0[im]);
+            let r = mk.r(&s0, &x0[im]);
+            defect[im] = std::array::from_fn(|l| {
+                let d = -r[l];
+                if mk.c[l] > 0.0 && s0[l] != 0.0 {
+                    d + mk.c[l] * v0[im][l]
+                } else {
+                    d
+                }
+            });
+        }
+        let te0 = self.engine_torque_end_nm;
+        let s_e = add(&mul(&splat(hh), &te0), &mul(&splat(beta), &te_end));
+        let s_r = mul(&splat(hh + beta), &road_t);
+        if !self.zd_valid {
+            self.z_dots::<M>();
+        }
+        let mut z = [[0.0; L]; M];
+        for r in 0..M {
+            let mut zr = add(&self.zd[r], &mul(&s_r, &self.hr[r]));
+            for k in 0..M {
+                zr = sub(&zr, &mul(&self.hh_h[r][k], &defect[k]));
+            }
+            z[r] = add(&zr, &mul(&s_e, &self.he[r]));
+        }
+
+        // Active-set iteration, every lane until its guess reproduces itself.
+        let mut guess = [[0.0; L]; M];
+        for im in 0..M {
+            guess[im] = self.meshes[im].classify(&add(&x0[im], &mul(&splat(h), &v0[im])));
+        }
+        let mut settled = [false; L];
+        let mut coef = [[0.0; L]; M];
+        let mut xe = [[0.0; L]; M];
+        let mut ve = [[0.0; L]; M];
+        for _ in 0..self.max_iterations {
+            for l in 0..L {
+                if !settled[l] {
+                    self.counts[l].active_set_iterations += 1;
+                }
+            }
+            let e = self.end_state::<M>(&guess, &x_hat, &z);
+            let mut all = true;
+            for l in 0..L {
+                if settled[l] {
+                    continue;
+                }
+                for im in 0..M {
+                    coef[im][l] = e.coef[im][l];
+                    xe[im][l] = e.x[im][l];
+                    ve[im][l] = e.v[im][l];
+                }
+                if (0..M).all(|im| e.next[im][l] == guess[im][l]) {
+                    settled[l] = true;
+                } else {
+                    for im in 0..M {
+                        guess[im][l] = e.next[im][l];
+                    }
+                    all = false;
+                }
+            }
+            if all {
+                break;
+            }
+        }
+        for l in 0..L {
+            if !settled[l] {
+                self.fall_back::<M>(l, &mut guess, &x_hat, &z, &mut coef, &mut xe, &mut ve);
+            }
+        }
+
+        // The end state and its projections, as `Fused::advance`.
+        let resync = self.since_set.is_multiple_of(RESYNC_STEPS);
+        self.since_set += 1;
+        let mut u = [[0.0; L]; M];
+        for r in 0..M {
+            u[r] = sub(&coef[r], &mul(&splat(hh), &defect[r]));
+        }
+        let (vhh, vbeta) = (splat::<L>(hh), splat::<L>(beta));
+        let zero = [0.0; L];
+        let mut apq = [[[0.0; L]; 4]; M];
+        let mut apw = [[[0.0; L]; 4]; M];
+        let mut azd = [[[0.0; L]; 4]; M];
+        let (mut aqe, mut awe, mut awr) = ([[0.0; L]; 4], [[0.0; L]; 4], [[0.0; L]; 4]);
+        let mut finite = [0.0; L];
+        for j in 0..self.n {
+            let k = &self.modes[j];
+            let p = j % 4;
+            let (wv, qv) = (self.w[j], self.q[j]);
+            let mut wn = mul(&k.cq, &qv);
+            wn = fma(&k.cw, &wv, &wn);
+            wn = fma(&k.pe_d, &s_e, &wn);
+            wn = fma(&k.pr_d, &s_r, &wn);
+            for r in 0..M {
+                wn = fma(&k.gd[r], &u[r], &wn);
+            }
+            let qn = fma(&vbeta, &wn, &fma(&vhh, &wv, &qv));
+            if resync {
+                for r in 0..M {
+                    apq[r][p] = fma(&k.g[r], &qn, &apq[r][p]);
+                    apw[r][p] = fma(&k.g[r], &wn, &apw[r][p]);
+                }
+            }
+            for r in 0..M {
+                azd[r][p] = fma(&k.cqg[r], &qn, &azd[r][p]);
+                azd[r][p] = fma(&k.cwg[r], &wn, &azd[r][p]);
+            }
+            aqe[p] = fma(&k.pe, &qn, &aqe[p]);
+            awe[p] = fma(&k.pe, &wn, &awe[p]);
+            awr[p] = fma(&k.pr, &wn, &awr[p]);
+            // `v · 0` is ±0 for a finite `v` and NaN otherwise.
+            finite = fma(&qn, &zero, &finite);
+            finite = fma(&wn, &zero, &finite);
+            self.w[j] = wn;
+            self.q[j] = qn;
+        }
+        self.finite = finite;
+        for r in 0..M {
+            self.zd[r] = hsum(&azd[r]);
+            if resync {
+                self.pq[r] = hsum(&apq[r]);
+                self.pw[r] = hsum(&apw[r]);
+            } else {
+                self.pq[r] = xe[r];
+                self.pw[r] = ve[r];
+            }
+        }
+        self.zd_valid = true;
+        self.qe = hsum(&aqe);
+        self.we = hsum(&awe);
+        self.wr = hsum(&awr);
+
+        let t0 = (self.step_index as i64) as f64 * h;
+        self.step_index += 1;
+        self.mean_torque_nm = *mean;
+        self.engine_torque_end_nm = te_end;
+        for l in 0..L {
+            self.counts[l].steps += 1;
+            out[l].any = false;
+        }
+        // Contact changes and raw impacts, as the single step finds them.
+        for im in 0..M {
+            let (old, new) = (self.contact[im], guess[im]);
+            let prev_free = self.prev_free[im];
+            let v_prev = self.v_rel_prev[im];
+            self.v_rel_prev[im] = v0[im];
+            self.prev_free[im] = std::array::from_fn(|l| f64::from(u8::from(old[l] == 0.0)));
+            for l in 0..L {
+                out[l].impacts[im] = None;
+                if old[l] == new[l] {
+                    continue;
+                }
+                self.counts[l].contact_switches += 1;
+                let (old, new) = (contact(old[l]), contact(new[l]));
+                if new == Contact::Free {
+                    self.left_flank[l][im] = old;
+                } else {
+                    let left = if old == Contact::Free {
+                        self.left_flank[l][im]
+                    } else {
+                        old
+                    };
+                    let edge = new.sign() * self.st[l].rows[im].half_lash;
+                    let (y0, yv0) = (x0[im][l], v0[im][l]);
+                    let (y1, yv1) = (self.pq[im][l], self.pw[im][l]);
+                    let (tau, v) = if old == Contact::Free {
+                        let a0 = if prev_free[l] != 0.0 {
+                            (yv0 - v_prev[l]) / h
+                        } else {
+                            0.0
+                        };
+                        free_flight_crossing(y0, yv0, a0, h, edge)
+                    } else {
+                        None
+                    }
+                    .unwrap_or_else(|| hermite_crossing(y0, yv0, y1, yv1, h, edge));
+                    out[l].impacts[im] = Some(RawImpact {
+                        mesh: im,
+                        t_s: t0 + tau * h,
+                        flank: new,
+                        left,
+                        velocity_m_s: v.abs(),
+                    });
+                    out[l].any = true;
+                    self.left_flank[l][im] = new;
+                }
+            }
+            self.contact[im] = new;
+        }
+        for l in 0..L {
+            if !(0.0..0.99 * TWO_PI).contains(&self.qe[l]) {
+                self.rebase_lane(l);
+            }
+        }
+    }
+
+    /// [`Stepper::end_state`] in every lane.
+    #[inline(always)]
+    fn end_state<const M: usize>(
+        &self,
+        guess: &[Lv<L>; M],
+        x_hat: &[Lv<L>; M],
+        z: &[Lv<L>; M],
+    ) -> LaneEnd<L, M> {
+        // Each lane's Woodbury matrix for its guess.
+        let mut w = [[[0.0; L]; M]; M];
+        for l in 0..L {
+            let bits = (0..M)
+                .filter(|&i| guess[i][l] != 0.0)
+                .fold(0, |acc, i| acc | (1 << i));
+            let wl = &self.st[l].variants[0].w[bits];
+            for a in 0..M {
+                for b in 0..M {
+                    w[a][b][l] = wl[a][b];
+                }
+            }
+        }
+        let vbeta = splat::<L>(self.beta);
+        let mut br = [[0.0; L]; M];
+        for im in 0..M {
+            br[im] = mul(&vbeta, &self.meshes[im].r(&guess[im], &x_hat[im]));
+        }
+        let mut v = [[0.0; L]; M];
+        for a in 0..M {
+            v[a] = z[a];
+            for b in 0..M {
+                v[a] = add(&v[a], &mul(&self.hm[a][b], &br[b]));
+            }
+        }
+        let mut out = LaneEnd::<L, M>::default();
+        for a in 0..M {
+            let mut wa = [0.0; L];
+            for b in 0..M {
+                wa = add(&wa, &mul(&w[a][b], &v[b]));
+            }
+            out.coef[a] = add(&br[a], &wa);
+        }
+        for a in 0..M {
+            let mut gw = v[a];
+            for b in 0..M {
+                gw = add(&gw, &mul(&self.hm[a][b], &sub(&out.coef[b], &br[b])));
+            }
+            out.v[a] = gw;
+            out.x[a] = add(&x_hat[a], &mul(&vbeta, &gw));
+            out.next[a] = self.meshes[a].classify(&out.x[a]);
+        }
+        out
+    }
+
+    /// A lane whose iteration did not settle: the single step's exhaustive
+    /// pass, through the lane's own stepper.
+    #[cold]
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn fall_back<const M: usize>(
+        &mut self,
+        l: usize,
+        guess: &mut [Lv<L>; M],
+        x_hat: &[Lv<L>; M],
+        z: &[Lv<L>; M],
+        coef: &mut [Lv<L>; M],
+        xe: &mut [Lv<L>; M],
+        ve: &mut [Lv<L>; M],
+    ) {
+        self.counts[l].active_set_fallbacks += 1;
+        let mut xh = [0.0; super::MAX_ROWS];
+        let mut zl = [0.0; super::MAX_ROWS];
+        let mut g = [Contact::Free; super::MAX_ROWS];
+        for im in 0..M {
+            xh[im] = x_hat[im][l];
+            zl[im] = z[im][l];
+            g[im] = contact(guess[im][l]);
+        }
+        let s = &self.st[l];
+        let (g, e) = match s.exhaustive::<M, false>(0, &xh, &zl) {
+            Some(found) => found,
+            None => (g, s.end_state::<M, false>(0, &g, &xh, &zl)),
+        };
+        for im in 0..M {
+            guess[im][l] = code(g[im]);
+            coef[im][l] = e.coef[im];
+            xe[im][l] = e.x[im];
+            ve[im][l] = e.v[im];
+        }
+    }
+
+    /// [`Stepper::rebase_turns`] for one lane.
+    #[cold]
+    #[inline(never)]
+    fn rebase_lane(&mut self, l: usize) {
+        self.zd_valid = false;
+        let turns = (self.qe[l] / TWO_PI).floor();
+        if turns != 0.0 {
+            let s = &mut self.st[l];
+            let r = s.rigid_mode;
+            let (rb, rl) = (r / BLOCK, r % BLOCK);
+            let dq = turns * s.turn_q;
+            self.q[r][l] -= dq;
+            self.qe[l] -= s.engine_row[rb][rl] * dq;
+            self.turns[l] += turns as i64;
+            s.harmonics.set_whole_turns(self.turns[l]);
+        }
+    }
+
+    /// Simulated time, s (as [`Stepper::time_s`]).
+    #[inline]
+    pub fn time_s(&self) -> f64 {
+        (self.step_index as i64) as f64 * self.h
+    }
+
+    /// Whether lane `l`'s state is finite (as [`Stepper::is_finite`]).
+    #[inline]
+    pub fn is_finite(&self, l: usize) -> bool {
+        self.finite[l] == 0.0
+    }
+
+    /// Lane `l`'s modal speeds (then angles) gathered into `buf`, for [`super::dot`].
+    #[inline]
+    fn gather(&self, v: &[Lv<L>], l: usize, buf: &mut [f64; MAX_MODES]) {
+        for j in 0..self.n {
+            buf[j] = v[j][l];
+        }
+    }
+
+    /// Speed of coordinate `i` in lane `l`, rad/s (as [`Stepper::omega`]).
+    #[inline]
+    pub fn omega(&self, l: usize, i: usize) -> f64 {
+        let mut buf = [0.0; MAX_MODES];
+        self.gather(&self.w, l, &mut buf);
+        super::dot(self.st[l].psi_row(i), &buf[..self.n])
+    }
+
+    /// Watches two coordinates per lane (lane `l`'s `a[l]` and `b[l]`),
+    /// whose speeds [`LaneStepper::watched_omegas`] then gives every step.
+    pub fn watch(&mut self, a: &[usize; L], b: &[usize; L]) {
+        let rows = |c: &[usize; L]| -> Vec<Lv<L>> {
+            (0..self.n)
+                .map(|j| std::array::from_fn(|l| self.st[l].psi_row(c[l])[j]))
+                .collect()
+        };
+        self.watched = [rows(a), rows(b)];
+    }
+
+    /// The watched coordinates' speeds in every lane, rad/s: each lane's
+    /// [`Stepper::omega`] (the same sums in the same order), for all lanes at once.
+    pub fn watched_omegas(&self) -> [Lv<L>; 2] {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: as in `step`.
+            unsafe { self.watched_avx2() }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        unreachable!("the fused step runs on x86-64 only")
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn watched_avx2(&self) -> [Lv<L>; 2] {
+        // `super::dot`: four partial sums over whole chunks of four, the
+        // remainder summed on its own from −0 (as `Iterator::sum`), then
+        // `(a₀ + a₁) + (a₂ + a₃) + tail`; products and sums not fused.
+        let n = self.n;
+        let whole = n / 4 * 4;
+        std::array::from_fn(|c| {
+            let row = &self.watched[c];
+            let mut acc = [[0.0; L]; 4];
+            for j in 0..whole {
+                acc[j % 4] = add(&acc[j % 4], &mul(&row[j], &self.w[j]));
+            }
+            let mut tail = [-0.0; L];
+            for j in whole..n {
+                tail = add(&tail, &mul(&row[j], &self.w[j]));
+            }
+            add(&hsum(&acc), &tail)
+        })
+    }
+
+    /// Absolute angle of coordinate `i` in lane `l`, rad (as [`Stepper::theta_abs`]).
+    pub fn theta_abs(&self, l: usize, i: usize) -> f64 {
+        let mut buf = [0.0; MAX_MODES];
+        self.gather(&self.q, l, &mut buf);
+        let s = &self.st[l];
+        super::dot(s.psi_row(i), &buf[..self.n]) + TWO_PI * self.turns[l] as f64 * s.rigid_shape[i]
+    }
+
+    /// Coordinates.
+    pub fn dof(&self) -> usize {
+        self.n
+    }
+
+    /// Meshes.
+    pub fn meshes(&self) -> usize {
+        self.m
+    }
+
+    /// Mesh `mesh`'s relative displacement in lane `l`, m.
+    pub fn x_rel_m(&self, l: usize, mesh: usize) -> f64 {
+        self.pq[mesh][l]
+    }
+
+    /// Mesh `mesh`'s contact state in lane `l`.
+    pub fn contact(&self, l: usize, mesh: usize) -> Contact {
+        contact(self.contact[mesh][l])
+    }
+
+    /// Mean engine torque of lane `l`'s last step, N·m.
+    pub fn mean_torque_nm(&self, l: usize) -> f64 {
+        self.mean_torque_nm[l]
+    }
+
+    /// Engine torque with harmonics and drag in lane `l` (as [`Stepper::engine_torque_nm`]).
+    pub fn engine_torque_nm(&self, l: usize) -> f64 {
+        let s = &self.st[l];
+        s.harmonics.torque_nm(self.mean_torque_nm[l], self.qe[l])
+            + s.loads.engine_drag_nm(self.we[l])
+    }
+
+    /// Lane `l`'s rigid-body ratio of coordinate `i` (as [`Stepper::rigid_ratio`]).
+    pub fn rigid_ratio(&self, l: usize, i: usize) -> f64 {
+        self.st[l].rigid_shape[i]
+    }
+
+    /// Lane `l`'s work counts.
+    pub fn counts(&self, l: usize) -> SolverCounts {
+        self.counts[l]
+    }
+}
+
+/// Most modes a lane stepper takes (the gathers' buffers).
+pub const MAX_MODES: usize = 64;
+
+/// [`super::EndState`] per lane.
+#[derive(Debug, Clone, Copy)]
+struct LaneEnd<const L: usize, const M: usize> {
+    coef: [Lv<L>; M],
+    x: [Lv<L>; M],
+    v: [Lv<L>; M],
+    next: [Lv<L>; M],
+}
+
+impl<const L: usize, const M: usize> Default for LaneEnd<L, M> {
+    fn default() -> Self {
+        Self {
+            coef: [[0.0; L]; M],
+            x: [[0.0; L]; M],
+            v: [[0.0; L]; M],
+            next: [[0.0; L]; M],
+        }
+    }
+}

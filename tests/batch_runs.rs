@@ -1,0 +1,163 @@
+//! Runs stepped together in SIMD lanes (`sim::batch::run_in_lanes`) against the same
+//! runs alone (`sim::run`): every lane performs the single fused step's
+//! operations in its order, so events, raw re-entries, solver counts, the
+//! shuffle and the trace must be equal bit for bit, not within a tolerance.
+//! Compared through `Debug`, which prints every `f64` so that it reads back
+//! to the same bits.
+//!
+//! On a CPU without AVX2 and FMA no config is lane-ready: the batch then
+//! runs each config alone and the test says so.
+
+use std::path::Path;
+
+use driveline_hil::config::{self, Override, RunConfig};
+use driveline_hil::offline::sim::{self, batch, SimOptions, SimResult};
+
+fn load(path: &str, sets: &[(&str, String)]) -> RunConfig {
+    let o: Vec<Override> = sets
+        .iter()
+        .map(|(n, v)| Override {
+            name: (*n).into(),
+            value: v.clone(),
+        })
+        .collect();
+    config::load(Path::new(path), &o).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+/// Everything of a result but the wall-clock times.
+fn fingerprint(r: &SimResult) -> String {
+    format!(
+        "{} {:?} {:?} {:?} {:?} {:?} {:?} {:?}",
+        r.name,
+        r.events,
+        r.raw_impacts,
+        r.counts,
+        r.simulated_time_s.to_bits(),
+        r.shuffle_peak_to_peak_rad_s.to_bits(),
+        r.manoeuvres,
+        r.trace
+    )
+}
+
+fn check(cfgs: &[RunConfig], opts: SimOptions) -> usize {
+    let together = batch::run_in_lanes(cfgs, opts);
+    // The call the sweeps go through gives the same.
+    let many = sim::run_many(cfgs, opts);
+    let mut events = 0;
+    for ((cfg, got), via_many) in cfgs.iter().zip(&together).zip(&many) {
+        let alone = sim::run(cfg, opts).expect("runs alone");
+        let got = got.as_ref().expect("runs in the batch");
+        assert!(
+            fingerprint(got) == fingerprint(&alone),
+            "{}: the batched run differs from the run alone\n batched: {} events {:?}\n alone:   {} events {:?}",
+            cfg.name,
+            got.events.len(),
+            got.counts,
+            alone.events.len(),
+            alone.counts
+        );
+        let via_many = via_many.as_ref().expect("runs through run_many");
+        assert!(
+            fingerprint(via_many) == fingerprint(&alone),
+            "{}: run_many differs from the run alone",
+            cfg.name
+        );
+        events += alone.events.len();
+    }
+    events
+}
+
+#[test]
+fn a_tip_in_rate_sweep_in_lanes_is_each_run_alone_bit_for_bit() {
+    let cfgs: Vec<RunConfig> = (0..19)
+        .map(|i| {
+            let rate = 500.0 + 350.0 * i as f64;
+            load(
+                "hil-configs/paper/baseline.toml",
+                &[("scenario.tip.rise_rate_nm_per_s", format!("{rate}"))],
+            )
+        })
+        .collect();
+    if !cfgs.iter().any(batch::lane_ready) {
+        println!("SKIPPED: no AVX2 + FMA here, so no config steps in lanes");
+        return;
+    }
+    // 19 points: two full batches and a filled-up one of three.
+    let opts = SimOptions { decimate: 100 };
+    let events = check(&cfgs, opts);
+    // And one batch called directly, so that a batch that fell back to runs
+    // alone could not pass unseen.
+    let eight: Vec<&RunConfig> = cfgs[..batch::LANES].iter().collect();
+    let direct = batch::run_batch::<{ batch::LANES }>(&eight, opts)
+        .expect("eight tip-in rates of the baseline step together");
+    for (cfg, got) in eight.iter().zip(&direct) {
+        let alone = sim::run(cfg, opts).expect("runs alone");
+        assert!(fingerprint(got.as_ref().expect("runs")) == fingerprint(&alone));
+    }
+    assert!(events > 19, "the sweep should clunk: {events} events");
+}
+
+#[test]
+fn different_models_share_a_batch_and_stay_each_run_alone() {
+    // Lash, damping, harmonics and stiffness differ lane by lane; the paper's
+    // variants and a rattling mesh without its excitation.
+    let mut cfgs: Vec<RunConfig> = [
+        "hil-configs/paper/baseline.toml",
+        "hil-configs/paper/lash-x2.toml",
+        "hil-configs/paper/lash-half.toml",
+        "hil-configs/paper/damping-15.toml",
+        "hil-configs/paper/harmonics-x2.toml",
+        "hil-configs/paper/harmonics-0.toml",
+        "hil-configs/paper/tip-period-x2.toml",
+        "hil-configs/beyond-paper/overrun-tip-in-3000.toml",
+    ]
+    .iter()
+    .map(|p| load(p, &[]))
+    .collect();
+    for rate in ["2500", "6000"] {
+        cfgs.push(load(
+            "hil-configs/paper/baseline.toml",
+            &[("scenario.tip.rise_rate_nm_per_s", rate.into())],
+        ));
+    }
+    if !cfgs.iter().any(batch::lane_ready) {
+        println!("SKIPPED: no AVX2 + FMA here, so no config steps in lanes");
+        return;
+    }
+    let opts = SimOptions { decimate: 10 };
+    check(&cfgs, opts);
+    // A batch must share the step count: the longer tip-in period runs longer.
+    let mismatched: Vec<&RunConfig> = cfgs[..batch::LANES].iter().collect();
+    assert!(batch::run_batch::<{ batch::LANES }>(&mismatched, opts).is_none());
+    let eight: Vec<&RunConfig> = cfgs
+        .iter()
+        .filter(|c| c.scenario.duration_s == cfgs[0].scenario.duration_s)
+        .take(batch::LANES)
+        .collect();
+    let direct = batch::run_batch::<{ batch::LANES }>(&eight, opts)
+        .expect("the paper's variants of one duration step together");
+    for (cfg, got) in eight.iter().zip(&direct) {
+        let alone = sim::run(cfg, opts).expect("runs alone");
+        assert!(
+            fingerprint(got.as_ref().expect("runs")) == fingerprint(&alone),
+            "{}",
+            cfg.name
+        );
+    }
+}
+
+#[test]
+fn configs_the_lanes_do_not_model_run_alone_in_the_same_call() {
+    // A gearbox, clutches, a converter and a transmission error: each alone.
+    let cfgs: Vec<RunConfig> = [
+        "hil-configs/paper/baseline.toml",
+        "hil-configs/vehicle/transmission-error.toml",
+        "hil-configs/vehicle/lock-up-clutch.toml",
+        "hil-configs/paper/lash-x2.toml",
+    ]
+    .iter()
+    .map(|p| load(p, &[]))
+    .collect();
+    assert!(!batch::lane_ready(&cfgs[1]) && !batch::lane_ready(&cfgs[2]));
+    check(&cfgs, SimOptions { decimate: 0 });
+}
