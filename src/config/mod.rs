@@ -15,9 +15,17 @@
 //! What enters: a file path (or the embedded baseline) and overrides. What
 //! leaves: a [`RunConfig`], or a [`ConfigError`] naming the file, the field and
 //! the reason. This layer uses only [`crate::plant`].
+//!
+//! Many override sets on one file (the points of a sweep or a calibration):
+//! [`Prepared`] does stage 1 once and stages 2–3 per set, assembling the
+//! model once per distinct powertrain; [`load`] and its siblings are one
+//! [`Prepared`] used once.
 
+mod prepared;
 pub mod schema;
 mod validate;
+
+pub use prepared::{Prepared, MODEL_CACHE_CAPACITY};
 
 use std::path::{Path, PathBuf};
 
@@ -265,10 +273,7 @@ impl std::str::FromStr for Override {
 
 /// Loads, merges, overrides and validates a config file.
 pub fn load(path: &Path, overrides: &[Override]) -> Result<RunConfig, ConfigError> {
-    let mut chain = Vec::new();
-    let mut doc = read_merged(path, &mut chain)?;
-    apply_overrides(&mut doc, overrides)?;
-    validate::from_document(doc, path)
+    Prepared::read(path)?.load(overrides)
 }
 
 /// Parses, overrides and validates config text that is not read from a file
@@ -281,24 +286,12 @@ pub fn load(path: &Path, overrides: &[Override]) -> Result<RunConfig, ConfigErro
 /// another. A relative `node.dbc` is resolved against `name`'s directory, as
 /// [`load`] does.
 pub fn load_str(text: &str, name: &Path, overrides: &[Override]) -> Result<RunConfig, ConfigError> {
-    let mut doc = parse_toml(text, name)?;
-    if doc.get("extends").is_some() {
-        return Err(ConfigError::Field {
-            file: name.to_owned(),
-            field: "extends".into(),
-            reason: "not supported for config text; load the file with `config::load`".into(),
-        });
-    }
-    apply_overrides(&mut doc, overrides)?;
-    validate::from_document(doc, name)
+    Prepared::from_text(text, name)?.load(overrides)
 }
 
 /// Loads the embedded baseline (with overrides).
 pub fn load_embedded(overrides: &[Override]) -> Result<RunConfig, ConfigError> {
-    let file = PathBuf::from(EMBEDDED_NAME);
-    let mut doc = parse_toml(EMBEDDED_BASELINE, &file)?;
-    apply_overrides(&mut doc, overrides)?;
-    validate::from_document(doc, &file)
+    Prepared::embedded()?.load(overrides)
 }
 
 /// Loads `path`, or the embedded baseline when `None`.

@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use super::prepared::ModelCache;
 use super::schema::{BrakeProfileSpec, ElementSpec, FileSpec};
 use super::{BrakeProfile, ConfigError, NodeSettings, RunConfig, Scenario};
 use crate::plant::clunk::ClunkSettings;
@@ -346,7 +347,13 @@ fn check_element_fields(doc: &toml::Value, file: &Path) -> Result<(), ConfigErro
     Ok(())
 }
 
-pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, ConfigError> {
+/// The checked config of a merged, overridden document; its model comes from
+/// `models` when an identical powertrain was assembled before.
+pub(super) fn from_document(
+    doc: toml::Value,
+    file: &Path,
+    models: &ModelCache,
+) -> Result<RunConfig, ConfigError> {
     let spec: Result<FileSpec, _> = serde_path_to_error::deserialize(doc.clone());
     let spec = match spec {
         Ok(spec) => spec,
@@ -954,30 +961,7 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
             .in_state(GearState::InGear(g))
             .expect("the initial gear is the gearbox's");
     }
-    let model = Model::new(powertrain).map_err(|err| {
-        let field = match &err {
-            ModelError::DampingCount { .. } => "damping.per_mode",
-            ModelError::SteadyStateInLash(_) => "initial",
-            _ => "elements",
-        };
-        ConfigError::Field {
-            file: file.to_owned(),
-            field: field.into(),
-            reason: err.to_string(),
-        }
-    })?;
-    // Every gear must assemble too (a shift's model is made of two gears' pieces).
-    if let Some(gb) = &model.powertrain.gearbox {
-        for g in (1..=gb.gear_count()).filter(|&g| Some(g) != initial_gear) {
-            let in_gear = model.powertrain.in_state(GearState::InGear(g));
-            if let Some(Err(err)) = in_gear.map(Model::new) {
-                return ck.fail(
-                    format!("elements.{}", gb.name),
-                    format!("in gear {g}: {err}"),
-                );
-            }
-        }
-    }
+    let model = models.get_or_assemble(powertrain, |p| assemble(&ck, p, initial_gear))?;
     let initial_engine_speed_rad_s = initial_rpm * std::f64::consts::PI / 30.0;
     // The operating point must exist before anything runs.
     let manoeuvres = match &sc.manoeuvres {
@@ -1017,6 +1001,39 @@ pub(super) fn from_document(doc: toml::Value, file: &Path) -> Result<RunConfig, 
         initial_gear,
         node,
     })
+}
+
+/// Assembles the model of a checked powertrain and checks that every other
+/// gear assembles too (a shift's model is made of two gears' pieces).
+fn assemble(
+    ck: &Check<'_>,
+    powertrain: Powertrain,
+    initial_gear: Option<u8>,
+) -> Result<Model, ConfigError> {
+    let model = Model::new(powertrain).map_err(|err| {
+        let field = match &err {
+            ModelError::DampingCount { .. } => "damping.per_mode",
+            ModelError::SteadyStateInLash(_) => "initial",
+            _ => "elements",
+        };
+        ConfigError::Field {
+            file: ck.file.to_owned(),
+            field: field.into(),
+            reason: err.to_string(),
+        }
+    })?;
+    if let Some(gb) = &model.powertrain.gearbox {
+        for g in (1..=gb.gear_count()).filter(|&g| Some(g) != initial_gear) {
+            let in_gear = model.powertrain.in_state(GearState::InGear(g));
+            if let Some(Err(err)) = in_gear.map(Model::new) {
+                return ck.fail(
+                    format!("elements.{}", gb.name),
+                    format!("in gear {g}: {err}"),
+                );
+            }
+        }
+    }
+    Ok(model)
 }
 
 /// The scenario's gear requests, checked against the gearbox and in time order.
