@@ -4,6 +4,12 @@
 //! Data enters as a config (path and `--set` overrides) and a [`Grid`]; each
 //! point's values are applied as further overrides, so a row is reproduced by
 //! `driveline sim --set NAME=VALUE …` with the same values.
+//!
+//! The config is read and parsed once ([`config::Prepared`]) and every
+//! point's [`RunConfig`] is built from it before any run (points that leave
+//! the powertrain alone share one assembled model); the runs then go through
+//! [`sim::run_many`] in chunks of consecutive points, which steps scenarios
+//! together where it can, and the rows come back in point order.
 
 use std::path::{Path, PathBuf};
 
@@ -12,8 +18,8 @@ use serde::{Deserialize, Serialize};
 
 use super::grid::{format_value, Grid, Point, Shard};
 use super::CalibrateError;
-use crate::config::{self, Override, RunConfig};
-use crate::offline::sim::{self, SimOptions, SimResult};
+use crate::config::{self, Override, Prepared, RunConfig};
+use crate::offline::sim::{self, batch, SimOptions, SimResult};
 use crate::plant::manoeuvre::ManoeuvreKind;
 
 /// Spacing of the samples behind the jerk metric, s.
@@ -123,7 +129,8 @@ pub fn metrics(r: &SimResult, cfg: &RunConfig) -> Metrics {
     }
 }
 
-/// Loads the config with `base` overrides and then `extra`.
+/// Loads the config with `base` overrides and then `extra` (once: many
+/// points of one config load through [`Prepared`] and [`load_all`]).
 pub fn load_with(
     config: Option<&Path>,
     base: &[Override],
@@ -133,13 +140,82 @@ pub fn load_with(
     Ok(config::load_or_embedded(config, &all)?)
 }
 
+/// The options a sweep runs a config with: a trace row every
+/// [`JERK_SAMPLE_S`] (the step rounded, at least every step) for the jerk metric.
+pub fn sweep_options(cfg: &RunConfig) -> SimOptions {
+    let decimate = ((JERK_SAMPLE_S / cfg.solver.step_s).round() as usize).max(1);
+    SimOptions { decimate }
+}
+
 /// Runs one configuration as a sweep does (trace at [`JERK_SAMPLE_S`] for the jerk metric).
 pub fn run_config(cfg: &RunConfig) -> Result<SimResult, CalibrateError> {
-    let decimate = ((JERK_SAMPLE_S / cfg.solver.step_s).round() as usize).max(1);
-    sim::run(cfg, SimOptions { decimate }).map_err(|source| CalibrateError::Sim {
+    sim::run(cfg, sweep_options(cfg)).map_err(sim_error(cfg))
+}
+
+fn sim_error(cfg: &RunConfig) -> impl FnOnce(sim::SimError) -> CalibrateError + '_ {
+    move |source| CalibrateError::Sim {
         what: cfg.name.clone(),
         source,
-    })
+    }
+}
+
+/// The config under `base` and then each of `sets`, on all cores, in the
+/// order of `sets`; the first set (in that order) that does not load is the error.
+pub fn load_all(
+    prepared: &Prepared,
+    base: &[Override],
+    sets: &[Vec<Override>],
+) -> Result<Vec<RunConfig>, CalibrateError> {
+    let loaded: Vec<_> = sets
+        .par_iter()
+        .map(|extra| {
+            let all: Vec<Override> = base.iter().chain(extra).cloned().collect();
+            prepared.load(&all)
+        })
+        .collect();
+    Ok(loaded.into_iter().collect::<Result<Vec<_>, _>>()?)
+}
+
+/// Runs `cfgs` through one [`sim::run_many`] call; the results in the order
+/// of `cfgs`, the first failed run (in that order) the error.
+pub fn run_batch(cfgs: &[RunConfig], opts: SimOptions) -> Result<Vec<SimResult>, CalibrateError> {
+    sim::run_many(cfgs, opts)
+        .into_iter()
+        .zip(cfgs)
+        .map(|(r, cfg)| r.map_err(sim_error(cfg)))
+        .collect()
+}
+
+/// How many points a sweep hands [`sim::run_many`] at once: a few times what
+/// it keeps busy, so that it can group scenarios and no core waits long for
+/// the chunk's last run, yet the progress bar moves.
+pub fn chunk_len() -> usize {
+    4 * batch::capacity()
+}
+
+/// Runs every config as a sweep does ([`sweep_options`]), in chunks of
+/// consecutive configs with the same options, calling `progress` once per
+/// finished run; the results in the order of `cfgs`. The first chunk with a
+/// failed run stops the rest.
+pub fn run_configs(
+    cfgs: &[RunConfig],
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<SimResult>, CalibrateError> {
+    let mut out = Vec::with_capacity(cfgs.len());
+    let mut rest = cfgs;
+    while let Some(first) = rest.first() {
+        let opts = sweep_options(first);
+        let len = rest
+            .iter()
+            .take(chunk_len())
+            .take_while(|c| sweep_options(c) == opts)
+            .count();
+        let (chunk, tail) = rest.split_at(len);
+        out.extend(run_batch(chunk, opts)?);
+        chunk.iter().for_each(|_| progress());
+        rest = tail;
+    }
+    Ok(out)
 }
 
 /// Loads and runs one grid point.
@@ -151,18 +227,28 @@ pub fn run_point(
     manoeuvre: Option<ManoeuvreKind>,
 ) -> Result<(SweepRow, Vec<String>), CalibrateError> {
     let cfg = load_with(config, base, &point.overrides(grid))?;
-    let mut r = run_config(&cfg)?;
+    let r = run_config(&cfg)?;
+    Ok(row_of(point, &cfg, r, manoeuvre))
+}
+
+/// A point's row (and the run's mesh names) from its run.
+fn row_of(
+    point: &Point,
+    cfg: &RunConfig,
+    mut r: SimResult,
+    manoeuvre: Option<ManoeuvreKind>,
+) -> (SweepRow, Vec<String>) {
     if let Some(kind) = manoeuvre {
         r.retain_manoeuvre(kind);
     }
-    Ok((
+    (
         SweepRow {
             point: point.index,
             values: point.values.clone(),
-            metrics: metrics(&r, &cfg),
+            metrics: metrics(&r, cfg),
         },
         r.mesh_names,
-    ))
+    )
 }
 
 /// Runs the points of `shard` on all cores, calling `progress` after each.
@@ -189,20 +275,18 @@ pub fn run_sweep_of(
     progress: &(dyn Fn() + Sync),
 ) -> Result<SweepTable, CalibrateError> {
     let points = grid.shard_points(shard);
-    // Validate the corners of every parameter before spending time on runs.
-    let base_cfg = load_with(config, base, &[])?;
-    for p in &points {
-        let overrides = p.overrides(grid);
-        load_with(config, base, &overrides)?;
-    }
-    let mut rows = points
-        .par_iter()
-        .map(|p| {
-            let out = run_point(config, base, grid, p, manoeuvre);
-            progress();
-            out
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let prepared = Prepared::read_or_embedded(config)?;
+    let base_cfg = prepared.load(base)?;
+    // Every point's config before any run: a bad value anywhere stops here.
+    let sets: Vec<Vec<Override>> = points.iter().map(|p| p.overrides(grid)).collect();
+    let cfgs = load_all(&prepared, base, &sets)?;
+    let results = run_configs(&cfgs, progress)?;
+    let rows: Vec<(SweepRow, Vec<String>)> = points
+        .iter()
+        .zip(&cfgs)
+        .zip(results)
+        .map(|((p, cfg), r)| row_of(p, cfg, r, manoeuvre))
+        .collect();
     let meshes = rows.first().map_or_else(
         || {
             base_cfg
@@ -215,7 +299,6 @@ pub fn run_sweep_of(
         },
         |r| r.1.clone(),
     );
-    rows.sort_by_key(|r| r.0.point);
     Ok(SweepTable {
         manifest: Manifest {
             config: config.map_or_else(
