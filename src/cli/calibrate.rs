@@ -47,6 +47,8 @@ pub fn run(a: Args) -> Result<()> {
     let mut spec = bisect::CalibrateSpec::new(&a.param, lo, hi, a.max_impacts);
     spec.max_severity_j = a.max_severity;
     spec.manoeuvre = a.manoeuvre;
+    // The evidence costs a batch of runs; only `--out` writes it.
+    spec.evidence = a.out.is_some();
     let config = a.config.as_deref();
     let c = bisect::calibrate(config, &a.set, &spec)?;
     if let Some(dir) = &a.out {

@@ -2,28 +2,42 @@
 //! tip-in rate) whose clunk events stay within a limit.
 //!
 //! 1. A coarse scan of the range (geometric spacing when the range is positive,
-//!    on all cores) checks the bracket — the low end within the limit, the high
-//!    end beyond it — and finds where the response is not monotonic: a point
-//!    beyond the limit followed by one within it, or an event count that falls
-//!    as the value rises.
+//!    one batch of runs) checks the bracket — the low end within the limit, the
+//!    high end beyond it — and finds where the response is not monotonic: a
+//!    point beyond the limit followed by one within it, or an event count that
+//!    falls as the value rises.
 //! 2. The first crossing of the scan (the last point within the limit before
-//!    the first beyond it) is then narrowed by k-section (k − 1 runs in parallel
-//!    per round, k − 1 = the worker threads) until the bracket is within the
-//!    relative tolerance of the value within the limit.
+//!    the first beyond it) is then narrowed by k-section until the bracket is
+//!    within the relative tolerance of the value within the limit. Each round
+//!    probes k − 1 evenly spaced interior values in one batch, k − 1 =
+//!    [`batch::capacity`] (the SIMD lanes times the worker threads: as many
+//!    runs as a batch keeps busy), so each round narrows the bracket k-fold in
+//!    about the time of one run.
+//! 3. With [`CalibrateSpec::evidence`], the two values of the final bracket
+//!    run once more with the sweep's trace (one more batch, of two), for the
+//!    evidence files.
+//!
+//! Data enters as a config path, `--set` overrides and a [`CalibrateSpec`];
+//! the config is parsed once ([`Prepared`]) and every probe's config is built
+//! from it, sharing the model where the parameter is not the model's. Every
+//! batch is one [`crate::offline::sim::run_many`] call; the probes run
+//! without a trace (they need only events and severities), so that it can
+//! step them together in lanes. It leaves as a [`Calibration`] (and, by
+//! [`write_evidence`], files).
 //!
 //! Taking the first crossing makes the result conservative where the response
-//! is not monotonic: every scanned value below it stays within the limit.
+//! is not monotonic: every scanned value below it stays within the limit, and
+//! in a round the bracket closes at the first probe beyond the limit.
 
 use std::path::Path;
 
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::grid::format_value;
-use super::sweep::{load_with, run_config};
+use super::sweep::{load_all, run_batch, run_configs, sweep_options};
 use super::CalibrateError;
-use crate::config::{Override, RunConfig};
-use crate::offline::sim::SimResult;
+use crate::config::{Override, Prepared, RunConfig};
+use crate::offline::sim::{batch, SimOptions, SimResult};
 use crate::plant::manoeuvre::ManoeuvreKind;
 
 /// The tip-in rate parameter, the default of `--param`.
@@ -48,10 +62,14 @@ pub struct CalibrateSpec {
     pub scan_points: usize,
     /// Count only the events of this manoeuvre (`None`: every event).
     pub manoeuvre: Option<ManoeuvreKind>,
+    /// Run the final bracket's two values again with the sweep's trace, for
+    /// [`Calibration::evidence`] (one more batch of runs; `false`: no evidence).
+    pub evidence: bool,
 }
 
 impl CalibrateSpec {
-    /// A spec for `param` over `lo..hi` with the defaults: 5 % and a 12-point scan.
+    /// A spec for `param` over `lo..hi` with the defaults: 5 %, a 12-point
+    /// scan and the evidence.
     pub fn new(param: &str, lo: f64, hi: f64, max_impacts: u32) -> Self {
         Self {
             param: param.to_owned(),
@@ -62,6 +80,7 @@ impl CalibrateSpec {
             rel_tol: 0.05,
             scan_points: 12,
             manoeuvre: None,
+            evidence: true,
         }
     }
 
@@ -173,9 +192,14 @@ pub struct Calibration {
     pub bisection: Vec<Probe>,
     /// Non-monotonic regions of the scan (empty: monotonic at the scan's resolution).
     pub non_monotonic: Vec<Region>,
-    /// Runs in all.
+    /// Runs in all (the evidence's two included).
     pub runs: usize,
-    /// The runs at `below` and `above` (the evidence), not serialised.
+    /// Batches of runs one after the other (the scan, each k-section round,
+    /// the evidence): the critical path, each batch taking about one run's
+    /// time while it holds no more runs than [`batch::capacity`].
+    pub rounds: usize,
+    /// The runs at `below` and `above` with the sweep's trace (the
+    /// evidence; `None` unless [`CalibrateSpec::evidence`]), not serialised.
     #[serde(skip)]
     pub evidence: Option<Box<(SimResult, SimResult)>>,
 }
@@ -256,45 +280,40 @@ pub fn calibrate(
     spec: &CalibrateSpec,
 ) -> Result<Calibration, CalibrateError> {
     spec.check()?;
-    let base_cfg = load_with(config, base, &[])?;
-    let eval = |v: f64| -> Result<(Probe, SimResult), CalibrateError> {
-        let o = Override {
+    let prepared = Prepared::read_or_embedded(config)?;
+    let base_cfg = prepared.load(base)?;
+    let set_of = |v: f64| {
+        vec![Override {
             name: spec.param.clone(),
             value: format_value(v),
-        };
-        let cfg = load_with(config, base, &[o])?;
-        let mut r = run_config(&cfg)?;
-        if let Some(kind) = spec.manoeuvre {
-            r.retain_manoeuvre(kind);
-        }
-        Ok((
-            Probe {
-                value: v,
-                impacts: r.events.len() as u32,
-                max_severity_j: r.max_severity_j(),
-                within: spec.within(&r),
-            },
-            r,
-        ))
+        }]
     };
-    let values = scan_values(spec.lo, spec.hi, spec.scan_points);
-    // Reject a bad value before spending time on runs.
-    for &v in [spec.lo, spec.hi].iter() {
-        load_with(
-            config,
-            base,
-            &[Override {
-                name: spec.param.clone(),
-                value: format_value(v),
-            }],
-        )?;
-    }
-    let mut scanned = values
-        .par_iter()
-        .map(|&v| eval(v))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut runs = scanned.len();
-    let scan: Vec<Probe> = scanned.iter().map(|(p, _)| p.clone()).collect();
+    let sets_of = |values: &[f64]| values.iter().map(|&v| set_of(v)).collect::<Vec<_>>();
+    // One batch: every value's config, then their runs (no trace) together.
+    let probe = |values: &[f64]| -> Result<Vec<Probe>, CalibrateError> {
+        let cfgs = load_all(&prepared, base, &sets_of(values))?;
+        let results = run_batch(&cfgs, SimOptions { decimate: 0 })?;
+        Ok(values
+            .iter()
+            .zip(results)
+            .map(|(&value, mut r)| {
+                if let Some(kind) = spec.manoeuvre {
+                    r.retain_manoeuvre(kind);
+                }
+                Probe {
+                    value,
+                    impacts: r.events.len() as u32,
+                    max_severity_j: r.max_severity_j(),
+                    within: spec.within(&r),
+                }
+            })
+            .collect())
+    };
+    // Reject a bad value at either end before spending time on runs.
+    load_all(&prepared, base, &sets_of(&[spec.lo, spec.hi]))?;
+    let scan = probe(&scan_values(spec.lo, spec.hi, spec.scan_points))?;
+    let mut runs = scan.len();
+    let mut rounds = 1;
     let describe = |p: &Probe| {
         format!(
             "{} = {}: {} events, max severity {:.3e} J",
@@ -319,51 +338,60 @@ pub fn calibrate(
             describe(&scan[scan.len() - 1])
         )));
     };
-    let mut above = scanned.swap_remove(first_fail);
-    let mut below = scanned.swap_remove(first_fail - 1);
-    let k = rayon::current_num_threads().max(1) + 1;
+    let mut above = scan[first_fail].clone();
+    let mut below = scan[first_fail - 1].clone();
+    let k = batch::capacity().max(1) + 1;
     let mut bisection = Vec::new();
-    while (above.0.value - below.0.value)
-        > spec.rel_tol * below.0.value.abs().max(f64::MIN_POSITIVE)
-    {
-        let (lo, hi) = (below.0.value, above.0.value);
+    while (above.value - below.value) > spec.rel_tol * below.value.abs().max(f64::MIN_POSITIVE) {
+        let (lo, hi) = (below.value, above.value);
         let mids: Vec<f64> = (1..k)
             .map(|i| lo + (hi - lo) * i as f64 / k as f64)
             .collect();
-        let probes = mids
-            .par_iter()
-            .map(|&v| eval(v))
-            .collect::<Result<Vec<_>, _>>()?;
+        let probes = probe(&mids)?;
         runs += probes.len();
-        bisection.extend(probes.iter().map(|(p, _)| p.clone()));
-        // The first interior point beyond the limit closes the bracket from above.
-        let mut iter = probes.into_iter();
-        let mut last_within = None;
-        let mut first_beyond = None;
-        for pr in iter.by_ref() {
-            if pr.0.within {
-                last_within = Some(pr);
-            } else {
-                first_beyond = Some(pr);
-                break;
-            }
-        }
-        if let Some(b) = last_within {
-            below = b;
+        rounds += 1;
+        bisection.extend(probes.iter().cloned());
+        // The first interior point beyond the limit closes the bracket from
+        // above; the last one within the limit before it, from below.
+        let first_beyond = probes.iter().position(|p| !p.within);
+        let within = &probes[..first_beyond.unwrap_or(probes.len())];
+        if let Some(b) = within.last() {
+            below = b.clone();
         }
         if let Some(a) = first_beyond {
-            above = a;
+            above = probes[a].clone();
         }
     }
+    let evidence = if spec.evidence {
+        // Again with the sweep's trace, which the probes went without; the
+        // same events, as the trace only watches the run.
+        let cfgs = load_all(&prepared, base, &sets_of(&[below.value, above.value]))?;
+        let mut both = run_configs(&cfgs, &|| {})?;
+        runs += both.len();
+        // One batch, or two when the parameter changes the trace's spacing (the step).
+        rounds += if sweep_options(&cfgs[0]) == sweep_options(&cfgs[1]) {
+            1
+        } else {
+            2
+        };
+        if let Some(kind) = spec.manoeuvre {
+            both.iter_mut().for_each(|r| r.retain_manoeuvre(kind));
+        }
+        let a = both.pop();
+        let b = both.pop();
+        b.zip(a).map(Box::new)
+    } else {
+        None
+    };
     let config_value = (spec.param == DEFAULT_PARAM)
         .then(|| tip_in_rate_nm_per_s(&base_cfg))
         .flatten();
     Ok(Calibration {
         parameter: spec.param.clone(),
-        relative_width: (above.0.value - below.0.value) / below.0.value.abs(),
+        relative_width: (above.value - below.value) / below.value.abs(),
         margin_pct: config_value
             .filter(|c| *c != 0.0)
-            .map(|c| (below.0.value / c - 1.0) * 100.0),
+            .map(|c| (below.value / c - 1.0) * 100.0),
         config_value,
         limit: Limit {
             max_impacts: spec.max_impacts,
@@ -374,9 +402,10 @@ pub fn calibrate(
         scan,
         bisection,
         runs,
-        below: below.0,
-        above: above.0,
-        evidence: Some(Box::new((below.1, above.1))),
+        rounds,
+        below,
+        above,
+        evidence,
     })
 }
 
@@ -413,12 +442,13 @@ pub fn describe(c: &Calibration) -> String {
     );
     let _ = writeln!(
         s,
-        "  next value beyond it: {} ({} events, max severity {:.3e} J); bracket {:.1} % wide; {} runs",
+        "  next value beyond it: {} ({} events, max severity {:.3e} J); bracket {:.1} % wide; {} runs in {} rounds",
         c.above.value,
         c.above.impacts,
         c.above.max_severity_j,
         c.relative_width * 100.0,
-        c.runs
+        c.runs,
+        c.rounds
     );
     let _ = writeln!(
         s,

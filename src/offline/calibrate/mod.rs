@@ -6,11 +6,13 @@
 //! sweep or calibration is reproduced by `driveline sim` with the same `--set`s.
 //!
 //! - [`grid`]: `NAME=START:STOP:STEPS` ranges, their point list and `K/N` shards;
-//! - [`sweep`]: one run per point on all cores → `sweep.csv` + `sweep.json`,
-//!   and the merge of shard directories;
+//! - [`sweep`]: one run per point, the points' configs built from one parse
+//!   and run in batches ([`crate::offline::sim::run_many`]) → `sweep.csv` +
+//!   `sweep.json`, and the merge of shard directories;
 //! - [`crate::offline::plot::sweep_figures`]: the sweep's figures;
 //! - [`bisect`]: the highest value of one parameter whose clunk events stay
-//!   within a limit (coarse scan for monotonicity, then bisection).
+//!   within a limit (coarse scan for monotonicity, then k-section, a batch of
+//!   runs per round).
 //!
 //! Data enters as a config path with overrides, leaves as tables, JSON and PNG files.
 //! See `docs/calibration.md`.
