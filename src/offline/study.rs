@@ -1,4 +1,10 @@
 //! `driveline study DIR`: every config in a directory, in parallel, with a comparison table.
+//!
+//! Data enters as a directory of config files; every config is loaded first
+//! (a bad one stops the study before any run), the runs go through one
+//! [`run_many`] call (each keeps its trace, for `trace.csv` and the plots, so
+//! each runs alone in it), and then each scenario's outputs are written in
+//! parallel: `out/<name>/…`, `out/study.csv` and `out/study.md`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -8,7 +14,7 @@ use rayon::prelude::*;
 use crate::config::{self, ConfigError};
 use crate::offline::plot::run_figures as plots;
 use crate::offline::sim::output::{write_run, OutputError};
-use crate::offline::sim::{run, SimError, SimOptions, SimResult};
+use crate::offline::sim::{run_many, SimError, SimOptions, SimResult};
 
 /// Errors of a study.
 #[derive(Debug, thiserror::Error)]
@@ -74,15 +80,17 @@ pub fn run_study(dir: &Path, out: &Path, opts: SimOptions) -> Result<Vec<StudyRo
         .iter()
         .map(|f| config::load(f, &[]))
         .collect::<Result<Vec<_>, _>>()?;
+    let results = run_many(&configs, opts);
     let rows = files
         .par_iter()
         .zip(configs.par_iter())
-        .map(|(file, cfg)| {
+        .zip(results.into_par_iter())
+        .map(|((file, cfg), result)| {
             let scenario = file
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            let result = run(cfg, opts).map_err(|source| StudyError::Sim {
+            let result = result.map_err(|source| StudyError::Sim {
                 name: scenario.clone(),
                 source,
             })?;
