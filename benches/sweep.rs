@@ -77,10 +77,10 @@ fn main() -> anyhow::Result<()> {
 
 /// The same grid's runs stepped in SIMD lanes (`batch::run_in_lanes`, eight
 /// scenarios a batch) against each alone with the fused step
-/// (`sim::run_many`, what the sweep calls), side by side; results checked
+/// (`batch::run_each_alone`), side by side; results checked
 /// equal bit for bit.
 fn lanes_vs_alone(grid: &Grid, reps: usize) -> anyhow::Result<()> {
-    use driveline_hil::offline::sim::{self, batch, SimOptions};
+    use driveline_hil::offline::sim::{batch, SimOptions};
     let cfgs = grid
         .points()
         .iter()
@@ -93,7 +93,7 @@ fn lanes_vs_alone(grid: &Grid, reps: usize) -> anyhow::Result<()> {
         for (k, rates) in [&mut alone, &mut lanes].into_iter().enumerate() {
             let t0 = Instant::now();
             let r = if k == 0 {
-                sim::run_many(&cfgs, opts)
+                batch::run_each_alone(&cfgs, opts)
             } else {
                 batch::run_in_lanes(&cfgs, opts)
             };

@@ -43,6 +43,7 @@ fn check(cfgs: &[RunConfig], opts: SimOptions) -> usize {
     let together = batch::run_in_lanes(cfgs, opts);
     // The call the sweeps go through gives the same.
     let many = sim::run_many(cfgs, opts);
+    assert_eq!(many.len(), cfgs.len());
     let mut events = 0;
     for ((cfg, got), via_many) in cfgs.iter().zip(&together).zip(&many) {
         let alone = sim::run(cfg, opts).expect("runs alone");

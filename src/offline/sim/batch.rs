@@ -85,20 +85,21 @@ enum Job {
     Alone(usize),
 }
 
-/// Runs every config, on all cores; the results in the order of `cfgs`.
-///
-/// Each config runs alone ([`super::run`]): measured on this project's
-/// 2-core machine, the lane kernel ([`run_in_lanes`]) does not yet beat the
-/// single fused step per scenario (`cargo bench --bench sweep`), because
-/// what it keeps per lane and scalar (the harmonics, the bookkeeping) costs
-/// what the single step's whole glue does. Callers batch through this one
-/// call, so that the lanes take over here once they are the faster.
+/// Runs every config, on all cores; the results in the order of `cfgs`:
+/// the lane-ready ones in batches of lanes ([`run_in_lanes`]), the others
+/// alone.
 pub fn run_many(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResult, SimError>> {
+    run_in_lanes(cfgs, opts)
+}
+
+/// Every config alone ([`super::run`]) on all cores, the results in the
+/// order of `cfgs`: what [`run_many`] is measured against.
+pub fn run_each_alone(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResult, SimError>> {
     cfgs.par_iter().map(|c| run(c, opts)).collect()
 }
 
-/// [`run_many`] with the lane-ready configs stepped in lanes ([`LANES`] to
-/// a batch, see the module docs); the same results bit for bit.
+/// The lane-ready configs stepped in lanes ([`LANES`] to a batch, see the
+/// module docs), the others alone; the same results bit for bit.
 pub fn run_in_lanes(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResult, SimError>> {
     let mut jobs = Vec::new();
     let mut groups: Vec<(Shape, Vec<usize>)> = Vec::new();
@@ -162,6 +163,11 @@ struct LaneRun<'a> {
     w_max: f64,
     trace: Option<Trace>,
     failed: Option<SimError>,
+    /// Whether an event may still be open, and the latest raw impact: once
+    /// a step ends more than the merge window after it, every event has
+    /// closed and the detector has nothing to do until the next impact.
+    open: bool,
+    last_impact_s: f64,
 }
 
 /// Runs `L` configs as one batch of lanes, the results in their order;
@@ -231,6 +237,8 @@ pub fn run_batch<const L: usize>(
             w_max: f64::NEG_INFINITY,
             trace,
             failed: None,
+            open: false,
+            last_impact_s: f64::NEG_INFINITY,
         });
     }
     lanes.watch(
@@ -274,8 +282,15 @@ pub fn run_batch<const L: usize>(
                     ..StepReport::default()
                 };
                 r.det.process(&report, t_now, collect);
-            } else {
+                for imp in out[l].impacts.iter().flatten() {
+                    r.last_impact_s = r.last_impact_s.max(imp.t_s);
+                }
+                r.open = true;
+            } else if r.open {
+                // An impact-free step only closes events (what the run alone
+                // does every step, here until none can be open).
                 r.det.process(&empty, t_now, collect);
+                r.open = t_now - r.last_impact_s <= r.cfg.clunk.merge_window_s;
             }
             if !lanes.is_finite(l) {
                 r.failed = Some(SimError::NonFinite { t_s: t_end });

@@ -278,6 +278,54 @@ impl EngineHarmonics {
         }
     }
 
+    /// The integer orders' amplitudes, indexed by order (`0..=max`, index 0
+    /// unused), when every harmonic is one of them: what a batch of lanes
+    /// evaluates side by side ([`EngineHarmonics::torque_lanes`]).
+    pub fn integer_orders(&self) -> Option<&[f64]> {
+        self.other
+            .is_empty()
+            .then(|| &self.by_order[..=self.max_order])
+    }
+
+    /// [`EngineHarmonics::torque_nm_tracked_with`]`::<true>` of `L` lanes
+    /// at once, lane `l` with amplitudes `by_order[k][l]` of order `k` (from
+    /// [`EngineHarmonics::integer_orders`], the same highest order in every
+    /// lane) and its own tracker: the same operations in the same order, so
+    /// the same torques bit for bit. For code compiled with FMA only.
+    #[inline(always)]
+    pub fn torque_lanes<const L: usize>(
+        by_order: &[[f64; L]],
+        trackers: &mut [SinCosTracker; L],
+        mean_torque_nm: &[f64; L],
+        theta_engine_rad: &[f64; L],
+    ) -> [f64; L] {
+        let max_order = by_order.len().saturating_sub(1);
+        let mut factor = [1.0; L];
+        if max_order > 0 {
+            let (s1, c1) = SinCosTracker::sin_cos_lanes(trackers, theta_engine_rad);
+            let mut two_c = [0.0; L];
+            let mut prev = [0.0; L];
+            let mut sk = s1;
+            for l in 0..L {
+                two_c[l] = 2.0 * c1[l];
+                factor[l] = by_order[1][l].mul_add(s1[l], factor[l]);
+            }
+            for a in &by_order[2..] {
+                for l in 0..L {
+                    let next = two_c[l].mul_add(sk[l], -prev[l]);
+                    prev[l] = sk[l];
+                    sk[l] = next;
+                    factor[l] = a[l].mul_add(sk[l], factor[l]);
+                }
+            }
+        }
+        let mut out = [0.0; L];
+        for l in 0..L {
+            out[l] = mean_torque_nm[l] * factor[l];
+        }
+        out
+    }
+
     /// Tells the harmonics that the angles passed from now on lack `turns`
     /// whole engine turns (the solver's rebased angle).
     ///
@@ -503,6 +551,46 @@ impl<const WIDE: bool> SinCosTracker<WIDE> {
         }
         self.theta = theta;
         (self.sin, self.cos)
+    }
+}
+
+impl SinCosTracker {
+    /// [`SinCosTracker::sin_cos_with`]`::<true>` of `L` trackers: one pass
+    /// of rotations side by side when every tracker rotates, else each on
+    /// its own; the same values either way. For code compiled with FMA only.
+    #[inline(always)]
+    pub fn sin_cos_lanes<const L: usize>(
+        trackers: &mut [Self; L],
+        theta: &[f64; L],
+    ) -> ([f64; L], [f64; L]) {
+        let mut d = [0.0; L];
+        let mut rotate = true;
+        for l in 0..L {
+            d[l] = theta[l] - trackers[l].theta;
+            rotate &= trackers[l].age < Self::RESYNC_CALLS && d[l].abs() <= Self::MAX_DELTA_RAD;
+        }
+        let (mut s_out, mut c_out) = ([0.0; L], [0.0; L]);
+        if !rotate {
+            for l in 0..L {
+                (s_out[l], c_out[l]) = trackers[l].sin_cos_with::<true>(theta[l]);
+            }
+            return (s_out, c_out);
+        }
+        for l in 0..L {
+            let d = d[l];
+            let d2 = d * d;
+            let sd = d * horner::<true, 4>(d2, [1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0]);
+            let cm = d2 * horner::<true, 4>(d2, [-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0]);
+            let t = &mut trackers[l];
+            let (s, c) = (t.sin, t.cos);
+            t.sin = s + madd::<true>(s, cm, c * sd);
+            t.cos = c + madd::<true>(c, cm, -(s * sd));
+            t.age += 1;
+            t.theta = theta[l];
+            s_out[l] = t.sin;
+            c_out[l] = t.cos;
+        }
+        (s_out, c_out)
     }
 }
 

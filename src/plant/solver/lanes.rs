@@ -28,6 +28,8 @@
 
 #![allow(clippy::needless_range_loop)]
 
+use crate::plant::model::forcing::{EngineHarmonics, SinCosTracker};
+
 use super::contact::{free_flight_crossing, hermite_crossing};
 use super::fused::RESYNC_STEPS;
 use super::{
@@ -235,6 +237,21 @@ pub struct LaneStepper<const L: usize> {
     counts: [SolverCounts; L],
     /// ψ's rows of the watched coordinates, per mode ([`LaneStepper::watch`]).
     watched: [Vec<Lv<L>>; 2],
+    /// Each lane's sine/cosine tracker of the engine angle.
+    trackers: [SinCosTracker; L],
+    /// The harmonics' amplitudes by order, per lane, when every lane has
+    /// integer orders alone, up to the same highest, and no engine drag
+    /// (then the lanes evaluate them side by side); else each lane its own.
+    by_order: Option<Vec<Lv<L>>>,
+    /// The road load's `c₀`, `c_a` and grade torque, per lane.
+    road_c0: Lv<L>,
+    road_ca: Lv<L>,
+    road_grade: Lv<L>,
+    /// Active-set iterations every lane took (the first of each step);
+    /// `counts` holds each lane's further ones.
+    common_iterations: u64,
+    /// Steps every lane took since `new` (`counts` holds those before).
+    steps_taken: u64,
 }
 
 impl<const L: usize> LaneStepper<L> {
@@ -350,6 +367,36 @@ impl<const L: usize> LaneStepper<L> {
             engine_torque_end_nm: lane(&|s| s.engine_torque_end_nm),
             counts: std::array::from_fn(|l| steppers[l].counts),
             watched: [Vec::new(), Vec::new()],
+            trackers: std::array::from_fn(|l| steppers[l].engine_angle),
+            by_order: {
+                let orders: Vec<Option<&[f64]>> = steppers
+                    .iter()
+                    .map(|s| {
+                        s.harmonics
+                            .integer_orders()
+                            .filter(|_| s.loads.engine_drag.is_none())
+                    })
+                    .collect();
+                match orders[0] {
+                    Some(o0)
+                        if orders
+                            .iter()
+                            .all(|o| o.is_some_and(|o| o.len() == o0.len())) =>
+                    {
+                        Some(
+                            (0..o0.len())
+                                .map(|k| std::array::from_fn(|l| orders[l].expect("checked")[k]))
+                                .collect(),
+                        )
+                    }
+                    _ => None,
+                }
+            },
+            road_c0: lane(&|s| s.road.against_motion_nm),
+            road_ca: lane(&|s| s.road.aero_nm_per_rad2_s2),
+            road_grade: lane(&|s| s.road.grade_nm),
+            common_iterations: 0,
+            steps_taken: 0,
             st: steppers,
         };
         Ok(out)
@@ -401,17 +448,32 @@ impl<const L: usize> LaneStepper<L> {
         let (x0, v0) = (self.pq, self.pw);
         // Per lane: the road load, and the engine torque at the end with its
         // harmonics at the predicted angle (the tracker's branches are per lane).
+        // `RoadTorque::at`, `−signum0(ω) (c₀ + c_a ω ω) − T_grade`.
         let mut road_t = [0.0; L];
-        let mut te_end = [0.0; L];
         for l in 0..L {
-            let s = &mut self.st[l];
-            road_t[l] = s.road.at(self.wr[l]);
-            te_end[l] = s.harmonics.torque_nm_tracked_with::<true>(
-                &mut s.engine_angle,
-                mean[l],
-                self.qe[l] + h * self.we[l],
-            ) + s.loads.engine_drag_nm(self.we[l]);
+            let w = self.wr[l];
+            let sign = f64::from(u8::from(w > 0.0)) - f64::from(u8::from(w < 0.0));
+            road_t[l] = -sign * (self.road_c0[l] + self.road_ca[l] * w * w) - self.road_grade[l];
         }
+        let mut theta_p = [0.0; L];
+        for l in 0..L {
+            theta_p[l] = self.qe[l] + h * self.we[l];
+        }
+        let te_end = match &self.by_order {
+            Some(by_order) => {
+                let t = EngineHarmonics::torque_lanes(by_order, &mut self.trackers, mean, &theta_p);
+                // No drag: the single step adds its `0.0`.
+                add(&t, &[0.0; L])
+            }
+            None => std::array::from_fn(|l| {
+                let s = &self.st[l];
+                s.harmonics.torque_nm_tracked_with::<true>(
+                    &mut self.trackers[l],
+                    mean[l],
+                    theta_p[l],
+                ) + s.loads.engine_drag_nm(self.we[l])
+            }),
+        };
         let mut x_hat = [[0.0; L]; M];
         let mut defect = [[0.0; L]; M];
         for im in 0..M {
@@ -448,44 +510,18 @@ impl<const L: usize> LaneStepper<L> {
         for im in 0..M {
             guess[im] = self.meshes[im].classify(&add(&x0[im], &mul(&splat(h), &v0[im])));
         }
-        let mut settled = [false; L];
-        let mut coef = [[0.0; L]; M];
-        let mut xe = [[0.0; L]; M];
-        let mut ve = [[0.0; L]; M];
-        for _ in 0..self.max_iterations {
+        // The first iteration in every lane; most steps settle there in all.
+        let e = self.end_state::<M>(&guess, &x_hat, &z);
+        self.common_iterations += 1;
+        let mut same = true;
+        for im in 0..M {
             for l in 0..L {
-                if !settled[l] {
-                    self.counts[l].active_set_iterations += 1;
-                }
-            }
-            let e = self.end_state::<M>(&guess, &x_hat, &z);
-            let mut all = true;
-            for l in 0..L {
-                if settled[l] {
-                    continue;
-                }
-                for im in 0..M {
-                    coef[im][l] = e.coef[im][l];
-                    xe[im][l] = e.x[im][l];
-                    ve[im][l] = e.v[im][l];
-                }
-                if (0..M).all(|im| e.next[im][l] == guess[im][l]) {
-                    settled[l] = true;
-                } else {
-                    for im in 0..M {
-                        guess[im][l] = e.next[im][l];
-                    }
-                    all = false;
-                }
-            }
-            if all {
-                break;
+                same &= e.next[im][l] == guess[im][l];
             }
         }
-        for l in 0..L {
-            if !settled[l] {
-                self.fall_back::<M>(l, &mut guess, &x_hat, &z, &mut coef, &mut xe, &mut ve);
-            }
+        let (mut coef, mut xe, mut ve) = (e.coef, e.x, e.v);
+        if !same {
+            self.iterate::<M>(&e, &mut guess, &x_hat, &z, &mut coef, &mut xe, &mut ve);
         }
 
         // The end state and its projections, as `Fused::advance`.
@@ -553,19 +589,51 @@ impl<const L: usize> LaneStepper<L> {
         self.step_index += 1;
         self.mean_torque_nm = *mean;
         self.engine_torque_end_nm = te_end;
-        for l in 0..L {
-            self.counts[l].steps += 1;
-            out[l].any = false;
-        }
+        self.steps_taken += 1;
         // Contact changes and raw impacts, as the single step finds them.
+        let mut changed = false;
         for im in 0..M {
             let (old, new) = (self.contact[im], guess[im]);
-            let prev_free = self.prev_free[im];
-            let v_prev = self.v_rel_prev[im];
-            self.v_rel_prev[im] = v0[im];
-            self.prev_free[im] = std::array::from_fn(|l| f64::from(u8::from(old[l] == 0.0)));
             for l in 0..L {
-                out[l].impacts[im] = None;
+                changed |= old[l] != new[l];
+            }
+        }
+        for l in 0..L {
+            out[l].any = false;
+        }
+        if changed {
+            self.contacts::<M>(t0, &guess, &x0, &v0, out);
+        }
+        for im in 0..M {
+            self.prev_free[im] =
+                std::array::from_fn(|l| f64::from(u8::from(self.contact[im][l] == 0.0)));
+            self.v_rel_prev[im] = v0[im];
+            self.contact[im] = guess[im];
+        }
+        for l in 0..L {
+            if !(0.0..0.99 * TWO_PI).contains(&self.qe[l]) {
+                self.rebase_lane(l);
+            }
+        }
+    }
+
+    /// The lanes' contact changes and raw impacts (some lane changed), with
+    /// the contact states, start velocities and free flags still the last
+    /// step's.
+    #[inline(never)]
+    fn contacts<const M: usize>(
+        &mut self,
+        t0: f64,
+        guess: &[Lv<L>; M],
+        x0: &[Lv<L>; MAX_MESHES],
+        v0: &[Lv<L>; MAX_MESHES],
+        out: &mut [LaneStep; L],
+    ) {
+        let h = self.h;
+        for im in 0..M {
+            let (old, new) = (self.contact[im], guess[im]);
+            let (prev_free, v_prev) = (self.prev_free[im], self.v_rel_prev[im]);
+            for l in 0..L {
                 if old[l] == new[l] {
                     continue;
                 }
@@ -573,42 +641,39 @@ impl<const L: usize> LaneStepper<L> {
                 let (old, new) = (contact(old[l]), contact(new[l]));
                 if new == Contact::Free {
                     self.left_flank[l][im] = old;
-                } else {
-                    let left = if old == Contact::Free {
-                        self.left_flank[l][im]
-                    } else {
-                        old
-                    };
-                    let edge = new.sign() * self.st[l].rows[im].half_lash;
-                    let (y0, yv0) = (x0[im][l], v0[im][l]);
-                    let (y1, yv1) = (self.pq[im][l], self.pw[im][l]);
-                    let (tau, v) = if old == Contact::Free {
-                        let a0 = if prev_free[l] != 0.0 {
-                            (yv0 - v_prev[l]) / h
-                        } else {
-                            0.0
-                        };
-                        free_flight_crossing(y0, yv0, a0, h, edge)
-                    } else {
-                        None
-                    }
-                    .unwrap_or_else(|| hermite_crossing(y0, yv0, y1, yv1, h, edge));
-                    out[l].impacts[im] = Some(RawImpact {
-                        mesh: im,
-                        t_s: t0 + tau * h,
-                        flank: new,
-                        left,
-                        velocity_m_s: v.abs(),
-                    });
-                    out[l].any = true;
-                    self.left_flank[l][im] = new;
+                    continue;
                 }
-            }
-            self.contact[im] = new;
-        }
-        for l in 0..L {
-            if !(0.0..0.99 * TWO_PI).contains(&self.qe[l]) {
-                self.rebase_lane(l);
+                let left = if old == Contact::Free {
+                    self.left_flank[l][im]
+                } else {
+                    old
+                };
+                let edge = new.sign() * self.st[l].rows[im].half_lash;
+                let (y0, yv0) = (x0[im][l], v0[im][l]);
+                let (y1, yv1) = (self.pq[im][l], self.pw[im][l]);
+                let (tau, v) = if old == Contact::Free {
+                    let a0 = if prev_free[l] != 0.0 {
+                        (yv0 - v_prev[l]) / h
+                    } else {
+                        0.0
+                    };
+                    free_flight_crossing(y0, yv0, a0, h, edge)
+                } else {
+                    None
+                }
+                .unwrap_or_else(|| hermite_crossing(y0, yv0, y1, yv1, h, edge));
+                if !out[l].any {
+                    out[l].impacts = [None; MAX_MESHES];
+                    out[l].any = true;
+                }
+                out[l].impacts[im] = Some(RawImpact {
+                    mesh: im,
+                    t_s: t0 + tau * h,
+                    flank: new,
+                    left,
+                    velocity_m_s: v.abs(),
+                });
+                self.left_flank[l][im] = new;
             }
         }
     }
@@ -666,6 +731,61 @@ impl<const L: usize> LaneStepper<L> {
         out
     }
 
+    /// The iterations after the first, lane by lane until each lane's guess
+    /// reproduces itself, then the fallback for a lane that did not settle.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn iterate<const M: usize>(
+        &mut self,
+        first: &LaneEnd<L, M>,
+        guess: &mut [Lv<L>; M],
+        x_hat: &[Lv<L>; M],
+        z: &[Lv<L>; M],
+        coef: &mut [Lv<L>; M],
+        xe: &mut [Lv<L>; M],
+        ve: &mut [Lv<L>; M],
+    ) {
+        let mut settled = [false; L];
+        let mut e = *first;
+        for it in 0..self.max_iterations {
+            if it > 0 {
+                for l in 0..L {
+                    if !settled[l] {
+                        self.counts[l].active_set_iterations += 1;
+                    }
+                }
+                e = self.end_state::<M>(guess, x_hat, z);
+            }
+            let mut all = true;
+            for l in 0..L {
+                if settled[l] {
+                    continue;
+                }
+                for im in 0..M {
+                    coef[im][l] = e.coef[im][l];
+                    xe[im][l] = e.x[im][l];
+                    ve[im][l] = e.v[im][l];
+                }
+                if (0..M).all(|im| e.next[im][l] == guess[im][l]) {
+                    settled[l] = true;
+                } else {
+                    for im in 0..M {
+                        guess[im][l] = e.next[im][l];
+                    }
+                    all = false;
+                }
+            }
+            if all {
+                break;
+            }
+        }
+        for l in 0..L {
+            if !settled[l] {
+                self.fall_back::<M>(l, guess, x_hat, z, coef, xe, ve);
+            }
+        }
+    }
+
     /// A lane whose iteration did not settle: the single step's exhaustive
     /// pass, through the lane's own stepper.
     #[cold]
@@ -717,6 +837,8 @@ impl<const L: usize> LaneStepper<L> {
             self.q[r][l] -= dq;
             self.qe[l] -= s.engine_row[rb][rl] * dq;
             self.turns[l] += turns as i64;
+            // What the lane's own harmonics see (the lanes' table holds
+            // integer orders alone, which no whole turn changes).
             s.harmonics.set_whole_turns(self.turns[l]);
         }
     }
@@ -841,7 +963,10 @@ impl<const L: usize> LaneStepper<L> {
 
     /// Lane `l`'s work counts.
     pub fn counts(&self, l: usize) -> SolverCounts {
-        self.counts[l]
+        let mut c = self.counts[l];
+        c.steps += self.steps_taken;
+        c.active_set_iterations += self.common_iterations;
+        c
     }
 }
 
