@@ -14,6 +14,7 @@ use std::time::Instant;
 use crate::config::RunConfig;
 use crate::plant::clunk::{ClunkDetector, ClunkEvent, ClunkNotice, Sided};
 use crate::plant::drivetrain::{Drivetrain, DrivetrainError, ShiftRecord};
+use crate::plant::limits::MAX_COORDS;
 use crate::plant::manoeuvre::{with_window, Manoeuvre, ManoeuvreKind, ManoeuvreWindow};
 use crate::plant::model::Model;
 use crate::plant::solver::{ClutchTransition, LaneStepper, SolverCounts, SolverError};
@@ -172,9 +173,12 @@ impl Trace {
         self.t_s.push(ls.time_s());
         self.engine_torque_nm.push(ls.engine_torque_nm(l));
         self.mean_torque_nm.push(ls.mean_torque_nm(l));
-        for i in 0..ls.dof() {
-            self.theta_rad.push(ls.theta_abs(l, i));
-            self.omega_rad_s.push(ls.omega(l, i));
+        let n = ls.dof();
+        let (mut theta, mut omega) = ([0.0; MAX_COORDS], [0.0; MAX_COORDS]);
+        ls.state_of(l, &mut theta[..n], &mut omega[..n]);
+        for i in 0..n {
+            self.theta_rad.push(theta[i]);
+            self.omega_rad_s.push(omega[i]);
         }
         for m in 0..ls.meshes() {
             self.x_rel_m.push(ls.x_rel_m(l, m));

@@ -924,6 +924,22 @@ impl<const L: usize> LaneStepper<L> {
         super::dot(s.psi_row(i), &buf[..self.n]) + TWO_PI * self.turns[l] as f64 * s.rigid_shape[i]
     }
 
+    /// Lane `l`'s absolute angles and speeds of every coordinate, written
+    /// into `theta` and `omega` (as [`Stepper::theta_abs`] and
+    /// [`Stepper::omega`] give them; one gather of the lane's state).
+    pub fn state_of(&self, l: usize, theta: &mut [f64], omega: &mut [f64]) {
+        let (mut q, mut w) = ([0.0; MAX_MODES], [0.0; MAX_MODES]);
+        self.gather(&self.q, l, &mut q);
+        self.gather(&self.w, l, &mut w);
+        let s = &self.st[l];
+        let turns = TWO_PI * self.turns[l] as f64;
+        for i in 0..self.n.min(theta.len()).min(omega.len()) {
+            let row = s.psi_row(i);
+            theta[i] = super::dot(row, &q[..self.n]) + turns * s.rigid_shape[i];
+            omega[i] = super::dot(row, &w[..self.n]);
+        }
+    }
+
     /// Coordinates.
     pub fn dof(&self) -> usize {
         self.n
