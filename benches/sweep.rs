@@ -7,10 +7,15 @@
 //!
 //! The grid is the tip-in rate × transmission lash around the paper baseline
 //! (each run the full 1.93 s scenario at h = 1e-5 s, as `driveline sweep`
-//! runs it, jerk trace included), with the step `solver.kernel = "auto"`
-//! picks and with the scalar step, alternating. Each sweep is timed three
-//! times; the median is reported (min and max beside it). Without `--bench` (as under
-//! `cargo test --all-targets`) it runs once over a smaller grid, as a smoke test.
+//! runs it, jerk trace included). The first table is `driveline sweep`
+//! itself with `solver.kernel = "auto"` (the runs stepped eight to a batch
+//! in SIMD lanes on a CPU with AVX2 and FMA) and with the scalar step (each
+//! run alone), alternating; the second the same grid's runs through
+//! `batch::run_in_lanes` against each alone with the fused step
+//! (`batch::run_each_alone`), their results checked equal. Each is timed
+//! three times; the median is reported (min and max beside it). Without
+//! `--bench` (as under `cargo test --all-targets`) it runs once over a
+//! smaller grid, as a smoke test.
 
 use std::time::Instant;
 
@@ -117,8 +122,11 @@ fn lanes_vs_alone(grid: &Grid, reps: usize) -> anyhow::Result<()> {
     println!("| runs | runs/s (median of {reps}) | min | max |");
     println!("|---|---|---|---|");
     for (name, r) in [
-        ("alone (sim::run_many)", &mut alone),
-        ("in lanes (batch::run_in_lanes)", &mut lanes),
+        ("each alone (batch::run_each_alone)", &mut alone),
+        (
+            "in lanes (batch::run_in_lanes, what sim::run_many runs)",
+            &mut lanes,
+        ),
     ] {
         r.sort_by(f64::total_cmp);
         println!(
