@@ -2,6 +2,7 @@
 //! palette) and the figures of a run ([`run_figures`]) and of a sweep ([`sweep_figures`]),
 //! each drawn with the shared style and neither using the other.
 
+mod canvas;
 pub mod run_figures;
 mod style;
 pub mod sweep_figures;

@@ -25,6 +25,7 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::canvas::Canvas;
 use super::style::{colour, register_embedded_font, FONT};
 use crate::config::RunConfig;
 use crate::offline::sim::output::OutputError;
@@ -62,7 +63,7 @@ impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawE
     }
 }
 
-type Area<'b> = DrawingArea<BitMapBackend<'b>, Shift>;
+type Area<'b> = DrawingArea<Canvas<'b>, Shift>;
 
 /// A line's points thinned to what a panel `columns` px wide over `x` can
 /// show: per pixel column the first, lowest, highest and last point, in
@@ -134,7 +135,7 @@ fn figure(
 ) -> Result<(), DrawError> {
     let mut buf = vec![0; size.0 as usize * size.1 as usize * 3];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        let root = Canvas::with_buffer(&mut buf, size).into_drawing_area();
         root.fill(&WHITE)?;
         draw(&root)?;
         root.present()?;
@@ -160,8 +161,7 @@ fn write_png(path: &Path, size: (u32, u32), rgb: &[u8]) -> Result<(), DrawError>
     w.write_image_data(rgb).map_err(|e| err(&e))?;
     w.finish().map_err(|e| err(&e))
 }
-type Chart<'a, 'b> =
-    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+type Chart<'a, 'b> = ChartContext<'a, Canvas<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Writes the run's figures into `dir` (created if missing); nothing without a trace.
 pub fn write_plots(dir: &Path, r: &SimResult, cfg: &RunConfig) -> Result<(), OutputError> {

@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use plotters::style::{register_font, FontStyle, RGBColor};
 
 /// DejaVu Sans, embedded so that plotting does not depend on system fonts.
-const FONT_TTF: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+pub(crate) const FONT_TTF: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 /// The family name the charts ask for.
 pub(crate) const FONT: &str = "sans-serif";
 
