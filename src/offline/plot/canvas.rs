@@ -36,30 +36,73 @@ use plotters_backend::{
 use super::style::{FONT, FONT_TTF};
 
 /// `plotters`' bitmap backend with cached glyphs and brushed wide lines.
+///
+/// It holds the buffer and lends it to a [`BitMapBackend`] for each call it
+/// passes on (making one is a length check), so that its own text and lines
+/// write their pixels directly.
 pub(crate) struct Canvas<'a> {
-    inner: BitMapBackend<'a>,
+    buf: &'a mut [u8],
+    size: (u32, u32),
 }
 
 impl<'a> Canvas<'a> {
-    /// A canvas over `buf`, RGB, `size` px.
+    /// A canvas over `buf` (RGB, at least `size` px).
     pub(crate) fn with_buffer(buf: &'a mut [u8], size: (u32, u32)) -> Self {
-        Self {
-            inner: BitMapBackend::with_buffer(buf, size),
+        assert!(
+            buf.len() >= 3 * size.0 as usize * size.1 as usize,
+            "a canvas buffer of {} bytes for {size:?} px",
+            buf.len()
+        );
+        Self { buf, size }
+    }
+
+    /// The bitmap backend over the buffer, for one call.
+    fn bitmap(&mut self) -> BitMapBackend<'_> {
+        BitMapBackend::with_buffer(self.buf, self.size)
+    }
+
+    /// `c` over the pixel at `(x, y)` (inside the canvas), as
+    /// `plotters_bitmap` blends it: opaque from 255/256, else each channel
+    /// moved toward `c` by ⌊256 α⌋/256, rounding toward the old value.
+    #[inline]
+    fn blend(&mut self, (x, y): (i32, i32), c: BackendColor) {
+        let base = 3 * (y as usize * self.size.0 as usize + x as usize);
+        let px = &mut self.buf[base..base + 3];
+        let rgb = [c.rgb.0, c.rgb.1, c.rgb.2];
+        if c.alpha >= 1.0 - 1.0 / 256.0 {
+            px.copy_from_slice(&rgb);
+        } else if c.alpha > 0.0 {
+            let a = (c.alpha * 256.0).floor() as u64;
+            for (p, n) in px.iter_mut().zip(rgb) {
+                if n > *p {
+                    *p += (u64::from(n - *p) * a / 256) as u8;
+                } else {
+                    *p -= (u64::from(*p - n) * a / 256) as u8;
+                }
+            }
         }
     }
 
-    /// A 1-px-wide run of `w` pixels across the minor axis at `(x, y)` of the
-    /// major axis (`steep`: the major axis is y).
-    fn brush(&mut self, steep: bool, (x, y): BackendCoord, w: i32, c: BackendColor) {
-        for k in -(w / 2)..w - w / 2 {
-            let p = if steep { (x + k, y) } else { (x, y + k) };
-            // Outside the canvas is a no-op, never an error.
-            let _ = self.inner.draw_pixel(p, c);
+    /// The opaque rectangle `[p, q)` (corners in any order), clipped to the canvas.
+    fn fill(&mut self, p: BackendCoord, q: BackendCoord, c: BackendColor) {
+        let (w, h) = (self.size.0 as i32, self.size.1 as i32);
+        let (x0, x1) = (p.0.min(q.0).max(0), p.0.max(q.0).min(w));
+        let (y0, y1) = (p.1.min(q.1).max(0), p.1.max(q.1).min(h));
+        let rgb = [c.rgb.0, c.rgb.1, c.rgb.2];
+        for y in y0..y1 {
+            let row = 3 * (y as usize * w as usize);
+            for px in
+                self.buf[row + 3 * x0 as usize..row + 3 * x1.max(x0) as usize].chunks_exact_mut(3)
+            {
+                px.copy_from_slice(&rgb);
+            }
         }
     }
 
-    /// A segment `w` px wide, hard-edged: the brush at every pixel of the
-    /// major axis, centred on the line through `a` and `b`.
+    /// A segment `w` px wide, hard-edged: along the major axis, the pixels
+    /// nearest the line through `a` and `b`, each with `w` across the minor
+    /// axis. A stretch of them at the same minor coordinate (most of a steep
+    /// stroke of a thinned line) is one filled rectangle.
     fn wide_segment(&mut self, a: BackendCoord, b: BackendCoord, w: i32, c: BackendColor) {
         let steep = (b.1 - a.1).abs() > (b.0 - a.0).abs();
         // (major, minor) coordinates, from the lower major end.
@@ -71,9 +114,19 @@ impl<'a> Canvas<'a> {
         } else {
             0.0
         };
-        for m in m0..=m1 {
-            let n = (f64::from(n0) + slope * f64::from(m - m0)).round() as i32;
-            self.brush(steep, flip((m, n)), w, c);
+        let minor_at = |m: i32| (f64::from(n0) + slope * f64::from(m - m0)).round() as i32;
+        let (lo, hi) = (-(w / 2), w - w / 2);
+        let mut start = m0;
+        while start <= m1 {
+            let n = minor_at(start);
+            let mut end = start;
+            while end < m1 && minor_at(end + 1) == n {
+                end += 1;
+            }
+            // Corners in canvas coordinates; the far one exclusive.
+            let (p, q) = (flip((start, n + lo)), flip((end + 1, n + hi)));
+            self.fill(p, q, c);
+            start = end + 1;
         }
     }
 }
@@ -130,15 +183,16 @@ impl DrawingBackend for Canvas<'_> {
     type ErrorType = <BitMapBackend<'static> as DrawingBackend>::ErrorType;
 
     fn get_size(&self) -> (u32, u32) {
-        self.inner.get_size()
+        self.size
     }
 
     fn ensure_prepared(&mut self) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.ensure_prepared()
+        // A buffer is always ready and has nothing to present.
+        Ok(())
     }
 
     fn present(&mut self) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.present()
+        Ok(())
     }
 
     fn draw_pixel(
@@ -146,7 +200,14 @@ impl DrawingBackend for Canvas<'_> {
         point: BackendCoord,
         color: BackendColor,
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.draw_pixel(point, color)
+        if point.0 >= 0
+            && point.1 >= 0
+            && (point.0 as u32) < self.size.0
+            && (point.1 as u32) < self.size.1
+        {
+            self.blend(point, color);
+        }
+        Ok(())
     }
 
     fn draw_line<S: BackendStyle>(
@@ -155,7 +216,7 @@ impl DrawingBackend for Canvas<'_> {
         to: BackendCoord,
         style: &S,
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.draw_line(from, to, style)
+        self.bitmap().draw_line(from, to, style)
     }
 
     fn draw_rect<S: BackendStyle>(
@@ -165,7 +226,8 @@ impl DrawingBackend for Canvas<'_> {
         style: &S,
         fill: bool,
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.draw_rect(upper_left, bottom_right, style, fill)
+        self.bitmap()
+            .draw_rect(upper_left, bottom_right, style, fill)
     }
 
     fn draw_path<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
@@ -176,7 +238,7 @@ impl DrawingBackend for Canvas<'_> {
         let (w, c) = (style.stroke_width(), style.color());
         // A translucent brush would blend twice where segments meet.
         if w < 2 || c.alpha < 1.0 {
-            return self.inner.draw_path(path, style);
+            return self.bitmap().draw_path(path, style);
         }
         let w = i32::try_from(w).unwrap_or(i32::MAX);
         let mut last: Option<BackendCoord> = None;
@@ -196,7 +258,7 @@ impl DrawingBackend for Canvas<'_> {
         style: &S,
         fill: bool,
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.draw_circle(center, radius, style, fill)
+        self.bitmap().draw_circle(center, radius, style, fill)
     }
 
     fn fill_polygon<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
@@ -204,7 +266,7 @@ impl DrawingBackend for Canvas<'_> {
         vert: I,
         style: &S,
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.fill_polygon(vert, style)
+        self.bitmap().fill_polygon(vert, style)
     }
 
     fn draw_text<S: BackendTextStyle>(
@@ -215,7 +277,7 @@ impl DrawingBackend for Canvas<'_> {
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         if style.family().as_str() != FONT || !matches!(style.style(), FontStyle::Normal) {
             // Not the embedded font: plotters draws it.
-            return self.inner.draw_text(text, style, pos);
+            return self.bitmap().draw_text(text, style, pos);
         }
         // What `DrawingBackend::draw_text`'s default does, with the glyphs
         // from the cache.
@@ -254,7 +316,7 @@ impl DrawingBackend for Canvas<'_> {
                     let (x, y) = trans.transform(x + x_shift + dx - min_x, y + dy - min_y);
                     let (x, y) = (pos.0 + x, pos.1 + y);
                     if x >= 0 && x < w as i32 && y >= 0 && y < h as i32 {
-                        self.inner.draw_pixel((x, y), color.mix(f64::from(cov)))?;
+                        self.blend((x, y), color.mix(f64::from(cov)));
                     }
                 }
             }
@@ -268,7 +330,11 @@ impl DrawingBackend for Canvas<'_> {
         text: &str,
         style: &S,
     ) -> Result<(u32, u32), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.estimate_text_size(text, style)
+        // `DrawingBackend`'s default, which the bitmap backend keeps.
+        let ((x0, y0), (x1, y1)) = style
+            .layout_box(text)
+            .map_err(|e| DrawingErrorKind::FontError(Box::new(e)))?;
+        Ok(((x1 - x0) as u32, (y1 - y0) as u32))
     }
 
     fn blit_bitmap(
@@ -277,7 +343,7 @@ impl DrawingBackend for Canvas<'_> {
         size: (u32, u32),
         src: &[u8],
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        self.inner.blit_bitmap(pos, size, src)
+        self.bitmap().blit_bitmap(pos, size, src)
     }
 }
 
