@@ -3,6 +3,7 @@
 //! each drawn with the shared style and neither using the other.
 
 mod canvas;
+mod png_file;
 pub mod run_figures;
 mod style;
 pub mod sweep_figures;

@@ -26,6 +26,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::canvas::Canvas;
+use super::png_file;
 use super::style::{colour, register_embedded_font, FONT};
 use crate::config::RunConfig;
 use crate::offline::sim::output::OutputError;
@@ -140,27 +141,9 @@ fn figure(
         draw(&root)?;
         root.present()?;
     }
-    write_png(path, size, &buf)
+    png_file::write_png(path, size, &buf).map_err(DrawError)
 }
 
-/// Writes an RGB buffer as a PNG, fast: one filter (`Paeth`) for every row
-/// and fast deflate. The image encoder's adaptive filter choice tried every
-/// filter on every row, a third of `driveline sim`'s instructions, for files
-/// of the same size (1.14 MB against 1.22 MB for the baseline's five
-/// figures; `Sub` or `Up` alone give two to three times that).
-fn write_png(path: &Path, size: (u32, u32), rgb: &[u8]) -> Result<(), DrawError> {
-    let err = |e: &dyn std::fmt::Display| DrawError(format!("{}: {e}", path.display()));
-    let file = std::fs::File::create(path).map_err(|e| err(&e))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    enc.set_compression(png::Compression::Fast);
-    enc.set_filter(png::FilterType::Paeth);
-    enc.set_adaptive_filter(png::AdaptiveFilterType::NonAdaptive);
-    let mut w = enc.write_header().map_err(|e| err(&e))?;
-    w.write_image_data(rgb).map_err(|e| err(&e))?;
-    w.finish().map_err(|e| err(&e))
-}
 type Chart<'a, 'b> = ChartContext<'a, Canvas<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Writes the run's figures into `dir` (created if missing); nothing without a trace.
