@@ -127,20 +127,67 @@ fn thin(pts: impl IntoIterator<Item = (f64, f64)>, x: (f64, f64), columns: u32) 
     out
 }
 
-/// Draws a figure of `size` px on white into its own RGB buffer (so that
-/// figures can be drawn on several cores) and writes it to `path` as a PNG.
+/// One full-width band of a figure's rows, drawn on its own canvas.
+type Band<'a> = Box<dyn FnOnce(&Area<'_>) -> Result<(), DrawError> + Send + 'a>;
+
+/// Draws a figure of `size` px on white into its own RGB buffer and writes
+/// it to `path` as a PNG: `title` (text and size, pt) across the top, then
+/// each of `bands` in its area of the body as `layout` splits it (areas
+/// the whole width, top to bottom; one without a band is left blank).
+///
+/// The bands are drawn in parallel, each on a canvas over its own rows of
+/// the buffer: `plotters` draws an area's elements relative to the area
+/// and clipped to it, so a band has the pixels it would have drawn on the
+/// whole canvas, and a figure of several panels is not one long job.
 fn figure(
     path: &Path,
     size: (u32, u32),
-    draw: impl FnOnce(&Area<'_>) -> Result<(), DrawError>,
+    title: (&str, u32),
+    bands: Vec<Band<'_>>,
+    layout: impl for<'c> FnOnce(&Area<'c>) -> Vec<Area<'c>>,
 ) -> Result<(), DrawError> {
-    let mut buf = vec![0; size.0 as usize * size.1 as usize * 3];
-    {
+    let (w, h) = (size.0 as usize, size.1 as usize);
+    let mut buf = vec![255; 3 * w * h];
+    let rows: Vec<(usize, usize)> = {
         let root = Canvas::with_buffer(&mut buf, size).into_drawing_area();
-        root.fill(&WHITE)?;
-        draw(&root)?;
-        root.present()?;
+        let body = root.titled(title.0, (FONT, title.1))?;
+        layout(&body)
+            .iter()
+            .map(|a| {
+                let ((x0, y0), (aw, ah)) = (a.get_base_pixel(), a.dim_in_pixel());
+                (x0 == 0 && aw as usize == w && y0 >= 0)
+                    .then_some((y0 as usize, ah as usize))
+                    .ok_or_else(|| DrawError(format!("a band at ({x0}, {y0}), {aw} px wide")))
+            })
+            .collect::<Result<_, _>>()?
+    };
+    if rows.len() < bands.len() || rows.windows(2).any(|p| p[0].0 + p[0].1 > p[1].0) {
+        return Err(DrawError(format!(
+            "{} bands for the areas {rows:?}",
+            bands.len()
+        )));
     }
+    // The buffer's rows of each band, top to bottom.
+    let mut slices = Vec::with_capacity(rows.len());
+    let (mut rest, mut at) = (buf.as_mut_slice(), 0);
+    for &(y0, ah) in &rows {
+        let y0 = y0.min(h);
+        let ah = ah.min(h - y0);
+        let (_, tail) = std::mem::take(&mut rest).split_at_mut(3 * w * (y0 - at));
+        let (band, tail) = tail.split_at_mut(3 * w * ah);
+        slices.push((band, ah as u32));
+        (rest, at) = (tail, y0 + ah);
+    }
+    use rayon::prelude::*;
+    bands
+        .into_par_iter()
+        .zip(slices)
+        .try_for_each(|(draw, (band, ah))| {
+            let root = Canvas::with_buffer(band, (size.0, ah)).into_drawing_area();
+            draw(&root)?;
+            root.present()?;
+            Ok::<(), DrawError>(())
+        })?;
     png_file::write_png(path, size, &buf).map_err(DrawError)
 }
 
@@ -164,7 +211,8 @@ pub fn write_plots(dir: &Path, r: &SimResult, cfg: &RunConfig) -> Result<(), Out
         move |e: DrawError| OutputError::Plot { path, message: e.0 }
     };
 
-    // Every figure on its own core: each is drawn into its own buffer.
+    // Every figure in its own buffer, and each figure's bands on their own
+    // (see `figure`): nested jobs that the pool's threads share out.
     type Job<'j> = Box<dyn Fn(&Path) -> Result<(), DrawError> + Send + Sync + 'j>;
     let mut jobs: Vec<(PathBuf, Job<'_>)> = vec![
         (
@@ -431,63 +479,59 @@ fn draw_engine_torque(
     tr: &Trace,
     cfg: &RunConfig,
 ) -> Result<(), DrawError> {
-    let size = engine_torque_size();
-    figure(path, size, |root| {
-        let body = root.titled(
-            &format!("{}: engine torque (orders 1, 3, 6 on the mean)", r.name),
-            (FONT, 24),
-        )?;
-        let changes = torque_changes(cfg);
-        let (top, bottom) = body.split_vertically(MAIN_PANEL_PX);
-        let full = time_range(&tr.t_s);
-        let y = padded_range(
-            tr.engine_torque_nm
-                .iter()
-                .chain(&tr.mean_torque_nm)
-                .copied(),
-            MIN_HALF_SPAN_NM,
-        );
-        let panel = |area: &Area<'_>,
-                     caption: &str,
-                     x: (f64, f64),
-                     y: (f64, f64),
-                     legend: bool|
-         -> Result<(), DrawError> {
-            let rows = rows_in(&tr.t_s, x);
-            let mut chart = time_chart(area, caption, "torque [N·m]", x, y)?;
-            let t = &tr.t_s[rows.clone()];
-            let line = |v: &[f64]| {
-                let v = slice(v, &rows);
-                thin(t.iter().copied().zip(v.iter().copied()), x, WIDTH_PX)
-            };
-            chart
-                .draw_series(LineSeries::new(
-                    line(&tr.engine_torque_nm),
-                    colour(0).stroke_width(1),
-                ))?
-                .label("engine torque with harmonics")
-                .legend(line_legend(colour(0), 2));
-            chart
-                .draw_series(LineSeries::new(
-                    line(&tr.mean_torque_nm),
-                    BLACK.stroke_width(2),
-                ))?
-                .label("mean torque")
-                .legend(line_legend(BLACK, 2));
-            if legend {
-                legend_box(&mut chart, SeriesLabelPosition::UpperRight)?;
-            }
-            Ok(())
-        };
-        panel(&top, "whole run", full, y, true)?;
-        let windows: Vec<((f64, f64), bool, f64)> = changes
+    let changes = torque_changes(cfg);
+    let full = time_range(&tr.t_s);
+    let y = padded_range(
+        tr.engine_torque_nm
             .iter()
-            .take(2)
-            .filter_map(|&(a, b, rising)| clip((a - 0.03, b + 0.06), full).map(|w| (w, rising, a)))
-            .collect();
-        if !windows.is_empty() {
+            .chain(&tr.mean_torque_nm)
+            .copied(),
+        MIN_HALF_SPAN_NM,
+    );
+    let panel = |area: &Area<'_>,
+                 caption: &str,
+                 x: (f64, f64),
+                 y: (f64, f64),
+                 legend: bool|
+     -> Result<(), DrawError> {
+        let rows = rows_in(&tr.t_s, x);
+        let mut chart = time_chart(area, caption, "torque [N·m]", x, y)?;
+        let t = &tr.t_s[rows.clone()];
+        let line = |v: &[f64]| {
+            let v = slice(v, &rows);
+            thin(t.iter().copied().zip(v.iter().copied()), x, WIDTH_PX)
+        };
+        chart
+            .draw_series(LineSeries::new(
+                line(&tr.engine_torque_nm),
+                colour(0).stroke_width(1),
+            ))?
+            .label("engine torque with harmonics")
+            .legend(line_legend(colour(0), 2));
+        chart
+            .draw_series(LineSeries::new(
+                line(&tr.mean_torque_nm),
+                BLACK.stroke_width(2),
+            ))?
+            .label("mean torque")
+            .legend(line_legend(BLACK, 2));
+        if legend {
+            legend_box(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        Ok(())
+    };
+    let windows: Vec<((f64, f64), bool, f64)> = changes
+        .iter()
+        .take(2)
+        .filter_map(|&(a, b, rising)| clip((a - 0.03, b + 0.06), full).map(|w| (w, rising, a)))
+        .collect();
+    let (panel, windows) = (&panel, &windows);
+    let mut bands: Vec<Band<'_>> =
+        vec![Box::new(move |top| panel(top, "whole run", full, y, true))];
+    if !windows.is_empty() {
+        bands.push(Box::new(move |bottom| {
             let cols = bottom.split_evenly((1, windows.len()));
-            for (area, &(w, rising, start)) in cols.iter().zip(&windows) {
+            for (area, &(w, rising, start)) in cols.iter().zip(windows) {
                 let rows = rows_in(&tr.t_s, w);
                 let yw = padded_range(
                     slice(&tr.engine_torque_nm, &rows)
@@ -502,8 +546,13 @@ fn draw_engine_torque(
                 );
                 panel(area, &what, w, yw, false)?;
             }
-        }
-        Ok(())
+            Ok(())
+        }));
+    }
+    let title = format!("{}: engine torque (orders 1, 3, 6 on the mean)", r.name);
+    figure(path, engine_torque_size(), (&title, 24), bands, |body| {
+        let (top, bottom) = body.split_vertically(MAIN_PANEL_PX);
+        vec![top, bottom]
     })
 }
 
@@ -528,104 +577,109 @@ fn speed_levels(cfg: &RunConfig) -> Vec<(f64, Vec<usize>)> {
 }
 
 fn draw_speeds(path: &Path, r: &SimResult, tr: &Trace, cfg: &RunConfig) -> Result<(), DrawError> {
-    let size = speeds_size(cfg);
-    figure(path, size, |root| {
-        let body = root.titled(&format!("{}: component speeds", r.name), (FONT, 24))?;
-        let levels = speed_levels(cfg);
-        let areas = body.split_evenly((levels.len() + 1, 1));
-        let full = time_range(&tr.t_s);
-        let n = tr.coordinates.len();
-        let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
-        // Room on the right of every panel for a legend column.
-        const LEGEND_W: i32 = 190;
-        let rpm_of = |i: usize| -> Vec<(f64, f64)> {
-            tr.t_s
-                .iter()
-                .copied()
-                .zip(tr.omega_of(i).map(|w| w * RAD_S_TO_RPM))
-                .collect()
-        };
-        for ((ratio, members), area) in levels.iter().zip(&areas) {
-            let members: Vec<usize> = members.iter().copied().filter(|&i| i < n).collect();
-            let series: Vec<Vec<(f64, f64)>> = members.iter().map(|&i| rpm_of(i)).collect();
-            let y = padded_range(series.iter().flatten().map(|p| p.1), MIN_HALF_SPAN_RPM);
-            let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
-            let caption =
-                format!("coordinates turning at ×{ratio:.4} the engine speed (rigid gearing)");
-            let mut chart = time_chart(&plot, &caption, "speed [rpm]", full, y)?;
-            let entries = speed_lines(&mut chart, &members, &series, full, &name)?;
-            side_legend(&legend, &entries, 8, 40)?;
-        }
-        // Wind-up rate: speed referred to the engine less the road-load coordinate's,
-        // which removes the rigid-body acceleration and leaves the shuffle.
-        if let Some(area) = areas.last() {
-            let u = cfg.model.rigid_shape.as_slice();
-            // With a gearbox, each row at the ratios of the gear it was in (the
-            // off-going one during a shift), so that the wind-up after a shift
-            // is again about zero.
-            let per_gear: Vec<Vec<f64>> = match &cfg.model.powertrain.gearbox {
-                Some(gb) if !tr.gear.is_empty() => (1..=gb.gear_count())
-                    .map(|g| {
-                        crate::plant::drivetrain::model_in_gear(&cfg.model, g)
-                            .map_or_else(|_| u.to_vec(), |m| m.rigid_shape.as_slice().to_vec())
-                    })
-                    .collect(),
-                _ => Vec::new(),
-            };
-            let shape = |row: usize| -> &[f64] {
-                tr.gear
-                    .get(row)
-                    .and_then(|&g| per_gear.get(usize::from(g).wrapping_sub(1)))
-                    .map_or(u, Vec::as_slice)
-            };
-            let road = cfg.model.powertrain.road_load_coordinate;
-            let w_road: Vec<f64> = if road < n {
-                tr.omega_of(road)
-                    .enumerate()
-                    .map(|(row, w)| w / shape(row).get(road).copied().unwrap_or(1.0))
-                    .collect()
-            } else {
-                vec![0.0; tr.len()]
-            };
-            let others: Vec<usize> = (0..n.min(u.len()))
-                .filter(|&i| i != road && u[i] != 0.0)
-                .collect();
-            let series: Vec<Vec<(f64, f64)>> = others
-                .iter()
-                .map(|&i| {
-                    tr.t_s
-                        .iter()
-                        .copied()
-                        .zip(
-                            tr.omega_of(i)
-                                .zip(&w_road)
-                                .enumerate()
-                                .map(|(row, (w, wr))| (w / shape(row)[i] - wr) * RAD_S_TO_RPM),
-                        )
-                        .collect()
+    let levels = speed_levels(cfg);
+    let full = time_range(&tr.t_s);
+    let n = tr.coordinates.len();
+    let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
+    // Room on the right of every panel for a legend column.
+    const LEGEND_W: i32 = 190;
+    let rpm_of = |i: usize| -> Vec<(f64, f64)> {
+        tr.t_s
+            .iter()
+            .copied()
+            .zip(tr.omega_of(i).map(|w| w * RAD_S_TO_RPM))
+            .collect()
+    };
+    let (name, rpm_of) = (&name, &rpm_of);
+    let mut bands: Vec<Band<'_>> = levels
+        .iter()
+        .map(|(ratio, members)| -> Band<'_> {
+            Box::new(move |area| {
+                let members: Vec<usize> = members.iter().copied().filter(|&i| i < n).collect();
+                let series: Vec<Vec<(f64, f64)>> = members.iter().map(|&i| rpm_of(i)).collect();
+                let y = padded_range(series.iter().flatten().map(|p| p.1), MIN_HALF_SPAN_RPM);
+                let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
+                let caption =
+                    format!("coordinates turning at ×{ratio:.4} the engine speed (rigid gearing)");
+                let mut chart = time_chart(&plot, &caption, "speed [rpm]", full, y)?;
+                let entries = speed_lines(&mut chart, &members, &series, full, name)?;
+                side_legend(&legend, &entries, 8, 40)
+            })
+        })
+        .collect();
+    // Wind-up rate: speed referred to the engine less the road-load coordinate's,
+    // which removes the rigid-body acceleration and leaves the shuffle.
+    bands.push(Box::new(move |area| {
+        let u = cfg.model.rigid_shape.as_slice();
+        // With a gearbox, each row at the ratios of the gear it was in (the
+        // off-going one during a shift), so that the wind-up after a shift
+        // is again about zero.
+        let per_gear: Vec<Vec<f64>> = match &cfg.model.powertrain.gearbox {
+            Some(gb) if !tr.gear.is_empty() => (1..=gb.gear_count())
+                .map(|g| {
+                    crate::plant::drivetrain::model_in_gear(&cfg.model, g)
+                        .map_or_else(|_| u.to_vec(), |m| m.rigid_shape.as_slice().to_vec())
                 })
-                .collect();
-            let y = padded_range(
-                series.iter().flatten().map(|p| p.1).chain([0.0]),
-                MIN_HALF_SPAN_RPM,
-            );
-            let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
-            let caption = format!(
-                "wind-up rate: speed referred to the engine less {}'s (the shuffle)",
-                name(road)
-            );
-            let mut chart = time_chart(
-                &plot,
-                &caption,
-                "Δ speed, referred to engine [rpm]",
-                full,
-                y,
-            )?;
-            zero_line(&mut chart, full, y)?;
-            let entries = speed_lines(&mut chart, &others, &series, full, &name)?;
-            side_legend(&legend, &entries, 8, 40)?;
-        }
-        Ok(())
+                .collect(),
+            _ => Vec::new(),
+        };
+        let shape = |row: usize| -> &[f64] {
+            tr.gear
+                .get(row)
+                .and_then(|&g| per_gear.get(usize::from(g).wrapping_sub(1)))
+                .map_or(u, Vec::as_slice)
+        };
+        let road = cfg.model.powertrain.road_load_coordinate;
+        let w_road: Vec<f64> = if road < n {
+            tr.omega_of(road)
+                .enumerate()
+                .map(|(row, w)| w / shape(row).get(road).copied().unwrap_or(1.0))
+                .collect()
+        } else {
+            vec![0.0; tr.len()]
+        };
+        let others: Vec<usize> = (0..n.min(u.len()))
+            .filter(|&i| i != road && u[i] != 0.0)
+            .collect();
+        let series: Vec<Vec<(f64, f64)>> = others
+            .iter()
+            .map(|&i| {
+                tr.t_s
+                    .iter()
+                    .copied()
+                    .zip(
+                        tr.omega_of(i)
+                            .zip(&w_road)
+                            .enumerate()
+                            .map(|(row, (w, wr))| (w / shape(row)[i] - wr) * RAD_S_TO_RPM),
+                    )
+                    .collect()
+            })
+            .collect();
+        let y = padded_range(
+            series.iter().flatten().map(|p| p.1).chain([0.0]),
+            MIN_HALF_SPAN_RPM,
+        );
+        let (plot, legend) = area.split_horizontally(WIDTH_PX as i32 - LEGEND_W);
+        let caption = format!(
+            "wind-up rate: speed referred to the engine less {}'s (the shuffle)",
+            name(road)
+        );
+        let mut chart = time_chart(
+            &plot,
+            &caption,
+            "Δ speed, referred to engine [rpm]",
+            full,
+            y,
+        )?;
+        zero_line(&mut chart, full, y)?;
+        let entries = speed_lines(&mut chart, &others, &series, full, name)?;
+        side_legend(&legend, &entries, 8, 40)
+    }));
+    let panels = bands.len();
+    let title = format!("{}: component speeds", r.name);
+    figure(path, speeds_size(cfg), (&title, 24), bands, |body| {
+        body.split_evenly((panels, 1))
     })
 }
 
@@ -653,94 +707,101 @@ fn draw_shaft_twist(
     tr: &Trace,
     cfg: &RunConfig,
 ) -> Result<(), DrawError> {
-    let size = shaft_twist_size(cfg);
-    figure(path, size, |root| {
-        let body = root.titled(
-            &format!("{}: shaft twist θ_a − θ_b (a → b)", r.name),
-            (FONT, 24),
-        )?;
-        let shafts = &cfg.model.powertrain.shafts;
-        let order = shaft_order(cfg);
-        let full = time_range(&tr.t_s);
-        let n = tr.coordinates.len();
-        let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
-        let mut rest = body;
-        for (k, &(s, tall)) in order.iter().enumerate() {
-            let shaft = &shafts[s];
-            let area = if k + 1 == order.len() {
-                rest.clone()
+    let shafts = &cfg.model.powertrain.shafts;
+    let order = shaft_order(cfg);
+    let full = time_range(&tr.t_s);
+    let n = tr.coordinates.len();
+    let name = |i: usize| tr.coordinates.get(i).map_or("?", String::as_str);
+    let name = &name;
+    let bands: Vec<Band<'_>> = order
+        .iter()
+        .map(|&(s, tall)| -> Band<'_> {
+            Box::new(move |area| {
+                let shaft = &shafts[s];
+                let pts: Vec<(f64, f64)> = if shaft.a < n && shaft.b < n {
+                    tr.t_s
+                        .iter()
+                        .copied()
+                        .zip(
+                            tr.theta_of(shaft.a)
+                                .zip(tr.theta_of(shaft.b))
+                                .map(|(a, b)| (a - b).to_degrees()),
+                        )
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                let y = padded_range(pts.iter().map(|p| p.1), MIN_HALF_SPAN_DEG);
+                let k_nm_per_deg = shaft.stiffness_nm_per_rad.to_radians();
+                let caption = format!(
+                    "{} ({} → {}), k = {} N·m/rad",
+                    shaft.name,
+                    name(shaft.a),
+                    name(shaft.b),
+                    shaft.stiffness_nm_per_rad
+                );
+                let (y2a, y2b) = (y.0 * k_nm_per_deg, y.1 * k_nm_per_deg);
+                let y2 = if y2b > y2a { (y2a, y2b) } else { (0.0, 1.0) };
+                let mut chart = ChartBuilder::on(area)
+                    .caption(caption, (FONT, CAPTION_PT))
+                    .margin(12)
+                    .x_label_area_size(48)
+                    .y_label_area_size(82)
+                    .right_y_label_area_size(90)
+                    .build_cartesian_2d(full.0..full.1, y.0..y.1)?
+                    .set_secondary_coord(full.0..full.1, y2.0..y2.1);
+                let (span, span2) = (y.1 - y.0, y2.1 - y2.0);
+                let fmt = move |v: &f64| tick_label(*v, span);
+                let fmt2 = move |v: &f64| tick_label(*v, span2);
+                chart
+                    .configure_mesh()
+                    .x_desc("time [s]")
+                    .y_desc("twist [deg]")
+                    .y_label_formatter(&fmt)
+                    .max_light_lines(2)
+                    .label_style((FONT, LABEL_PT))
+                    .axis_desc_style((FONT, DESC_PT))
+                    .light_line_style(RGBColor(235, 235, 235))
+                    .bold_line_style(RGBColor(205, 205, 205))
+                    .draw()?;
+                chart
+                    .configure_secondary_axes()
+                    .y_desc("shaft torque [N·m]")
+                    .y_label_formatter(&fmt2)
+                    .label_style((FONT, LABEL_PT))
+                    .axis_desc_style((FONT, DESC_PT))
+                    .draw()?;
+                if y.0 < 0.0 && y.1 > 0.0 {
+                    chart.draw_series(LineSeries::new(
+                        [(full.0, 0.0), (full.1, 0.0)],
+                        BLACK.mix(0.6).stroke_width(1),
+                    ))?;
+                }
+                let c = if tall { colour(3) } else { colour(0) };
+                chart.draw_series(LineSeries::new(
+                    thin(pts, full, WIDTH_PX),
+                    c.stroke_width(2),
+                ))?;
+                Ok(())
+            })
+        })
+        .collect();
+    let title = format!("{}: shaft twist θ_a − θ_b (a → b)", r.name);
+    figure(path, shaft_twist_size(cfg), (&title, 24), bands, |body| {
+        // The highlighted shafts taller; the last takes what is left.
+        let mut areas = Vec::new();
+        let mut rest = body.clone();
+        for (k, &(_, tall)) in order.iter().enumerate() {
+            if k + 1 == order.len() {
+                areas.push(rest.clone());
             } else {
                 let (a, b) =
                     rest.split_vertically(if tall { SHAFT_MAIN_PX } else { SHAFT_OTHER_PX });
+                areas.push(a);
                 rest = b;
-                a
-            };
-            let pts: Vec<(f64, f64)> = if shaft.a < n && shaft.b < n {
-                tr.t_s
-                    .iter()
-                    .copied()
-                    .zip(
-                        tr.theta_of(shaft.a)
-                            .zip(tr.theta_of(shaft.b))
-                            .map(|(a, b)| (a - b).to_degrees()),
-                    )
-                    .collect()
-            } else {
-                Vec::new()
-            };
-            let y = padded_range(pts.iter().map(|p| p.1), MIN_HALF_SPAN_DEG);
-            let k_nm_per_deg = shaft.stiffness_nm_per_rad.to_radians();
-            let caption = format!(
-                "{} ({} → {}), k = {} N·m/rad",
-                shaft.name,
-                name(shaft.a),
-                name(shaft.b),
-                shaft.stiffness_nm_per_rad
-            );
-            let (y2a, y2b) = (y.0 * k_nm_per_deg, y.1 * k_nm_per_deg);
-            let y2 = if y2b > y2a { (y2a, y2b) } else { (0.0, 1.0) };
-            let mut chart = ChartBuilder::on(&area)
-                .caption(caption, (FONT, CAPTION_PT))
-                .margin(12)
-                .x_label_area_size(48)
-                .y_label_area_size(82)
-                .right_y_label_area_size(90)
-                .build_cartesian_2d(full.0..full.1, y.0..y.1)?
-                .set_secondary_coord(full.0..full.1, y2.0..y2.1);
-            let (span, span2) = (y.1 - y.0, y2.1 - y2.0);
-            let fmt = move |v: &f64| tick_label(*v, span);
-            let fmt2 = move |v: &f64| tick_label(*v, span2);
-            chart
-                .configure_mesh()
-                .x_desc("time [s]")
-                .y_desc("twist [deg]")
-                .y_label_formatter(&fmt)
-                .max_light_lines(2)
-                .label_style((FONT, LABEL_PT))
-                .axis_desc_style((FONT, DESC_PT))
-                .light_line_style(RGBColor(235, 235, 235))
-                .bold_line_style(RGBColor(205, 205, 205))
-                .draw()?;
-            chart
-                .configure_secondary_axes()
-                .y_desc("shaft torque [N·m]")
-                .y_label_formatter(&fmt2)
-                .label_style((FONT, LABEL_PT))
-                .axis_desc_style((FONT, DESC_PT))
-                .draw()?;
-            if y.0 < 0.0 && y.1 > 0.0 {
-                chart.draw_series(LineSeries::new(
-                    [(full.0, 0.0), (full.1, 0.0)],
-                    BLACK.mix(0.6).stroke_width(1),
-                ))?;
             }
-            let c = if tall { colour(3) } else { colour(0) };
-            chart.draw_series(LineSeries::new(
-                thin(pts, full, WIDTH_PX),
-                c.stroke_width(2),
-            ))?;
         }
-        Ok(())
+        areas
     })
 }
 
@@ -888,118 +949,113 @@ fn draw_mesh(
     m: usize,
 ) -> Result<(), DrawError> {
     let size = mesh_size();
-    figure(path, size, |root| {
-        let mesh_name = tr.meshes.get(m).map_or("?", String::as_str);
-        let lash_m = cfg.model.powertrain.meshes.get(m).map_or(0.0, |x| x.lash_m);
-        let half_mm = 0.5 * lash_m * 1e3;
-        let events: Vec<&ClunkEvent> = r.events.iter().filter(|e| e.mesh == m).collect();
-        let counts = r.impacts_per_mesh().get(m).copied().unwrap_or_default();
-        let raw = r.raw_impacts.get(m).copied().unwrap_or(0);
-        let body = root.titled(
-        &format!(
+    let mesh_name = tr.meshes.get(m).map_or("?", String::as_str);
+    let lash_m = cfg.model.powertrain.meshes.get(m).map_or(0.0, |x| x.lash_m);
+    let half_mm = 0.5 * lash_m * 1e3;
+    let events: Vec<&ClunkEvent> = r.events.iter().filter(|e| e.mesh == m).collect();
+    let counts = r.impacts_per_mesh().get(m).copied().unwrap_or_default();
+    let raw = r.raw_impacts.get(m).copied().unwrap_or(0);
+    let title = format!(
             "{}: mesh {mesh_name}, relative displacement x_rel: {} clunk events ({} double-, {} single-sided), {raw} raw re-entries",
             r.name,
             counts.total(),
             counts.double,
             counts.single
-        ),
-        (FONT, 20),
-    )?;
-        let x_mm: Vec<f64> = tr.x_rel_of(m).map(|x| x * 1e3).collect();
-        let full = time_range(&tr.t_s);
-        let series_in = |w: (f64, f64)| -> Vec<(f64, f64)> {
-            let rows = rows_in(&tr.t_s, w);
-            tr.t_s[rows.clone()]
-                .iter()
-                .copied()
-                .zip(x_mm.get(rows).unwrap_or(&[]).iter().copied())
-                .collect()
-        };
-
-        // Where to look closer: the first event, else the first change of contact state.
-        let k = tr.meshes.len().max(1);
-        let first_change = tr
-            .contact
+        );
+    let x_mm: Vec<f64> = tr.x_rel_of(m).map(|x| x * 1e3).collect();
+    let full = time_range(&tr.t_s);
+    let series_in = |w: (f64, f64)| -> Vec<(f64, f64)> {
+        let rows = rows_in(&tr.t_s, w);
+        tr.t_s[rows.clone()]
             .iter()
-            .skip(m)
-            .step_by(k)
-            .zip(&tr.t_s)
-            .scan(None, |prev: &mut Option<i8>, (&c, &t)| {
-                let changed = prev.is_some_and(|p| p != c);
-                *prev = Some(c);
-                Some((changed, t))
-            })
-            .find_map(|(changed, t)| changed.then_some(t));
-        let focus = events.first().map(|e| e.t_s).or(first_change);
-        let (top, bottom) = if focus.is_some() {
-            body.split_vertically(MAIN_PANEL_PX)
-        } else {
-            (body.clone(), body.clone())
-        };
+            .copied()
+            .zip(x_mm.get(rows).unwrap_or(&[]).iter().copied())
+            .collect()
+    };
 
-        // One panel of x_rel over `x`; `y` defaults to the data and both lash lines.
-        let panel = |area: &Area<'_>,
-                     caption: &str,
-                     x: (f64, f64),
-                     y: Option<(f64, f64)>,
-                     legend: bool|
-         -> Result<(), DrawError> {
-            let pts = series_in(x);
-            let y = y.unwrap_or_else(|| {
-                padded_range(
-                    pts.iter().map(|p| p.1).chain([-half_mm, half_mm]),
-                    MIN_HALF_SPAN_MM,
-                )
-            });
-            let mut chart = time_chart(area, caption, "x_rel [mm]", x, y)?;
-            if half_mm > 0.0 {
-                chart.draw_series([Rectangle::new(
-                    [(x.0, (-half_mm).max(y.0)), (x.1, half_mm.min(y.1))],
-                    RGBColor(120, 120, 120).mix(0.08).filled(),
-                )])?;
-            }
-            let mut labelled = false;
-            for v in [half_mm, -half_mm] {
-                if !(y.0..=y.1).contains(&v) {
-                    continue;
-                }
-                let s = chart.draw_series(DashedLineSeries::new(
-                    [(x.0, v), (x.1, v)],
-                    10,
-                    6,
-                    LASH_COLOUR.stroke_width(2),
-                ))?;
-                if legend && !labelled {
-                    s.label(format!("±lash/2 = ±{half_mm:.3} mm"))
-                        .legend(line_legend(LASH_COLOUR, 2));
-                    labelled = true;
-                }
-            }
-            for (j, run) in clip_y(&pts, y).into_iter().enumerate() {
-                let s = chart.draw_series(LineSeries::new(
-                    thin(run, x, WIDTH_PX),
-                    BLACK.stroke_width(1),
-                ))?;
-                if legend && j == 0 {
-                    s.label("x_rel = r_driving θ_driving − r_driven θ_driven")
-                        .legend(line_legend(BLACK, 2));
-                }
-            }
-            draw_events(&mut chart, &events, half_mm, (x, y), legend, legend)?;
-            if legend {
-                legend_box(&mut chart, SeriesLabelPosition::MiddleLeft)?;
-            }
-            Ok(())
-        };
+    // Where to look closer: the first event, else the first change of contact state.
+    let k = tr.meshes.len().max(1);
+    let first_change = tr
+        .contact
+        .iter()
+        .skip(m)
+        .step_by(k)
+        .zip(&tr.t_s)
+        .scan(None, |prev: &mut Option<i8>, (&c, &t)| {
+            let changed = prev.is_some_and(|p| p != c);
+            *prev = Some(c);
+            Some((changed, t))
+        })
+        .find_map(|(changed, t)| changed.then_some(t));
+    let focus = events.first().map(|e| e.t_s).or(first_change);
 
+    // One panel of x_rel over `x`; `y` defaults to the data and both lash lines.
+    let panel = |area: &Area<'_>,
+                 caption: &str,
+                 x: (f64, f64),
+                 y: Option<(f64, f64)>,
+                 legend: bool|
+     -> Result<(), DrawError> {
+        let pts = series_in(x);
+        let y = y.unwrap_or_else(|| {
+            padded_range(
+                pts.iter().map(|p| p.1).chain([-half_mm, half_mm]),
+                MIN_HALF_SPAN_MM,
+            )
+        });
+        let mut chart = time_chart(area, caption, "x_rel [mm]", x, y)?;
+        if half_mm > 0.0 {
+            chart.draw_series([Rectangle::new(
+                [(x.0, (-half_mm).max(y.0)), (x.1, half_mm.min(y.1))],
+                RGBColor(120, 120, 120).mix(0.08).filled(),
+            )])?;
+        }
+        let mut labelled = false;
+        for v in [half_mm, -half_mm] {
+            if !(y.0..=y.1).contains(&v) {
+                continue;
+            }
+            let s = chart.draw_series(DashedLineSeries::new(
+                [(x.0, v), (x.1, v)],
+                10,
+                6,
+                LASH_COLOUR.stroke_width(2),
+            ))?;
+            if legend && !labelled {
+                s.label(format!("±lash/2 = ±{half_mm:.3} mm"))
+                    .legend(line_legend(LASH_COLOUR, 2));
+                labelled = true;
+            }
+        }
+        for (j, run) in clip_y(&pts, y).into_iter().enumerate() {
+            let s = chart.draw_series(LineSeries::new(
+                thin(run, x, WIDTH_PX),
+                BLACK.stroke_width(1),
+            ))?;
+            if legend && j == 0 {
+                s.label("x_rel = r_driving θ_driving − r_driven θ_driven")
+                    .legend(line_legend(BLACK, 2));
+            }
+        }
+        draw_events(&mut chart, &events, half_mm, (x, y), legend, legend)?;
+        if legend {
+            legend_box(&mut chart, SeriesLabelPosition::MiddleLeft)?;
+        }
+        Ok(())
+    };
+
+    let (panel, events, series_in) = (&panel, &events, &series_in);
+    let mut bands: Vec<Band<'_>> = vec![Box::new(move |top| {
         panel(
-            &top,
+            top,
             "whole run (shaded: inside the lash, no mesh force; labels: impact velocity)",
             full,
             None,
             true,
-        )?;
-        if let Some(t1) = focus {
+        )
+    })];
+    if let Some(t1) = focus {
+        bands.push(Box::new(move |bottom| {
             let cols = bottom.split_evenly((1, 2));
             // The first events: up to 300 ms (about one and a half shuffle periods) after the first.
             let last = events
@@ -1031,8 +1087,17 @@ fn draw_mesh(
                     false,
                 )?;
             }
+            Ok(())
+        }));
+    }
+    figure(path, size, (&title, 20), bands, |body| {
+        let (top, bottom) = body.split_vertically(MAIN_PANEL_PX);
+        // Without a focus the whole run takes the body.
+        if focus.is_some() {
+            vec![top, bottom]
+        } else {
+            vec![body.clone()]
         }
-        Ok(())
     })
 }
 
