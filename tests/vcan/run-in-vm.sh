@@ -39,6 +39,8 @@
 #   -cpu max, whose AVX-512 and friends TCG emulates slowly and glibc's
 #   string functions pick: the node with telemetry on took 1.8 ms a frame
 #   instead of 0.5 ms and fell 40 % behind the wall clock; measured 2026-12-13),
+#   VCAN_VM_OPENBLAS_CORETYPE the guest's OPENBLAS_CORETYPE (default NEHALEM,
+#   whatever the host's says; see below),
 #   VCAN_VM_TCG extra -accel tcg options (e.g. thread=single),
 #   VCAN_VM_MEM guest memory in MiB
 #   (default 1024; its tmpfs /tmp and /run hold half of it: an hour-long
@@ -50,6 +52,13 @@ set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 timeout_s=${VCAN_VM_TIMEOUT:-600}
+# The guest's CPU, not the host's, is what OpenBLAS (numpy's, under the
+# opendbc peer) runs on: a host environment that names the host's core
+# (OPENBLAS_CORETYPE=Haswell, set on these machines' images, seen
+# 2026-12-24) makes it pick AVX2 kernels that die of SIGILL in the
+# x86-64-v2 guest. Name the guest's level, Nehalem, unless
+# VCAN_VM_OPENBLAS_CORETYPE says otherwise (with a raised VCAN_VM_CPU).
+export OPENBLAS_CORETYPE=${VCAN_VM_OPENBLAS_CORETYPE:-NEHALEM}
 cache=()
 systemd=0
 while (($#)); do
