@@ -20,7 +20,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::{run, shuffle_coordinate, SimError, SimOptions, SimResult, Trace};
+use super::{run, shuffle_coordinate, step_count, SimError, SimOptions, SimResult, Trace};
 use crate::config::RunConfig;
 use crate::plant::clunk::{ClunkDetector, ClunkNotice};
 use crate::plant::solver::{
@@ -69,14 +69,10 @@ impl Shape {
             dof: cfg.model.dof(),
             meshes: cfg.model.powertrain.meshes.len(),
             step_bits: cfg.solver.step_s.to_bits(),
-            steps: steps(cfg),
+            steps: step_count(cfg),
             iterations: cfg.solver.max_active_set_iterations,
         }
     }
-}
-
-fn steps(cfg: &RunConfig) -> u64 {
-    (cfg.scenario.duration_s / cfg.solver.step_s).round() as u64
 }
 
 /// A unit of work: configs (by index) stepped as one batch, or one alone.
@@ -215,7 +211,7 @@ pub fn run_batch<const L: usize>(
         let e = shuffle_coordinate(model);
         let road = model.powertrain.road_load_coordinate;
         let mut trace = (opts.decimate > 0)
-            .then(|| Trace::for_run(model, Vec::new(), steps(cfg), opts.decimate));
+            .then(|| Trace::for_run(model, Vec::new(), step_count(cfg), opts.decimate));
         if let Some(tr) = trace.as_mut() {
             tr.push_lane(&lanes, l);
         }
@@ -247,7 +243,7 @@ pub fn run_batch<const L: usize>(
     );
     let mut cursors = [0usize; L];
     let h = cfgs[0].solver.step_s;
-    let steps = steps(cfgs[0]);
+    let steps = step_count(cfgs[0]);
     let empty = StepReport::default();
     let mut out = [LaneStep::default(); L];
     let mut mean = [0.0; L];

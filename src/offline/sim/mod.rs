@@ -372,7 +372,7 @@ pub fn run_observed(
         det.set_manoeuvre(w.manoeuvre);
     }
     let h = cfg.solver.step_s;
-    let steps = (cfg.scenario.duration_s / h).round() as u64;
+    let steps = step_count(cfg);
     let mut trace = (opts.decimate > 0)
         .then(|| Trace::for_run(model, st.clutch_names().to_vec(), steps, opts.decimate));
     if let Some(tr) = trace.as_mut() {
@@ -495,6 +495,11 @@ pub fn run_observed(
         shuffle_peak_to_peak_rad_s: if w_max >= w_min { w_max - w_min } else { 0.0 },
         mesh_orders: orders.map(|o| o.finish()).unwrap_or_default(),
     })
+}
+
+/// The steps of a config's scenario.
+fn step_count(cfg: &RunConfig) -> u64 {
+    (cfg.scenario.duration_s / cfg.solver.step_s).round() as u64
 }
 
 /// The coordinate whose wind-up against the vehicle measures the shuffle:

@@ -863,14 +863,6 @@ impl<const L: usize> LaneStepper<L> {
         }
     }
 
-    /// Speed of coordinate `i` in lane `l`, rad/s (as [`Stepper::omega`]).
-    #[inline]
-    pub fn omega(&self, l: usize, i: usize) -> f64 {
-        let mut buf = [0.0; MAX_MODES];
-        self.gather(&self.w, l, &mut buf);
-        super::dot(self.st[l].psi_row(i), &buf[..self.n])
-    }
-
     /// Watches two coordinates per lane (lane `l`'s `a[l]` and `b[l]`),
     /// whose speeds [`LaneStepper::watched_omegas`] then gives every step.
     pub fn watch(&mut self, a: &[usize; L], b: &[usize; L]) {
@@ -914,14 +906,6 @@ impl<const L: usize> LaneStepper<L> {
             }
             add(&hsum(&acc), &tail)
         })
-    }
-
-    /// Absolute angle of coordinate `i` in lane `l`, rad (as [`Stepper::theta_abs`]).
-    pub fn theta_abs(&self, l: usize, i: usize) -> f64 {
-        let mut buf = [0.0; MAX_MODES];
-        self.gather(&self.q, l, &mut buf);
-        let s = &self.st[l];
-        super::dot(s.psi_row(i), &buf[..self.n]) + TWO_PI * self.turns[l] as f64 * s.rigid_shape[i]
     }
 
     /// Lane `l`'s absolute angles and speeds of every coordinate, written
