@@ -162,3 +162,39 @@ fn configs_the_lanes_do_not_model_run_alone_in_the_same_call() {
     assert!(!batch::lane_ready(&cfgs[1]) && !batch::lane_ready(&cfgs[2]));
     check(&cfgs, SimOptions { decimate: 0 });
 }
+
+#[test]
+fn a_road_load_shared_by_two_wheels_watches_its_coordinates_in_lanes() {
+    // Its shuffle takes the road-load coordinate's own speed, not the step's
+    // mean over both wheels: the batch then watches that coordinate, and
+    // must still give each run alone's range bit for bit. Without the
+    // scenario's braking, which the lanes do not model.
+    let cfgs: Vec<RunConfig> = (0..batch::LANES)
+        .map(|i| {
+            let mut c = load(
+                "hil-configs/vehicle/two-wheels.toml",
+                &[(
+                    "elements.transmission.lash_m",
+                    format!("{}", 0.0008 + 0.0002 * i as f64),
+                )],
+            );
+            c.scenario.brake = None;
+            c
+        })
+        .collect();
+    assert!(!cfgs[0].model.powertrain.loads.road_shared_with.is_empty());
+    if !batch::lane_ready(&cfgs[0]) {
+        println!("SKIPPED: no AVX2 + FMA here, so no config steps in lanes");
+        return;
+    }
+    let opts = SimOptions { decimate: 0 };
+    let lanes: Vec<&RunConfig> = cfgs.iter().collect();
+    let direct = batch::run_batch::<{ batch::LANES }>(&lanes, opts)
+        .expect("the two-wheel vehicle's lash variants step together");
+    for (cfg, got) in cfgs.iter().zip(&direct) {
+        let alone = sim::run(cfg, opts).expect("runs alone");
+        let got = got.as_ref().expect("runs");
+        assert!(alone.shuffle_peak_to_peak_rad_s > 0.0);
+        assert!(fingerprint(got) == fingerprint(&alone), "{}", cfg.name);
+    }
+}

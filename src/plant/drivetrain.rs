@@ -641,6 +641,12 @@ impl Drivetrain {
         self.stepper().omega_pair(i, j)
     }
 
+    /// The engine's and the road load's speeds ([`Stepper::engine_and_road_speeds`]).
+    #[inline]
+    pub fn engine_and_road_speeds(&self) -> (f64, f64) {
+        self.stepper().engine_and_road_speeds()
+    }
+
     /// Absolute angles and speeds of the first `theta.len()` coordinates,
     /// as [`Drivetrain::theta_abs`] and [`Drivetrain::omega`] give them.
     pub fn state_abs_into(&self, theta: &mut [f64], omega: &mut [f64]) {

@@ -333,10 +333,18 @@ pub fn run_batch<const L: usize>(
             last_impact_s: f64::NEG_INFINITY,
         });
     }
-    lanes.watch(
-        &std::array::from_fn(|l| runs[l].e),
-        &std::array::from_fn(|l| runs[l].road),
-    );
+    // The shuffle's speeds: the step's own projections where a run alone
+    // takes them ([`super::shuffle_speeds_projected`]), else the watched
+    // coordinates' (only in a batch that has such a lane).
+    let projected: [bool; L] =
+        std::array::from_fn(|l| super::shuffle_speeds_projected(&cfgs[l].model));
+    let watching = !projected.iter().all(|&p| p);
+    if watching {
+        lanes.watch(
+            &std::array::from_fn(|l| runs[l].e),
+            &std::array::from_fn(|l| runs[l].road),
+        );
+    }
     let mut profiles =
         PiecewiseLinearLanes::new(std::array::from_fn(|l| &cfgs[l].scenario.mean_torque));
     let h = cfgs[0].solver.step_s;
@@ -371,7 +379,16 @@ pub fn run_batch<const L: usize>(
         let mean = side_by_side::mean(&mut profiles, t_end);
         lanes.step(&mean, &mut out);
         let t_now = lanes.time_s();
-        let [w_e, w_road] = lanes.watched_omegas();
+        let [w_e, w_road] = if watching {
+            let (mut w, p) = (lanes.watched_omegas(), lanes.engine_and_road_speeds());
+            for l in (0..L).filter(|&l| projected[l]) {
+                w[0][l] = p[0][l];
+                w[1][l] = p[1][l];
+            }
+            w
+        } else {
+            lanes.engine_and_road_speeds()
+        };
         // A failed lane's range is updated too, and never read.
         shuffle.add(&w_e, &w_road, t_end);
         let keep = (k as usize).is_multiple_of(opts.decimate);

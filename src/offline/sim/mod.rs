@@ -374,6 +374,7 @@ pub fn run_observed(
     };
     let e = shuffle_coordinate(model);
     let road = model.powertrain.road_load_coordinate;
+    let projected = shuffle_speeds_projected(model);
     let ratio = |st: &Drivetrain| st.stepper().rigid_ratio(road) / st.stepper().rigid_ratio(e);
     let mut road_ratio = ratio(&run.st);
     let mut shifts: Vec<ShiftRecord> = Vec::new();
@@ -398,7 +399,11 @@ pub fn run_observed(
         // Not during a shift: the engine then changes its speed to the
         // vehicle's, which is the shift and not a wind-up.
         if t_end >= shuffle_from && st.shift().is_none() {
-            let (w_e, w_road) = st.omega_pair(e, road);
+            let (w_e, w_road) = if projected {
+                st.engine_and_road_speeds()
+            } else {
+                st.omega_pair(e, road)
+            };
             let w = w_e - w_road / road_ratio;
             w_min = w_min.min(w);
             w_max = w_max.max(w);
@@ -637,6 +642,19 @@ impl ScenarioRun {
 /// The steps of a config's scenario.
 fn step_count(cfg: &RunConfig) -> u64 {
     (cfg.scenario.duration_s / cfg.solver.step_s).round() as u64
+}
+
+/// Whether the shuffle's two speeds are the step's own projections
+/// ([`Stepper::engine_and_road_speeds`](crate::plant::solver::Stepper::engine_and_road_speeds)):
+/// the engine's, and a road load on one coordinate. The step keeps them
+/// anyway, where two more sums over the modes every step were a tenth of
+/// the instructions of a run alone and of a batch (callgrind: the
+/// baseline's `run_observed` 280 → 253 M, a batch of eight 499 → 454 M).
+/// Otherwise (a turbine standing for the engine, a road load shared by two
+/// wheels) the two coordinates' speeds.
+fn shuffle_speeds_projected(model: &crate::plant::model::Model) -> bool {
+    let p = &model.powertrain;
+    shuffle_coordinate(model) == p.engine_coordinate && p.loads.road_shared_with.is_empty()
 }
 
 /// The coordinate whose wind-up against the vehicle measures the shuffle:

@@ -1099,6 +1099,12 @@ impl<const L: usize> LaneStepper<L> {
         std::array::from_fn(|c| lane_dot(&self.watched[c], w))
     }
 
+    /// Every lane's engine and road-load speeds, rad/s: each lane's
+    /// [`Stepper::engine_and_road_speeds`], which the step keeps anyway.
+    pub fn engine_and_road_speeds(&self) -> [Lv<L>; 2] {
+        [self.we, self.wr]
+    }
+
     /// Every lane's absolute angles and speeds of every coordinate,
     /// `theta[i][l]` and `omega[i][l]` for coordinate `i` of lane `l`: each
     /// lane's [`Stepper::theta_abs`] and [`Stepper::omega`] (the same sums in

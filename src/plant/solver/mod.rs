@@ -2002,6 +2002,15 @@ impl Stepper {
         )
     }
 
+    /// The engine's speed and the road load's, rad/s, as the step keeps
+    /// them for its forcing and road load (no sum over the modes: the
+    /// fused step's own four-way sums, the other kernels' [`dot`]s). The
+    /// road load's is the mean over its coordinates.
+    #[inline]
+    pub fn engine_and_road_speeds(&self) -> (f64, f64) {
+        (self.pw[ROW_ENGINE], self.pw[ROW_ROAD])
+    }
+
     /// Absolute angles and speeds of the first `theta.len()` coordinates
     /// (at most [`Stepper::dof`]), written in place: each value is
     /// [`Stepper::theta_abs`]'s and [`Stepper::omega`]'s, bit for bit, at a
