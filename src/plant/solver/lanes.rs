@@ -414,7 +414,8 @@ pub struct LaneStepper<const L: usize> {
     zd: [Lv<L>; MAX_MESHES],
     zd_valid: bool,
     since_set: u64,
-    /// Whether the last pass found every value finite (`0`), per lane.
+    /// `0` where the last step left every value finite, per lane (from the
+    /// engine's angle and speed, as [`Stepper::is_finite`]).
     finite: Lv<L>,
     contact: [Lv<L>; MAX_MESHES],
     left_flank: [[Contact; MAX_MESHES]; L],
@@ -737,7 +738,6 @@ impl<const L: usize> LaneStepper<L> {
         let mut apw = [[[0.0; L]; 4]; M];
         let mut azd = [[[0.0; L]; 4]; M];
         let (mut aqe, mut awe, mut awr) = ([[0.0; L]; 4], [[0.0; L]; 4], [[0.0; L]; 4]);
-        let mut finite = [0.0; L];
         // Sliced to the modes once, so that the loop checks no bounds.
         let n = self.n;
         let (modes, w, q) = (&self.modes[..n], &mut self.w[..n], &mut self.q[..n]);
@@ -765,13 +765,9 @@ impl<const L: usize> LaneStepper<L> {
             aqe[p] = fma(&k.pe, &qn, &aqe[p]);
             awe[p] = fma(&k.pe, &wn, &awe[p]);
             awr[p] = fma(&k.pr, &wn, &awr[p]);
-            // `v · 0` is ±0 for a finite `v` and NaN otherwise.
-            finite = fma(&qn, &zero, &finite);
-            finite = fma(&wn, &zero, &finite);
             w[j] = wn;
             q[j] = qn;
         }
-        self.finite = finite;
         for r in 0..M {
             self.zd[r] = hsum(&azd[r]);
             if resync {
@@ -817,6 +813,8 @@ impl<const L: usize> LaneStepper<L> {
                 self.rebase_lane(l);
             }
         }
+        // As [`Stepper::is_finite`], from the engine's angle and speed.
+        self.finite = add(&mul(&self.qe, &zero), &mul(&self.we, &zero));
     }
 
     /// The lanes' contact changes and raw impacts (some lane changed), with

@@ -2289,17 +2289,14 @@ impl Stepper {
 
     /// True when every modal angle and speed is finite (then so is every physical one).
     pub fn is_finite(&self) -> bool {
-        // `v · 0` is ±0 for a finite `v` and NaN otherwise, so the sum is zero
-        // exactly when every value is finite: one branch instead of one per value.
-        let mut acc = [0.0; LANES];
-        for v in [&self.q, &self.w] {
-            for b in v {
-                for l in 0..LANES {
-                    acc[l] += b[l] * 0.0;
-                }
-            }
-        }
-        lane_sum(&acc) == 0.0
+        // Read from the engine's angle and speed, which every step keeps for
+        // its forcing: each modal value enters them with a finite weight, and
+        // `x · c` is NaN or infinite for a NaN or infinite `x` whatever `c`
+        // (0 included), as is every sum it enters. So they are finite exactly
+        // when every modal value is, short of the sum itself overflowing
+        // (which would fail the next step anyway). A pass over the state had
+        // cost a run alone 48 instructions a step (callgrind).
+        self.pq[ROW_ENGINE] * 0.0 + self.pw[ROW_ENGINE] * 0.0 == 0.0
     }
 }
 
@@ -2372,6 +2369,41 @@ mod tests {
                 let (x, y) = dot2(&a, &b, &c);
                 assert_eq!(x.to_bits(), dot(&a, &c).to_bits(), "n = {n}");
                 assert_eq!(y.to_bits(), dot(&b, &c).to_bits(), "n = {n}");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod finiteness {
+    use super::{Kernel, Stepper, LANES};
+
+    /// One NaN or infinite modal angle or speed, wherever it is and whatever
+    /// its weight in the engine's projections, makes the state non-finite
+    /// (as read after the step that made it).
+    #[test]
+    fn one_non_finite_modal_value_is_seen() {
+        let cfg = crate::config::load_or_embedded(None, &[]).expect("the embedded baseline");
+        for kernel in [Kernel::Auto, Kernel::Scalar] {
+            let settings = super::SolverSettings {
+                kernel,
+                ..cfg.solver
+            };
+            let fresh = Stepper::new(&cfg.model, settings).expect("the baseline's stepper");
+            assert!(fresh.is_finite());
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                for (speed, j) in (0..fresh.dof()).flat_map(|j| [(false, j), (true, j)]) {
+                    let mut st = fresh.clone();
+                    let v = if speed { &mut st.w } else { &mut st.q };
+                    v[j / LANES][j % LANES] = bad;
+                    st.zd_valid = false;
+                    st.step(50.0);
+                    assert!(
+                        !st.is_finite(),
+                        "{kernel:?}: {bad} in mode {j}'s {} was not seen",
+                        if speed { "speed" } else { "angle" }
+                    );
+                }
             }
         }
     }
