@@ -592,6 +592,8 @@ fn lane_sum(b: &Block) -> f64 {
 
 /// Rows of the projection matrix: the meshes and clutches, then the engine and road coordinates.
 const PROJ: usize = MAX_ROWS + 2;
+/// Coordinates [`Stepper::state_abs_into`] sums side by side.
+const STATE_GROUP: usize = 4;
 const ROW_ENGINE: usize = MAX_ROWS;
 const ROW_ROAD: usize = MAX_ROWS + 1;
 
@@ -620,6 +622,9 @@ pub struct Stepper {
     xf1: Vec<Block>,
     /// ψ, row-major (row i: coordinate i's participation in every mode).
     psi: Vec<f64>,
+    /// ψ by groups of [`STATE_GROUP`] coordinates, mode by mode within a
+    /// group, for [`Stepper::state_abs_into`].
+    psi_groups: Vec<[f64; STATE_GROUP]>,
     /// `ψᵀ I` row-major (modal projection of a physical state).
     psi_inv: Vec<f64>,
     /// Number of [`Block`]s per coordinate vector (padded to whole [`fused::V`]s).
@@ -724,6 +729,21 @@ impl Stepper {
         }
         let lambda: Vec<f64> = omega.iter().map(|w| w * w).collect();
         let psi: Vec<f64> = (0..n * n).map(|k| psi_m[(k / n, k % n)]).collect();
+        // Group g, mode j at g·n + j: the participations of coordinates
+        // g·G .. g·G + G (zero past the last) in mode j.
+        let psi_groups: Vec<[f64; STATE_GROUP]> = (0..n.div_ceil(STATE_GROUP) * n)
+            .map(|gj| {
+                let (g, j) = (gj / n, gj % n);
+                std::array::from_fn(|k| {
+                    let i = g * STATE_GROUP + k;
+                    if i < n {
+                        psi_m[(i, j)]
+                    } else {
+                        0.0
+                    }
+                })
+            })
+            .collect();
         // ψ⁻¹ = ψᵀ I.
         let psi_inv: Vec<f64> = (0..n * n)
             .map(|k| psi_m[(k % n, k / n)] * model.inertia[k % n])
@@ -970,6 +990,7 @@ impl Stepper {
             xf0: vec![[0.0; LANES]; nb],
             xf1: vec![[0.0; LANES]; nb],
             psi,
+            psi_groups,
             psi_inv,
             nb,
             fused,
@@ -2016,21 +2037,65 @@ impl Stepper {
     /// [`Stepper::theta_abs`]'s and [`Stepper::omega`]'s, bit for bit, at a
     /// fraction of the calls' cost (a trace row takes every coordinate).
     pub fn state_abs_into(&self, theta: &mut [f64], omega: &mut [f64]) {
-        let (q, w) = (
-            &self.q.as_flattened()[..self.n],
-            &self.w.as_flattened()[..self.n],
-        );
-        let rows = self.psi.chunks_exact(self.n.max(1));
+        #[cfg(target_arch = "x86_64")]
+        if self.fused.is_some() {
+            // SAFETY: a fused step is built only where `fused_step_available`
+            // found AVX2 and FMA.
+            return unsafe { self.state_abs_into_avx2(theta, omega) };
+        }
+        self.state_abs_sums(theta, omega);
+    }
+
+    /// [`Stepper::state_abs_into`] compiled for AVX2 (a group of coordinates
+    /// a register): the same operations, so the same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn state_abs_into_avx2(&self, theta: &mut [f64], omega: &mut [f64]) {
+        self.state_abs_sums(theta, omega);
+    }
+
+    #[inline(always)]
+    fn state_abs_sums(&self, theta: &mut [f64], omega: &mut [f64]) {
+        let n = self.n;
+        let (q, w) = (&self.q.as_flattened()[..n], &self.w.as_flattened()[..n]);
+        let (qc, qr) = q.as_chunks::<4>();
+        let (wc, wr) = w.as_chunks::<4>();
+        let count = n.min(theta.len()).min(omega.len());
         // `theta_abs`'s `TWO_PI * turns * shape` is `(TWO_PI * turns) * shape`.
         let turns = TWO_PI * self.turns as f64;
-        for (((t, o), row), shape) in theta
-            .iter_mut()
-            .zip(omega.iter_mut())
-            .zip(rows)
-            .zip(&self.rigid_shape)
-        {
-            *t = dot(row, q) + turns * shape;
-            *o = dot(row, w);
+        // `dot`'s sums for `STATE_GROUP` coordinates side by side, mode by
+        // mode: partial sum `j mod 4` over whole chunks of four modes from
+        // +0, the remainder from −0 (as `Sum`), then `(a₀ + a₁) + (a₂ + a₃) +
+        // tail`. The same products added in the same order, so the same
+        // bits; a trace row of the baseline costs 752 instructions so, where
+        // a `dot` per coordinate and value had cost 1 484 (callgrind).
+        for (g, cols) in self.psi_groups.chunks_exact(n.max(1)).enumerate() {
+            let (cc, cr) = cols.as_chunks::<4>();
+            let (mut aq, mut aw) = ([[0.0; STATE_GROUP]; 4], [[0.0; STATE_GROUP]; 4]);
+            for ((c4, q4), w4) in cc.iter().zip(qc).zip(wc) {
+                for p in 0..4 {
+                    for k in 0..STATE_GROUP {
+                        aq[p][k] += c4[p][k] * q4[p];
+                        aw[p][k] += c4[p][k] * w4[p];
+                    }
+                }
+            }
+            let (mut tq, mut tw) = ([-0.0; STATE_GROUP], [-0.0; STATE_GROUP]);
+            for ((c, &qj), &wj) in cr.iter().zip(qr).zip(wr) {
+                for k in 0..STATE_GROUP {
+                    tq[k] += c[k] * qj;
+                    tw[k] += c[k] * wj;
+                }
+            }
+            let i0 = g * STATE_GROUP;
+            for k in 0..STATE_GROUP.min(count.saturating_sub(i0)) {
+                let i = i0 + k;
+                let sum = |a: &[[f64; STATE_GROUP]; 4], t: &[f64; STATE_GROUP]| {
+                    (a[0][k] + a[1][k]) + (a[2][k] + a[3][k]) + t[k]
+                };
+                theta[i] = sum(&aq, &tq) + turns * self.rigid_shape[i];
+                omega[i] = sum(&aw, &tw);
+            }
         }
     }
 
@@ -2375,8 +2440,60 @@ mod tests {
 }
 
 #[cfg(test)]
-mod finiteness {
+mod state {
     use super::{Kernel, Stepper, LANES};
+
+    /// `state_abs_into` is `theta_abs` and `omega` bit for bit, for three
+    /// model sizes (whole groups of coordinates and remainders), with the
+    /// fused and the scalar kernel, for a prefix of the coordinates too, and
+    /// after whole turns were taken out.
+    #[test]
+    fn state_abs_into_is_theta_abs_and_omega_bit_for_bit() {
+        let configs = [
+            None,
+            Some("hil-configs/vehicle/two-wheels.toml"),
+            Some("hil-configs/vehicle/torque-converter.toml"),
+        ];
+        let mut sizes = Vec::new();
+        for path in configs {
+            let path = path.map(|p| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(p));
+            // The fused kernel's stepper sums compiled for AVX2, the scalar's not.
+            for kernel in [Kernel::Auto, Kernel::Scalar] {
+                let mut cfg =
+                    crate::config::load_or_embedded(path.as_deref(), &[]).expect("a config");
+                cfg.solver.kernel = kernel;
+                // Started as a run starts, at the scenario's engine speed.
+                let (mut st, _) = crate::offline::sim::ScenarioRun::new(&cfg)
+                    .expect("its run")
+                    .into_start()
+                    .expect("no gearbox");
+                let n = st.dof();
+                sizes.push(n);
+                for k in 0..20_000 {
+                    st.step(if k < 10_000 { 40.0 } else { 160.0 });
+                    if k % 5000 != 4999 {
+                        continue;
+                    }
+                    for len in [n, n - 1, 1] {
+                        let (mut theta, mut omega) = (vec![f64::NAN; len], vec![f64::NAN; len]);
+                        st.state_abs_into(&mut theta, &mut omega);
+                        for i in 0..len {
+                            let at = format!("{kernel:?}, coordinate {i} of {n}");
+                            assert_eq!(theta[i].to_bits(), st.theta_abs(i).to_bits(), "θ: {at}");
+                            assert_eq!(omega[i].to_bits(), st.omega(i).to_bits(), "ω: {at}");
+                        }
+                    }
+                }
+                assert!(
+                    st.turns() != 0,
+                    "{n} coordinates: the engine should have turned"
+                );
+            }
+        }
+        sizes.sort_unstable();
+        sizes.dedup();
+        assert_eq!(sizes.len(), 3, "three sizes: {sizes:?}");
+    }
 
     /// One NaN or infinite modal angle or speed, wherever it is and whatever
     /// its weight in the engine's projections, makes the state non-finite
