@@ -1417,7 +1417,14 @@ impl Stepper {
         let nb = self.nb;
         let m = M;
         let h = self.settings.step_s;
-        let scheme = self.settings.scheme;
+        // The fused step is built for the trapezoidal rule only: known here,
+        // the other schemes' branches drop out of it.
+        let scheme = if FUSED {
+            Scheme::Trapezoidal
+        } else {
+            self.settings.scheme
+        };
+        debug_assert_eq!(scheme, self.settings.scheme);
         let bdf2_full = scheme == Scheme::Bdf2 && self.have_history;
         let vi = usize::from(bdf2_full);
         let beta = self.variants[vi].beta;
@@ -1645,7 +1652,10 @@ impl Stepper {
         // Pass 2: ω_end = y + D⁻¹ Σ ĝ coef, q_end = q̂ + β ω_end, and their projections.
         std::mem::swap(&mut self.q, &mut self.q_prev);
         std::mem::swap(&mut self.w, &mut self.w_prev);
-        self.pq_prev = self.pq;
+        // Only BDF2's predictor reads the last projections.
+        if scheme == Scheme::Bdf2 {
+            self.pq_prev = self.pq;
+        }
         if FUSED {
             let f = self
                 .fused
