@@ -1371,6 +1371,15 @@ impl Stepper {
             // found AVX2 and FMA on this CPU.
             return unsafe { self.step_fused(mean_torque_nm, report) };
         }
+        self.step_scalar(mean_torque_nm, report);
+    }
+
+    /// [`Stepper::step_into`] without the fused passes. A function of its
+    /// own, so that the dispatch above is a few instructions: with this
+    /// inlined, the fused step paid this path's frame (its saved registers
+    /// and stack) every step.
+    #[inline(never)]
+    fn step_scalar(&mut self, mean_torque_nm: f64, report: &mut StepReport) {
         // Monomorphised per mesh count, so that every per-coordinate loop over
         // the meshes has its exact, constant length.
         // Without clutches every row is a mesh, and the row loops keep their
