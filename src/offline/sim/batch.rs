@@ -364,7 +364,8 @@ pub fn run_batch<const L: usize>(
     );
     let mut open = 0;
     for k in 1..=steps {
-        let t_end = k as f64 * h;
+        // As `ScenarioRun::next_end_s`, through i64.
+        let t_end = (k as i64) as f64 * h;
         let t_start = t_end - h;
         if t_start >= next_window_s {
             for r in runs.iter_mut() {

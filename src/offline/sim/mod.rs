@@ -538,7 +538,9 @@ impl ScenarioRun {
     /// The end time of the next step, s (`k · h`, not a running sum, so
     /// that it does not drift over a long run).
     pub fn next_end_s(&self, cfg: &RunConfig) -> f64 {
-        (self.k + 1) as f64 * cfg.solver.step_s
+        // Through i64, one instruction on x86-64 where a u64 takes a dozen
+        // (the same value: a step count stays far below 2⁶³).
+        ((self.k + 1) as i64) as f64 * cfg.solver.step_s
     }
 
     /// The drivetrain after the last step.
