@@ -192,6 +192,18 @@ impl ClunkDetector {
         }
     }
 
+    /// The latest impact of the open event that closes first, s (`None`
+    /// when no event is open): until `t_now − it > merge_window_s`,
+    /// [`ClunkDetector::process`] of a step without impacts changes nothing.
+    pub fn oldest_open_impact_s(&self) -> Option<f64> {
+        self.open[..self.meshes]
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|ev| ev.last_impact_t_s)
+            .reduce(f64::min)
+    }
+
     /// The manoeuvre that events opened from now on belong to.
     pub fn set_manoeuvre(&mut self, manoeuvre: Manoeuvre) {
         self.manoeuvre = manoeuvre;

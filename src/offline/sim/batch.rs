@@ -158,11 +158,11 @@ struct LaneRun<'a> {
     road: usize,
     trace: Option<Trace>,
     failed: Option<SimError>,
-    /// Whether an event may still be open, and the latest raw impact: once
-    /// a step ends more than the merge window after it, every event has
-    /// closed and the detector has nothing to do until the next impact.
-    open: bool,
-    last_impact_s: f64,
+    /// The latest impact of the open event that closes first
+    /// ([`ClunkDetector::oldest_open_impact_s`], ∞ when none is open):
+    /// until a step ends more than the merge window after it, the detector
+    /// has nothing to do in a step without impacts.
+    oldest_open_s: f64,
 }
 
 /// A batch step's arithmetic in every lane, compiled for AVX2 (four lanes
@@ -329,8 +329,7 @@ pub fn run_batch<const L: usize>(
             road,
             trace,
             failed: None,
-            open: false,
-            last_impact_s: f64::NEG_INFINITY,
+            oldest_open_s: f64::INFINITY,
         });
     }
     // The shuffle's speeds: the step's own projections where a run alone
@@ -362,7 +361,12 @@ pub fn run_batch<const L: usize>(
         }),
         std::array::from_fn(|l| super::shuffle_from_s(cfgs[l])),
     );
-    let mut open = 0;
+    let shortest_window_s = cfgs
+        .iter()
+        .map(|c| c.clunk.merge_window_s)
+        .fold(f64::INFINITY, f64::min);
+    // The least of the lanes' `oldest_open_s`.
+    let mut oldest_open_s = f64::INFINITY;
     for k in 1..=steps {
         // As `ScenarioRun::next_end_s`, through i64.
         let t_end = (k as i64) as f64 * h;
@@ -393,7 +397,10 @@ pub fn run_batch<const L: usize>(
         // A failed lane's range is updated too, and never read.
         shuffle.add(&w_e, &w_road, t_end);
         let keep = (k as usize).is_multiple_of(opts.decimate);
-        if !keep && open == 0 && !out.iter().any(|o| o.any) && lanes.all_finite() {
+        // No lane's event closes while the one that closes first does not
+        // at the shortest merge window.
+        let one_may_close = t_now - oldest_open_s > shortest_window_s;
+        if !keep && !one_may_close && !out.iter().any(|o| o.any) && lanes.all_finite() {
             // No lane has anything to record this step.
             continue;
         }
@@ -416,21 +423,18 @@ pub fn run_batch<const L: usize>(
                     ..StepReport::default()
                 };
                 r.det.process(&report, t_now, collect);
-                for imp in out[l].impacts.iter().flatten() {
-                    r.last_impact_s = r.last_impact_s.max(imp.t_s);
-                }
-                open += usize::from(!r.open);
-                r.open = true;
-            } else if r.open {
-                // An impact-free step only closes events (what the run alone
-                // does every step, here until none can be open).
+                r.oldest_open_s = r.det.oldest_open_impact_s().unwrap_or(f64::INFINITY);
+            } else if t_now - r.oldest_open_s > r.cfg.clunk.merge_window_s {
+                // An impact-free step only closes events, which the run
+                // alone tries every step: here only in a step where one
+                // closes (the one that closes first does), with the same
+                // result.
                 r.det.process(&empty, t_now, collect);
-                r.open = t_now - r.last_impact_s <= r.cfg.clunk.merge_window_s;
-                open -= usize::from(!r.open);
+                r.oldest_open_s = r.det.oldest_open_impact_s().unwrap_or(f64::INFINITY);
             }
             if !lanes.is_finite(l) {
                 r.failed = Some(SimError::NonFinite { t_s: t_end });
-                open -= usize::from(r.open);
+                r.oldest_open_s = f64::INFINITY;
                 continue;
             }
             if keep {
@@ -439,6 +443,10 @@ pub fn run_batch<const L: usize>(
                 }
             }
         }
+        oldest_open_s = runs
+            .iter()
+            .map(|r| r.oldest_open_s)
+            .fold(f64::INFINITY, f64::min);
     }
     let wall_time_s = started.elapsed().as_secs_f64();
     Some(
