@@ -2044,7 +2044,7 @@ impl Stepper {
 
     /// The engine's speed and the road load's, rad/s, as the step keeps
     /// them for its forcing and road load (no sum over the modes: the
-    /// fused step's own four-way sums, the other kernels' [`dot`]s). The
+    /// fused step's own four-way sums, the other kernels' dot products). The
     /// road load's is the mean over its coordinates.
     #[inline]
     pub fn engine_and_road_speeds(&self) -> (f64, f64) {
