@@ -34,7 +34,7 @@
 pub const MAGIC: [u8; 6] = *b"DLSNAP";
 
 /// The layout of the body; raised whenever a field of a snapshotted type changes.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 
 /// Bytes of the header: [`MAGIC`], then [`FORMAT_VERSION`].
 pub const HEADER_LEN: usize = MAGIC.len() + 2;
