@@ -2088,7 +2088,9 @@ impl Stepper {
         // tail`. The same products added in the same order, so the same
         // bits; a trace row of the baseline costs 752 instructions so, where
         // a `dot` per coordinate and value had cost 1 484 (callgrind).
-        for (g, cols) in self.psi_groups.chunks_exact(n.max(1)).enumerate() {
+        // Only the groups that hold one of the first `count` coordinates.
+        let groups = self.psi_groups.chunks_exact(n.max(1));
+        for (g, cols) in groups.take(count.div_ceil(STATE_GROUP)).enumerate() {
             let (cc, cr) = cols.as_chunks::<4>();
             let (mut aq, mut aw) = ([[0.0; STATE_GROUP]; 4], [[0.0; STATE_GROUP]; 4]);
             for ((c4, q4), w4) in cc.iter().zip(qc).zip(wc) {
@@ -2107,7 +2109,7 @@ impl Stepper {
                 }
             }
             let i0 = g * STATE_GROUP;
-            for k in 0..STATE_GROUP.min(count.saturating_sub(i0)) {
+            for k in 0..STATE_GROUP.min(count - i0) {
                 let i = i0 + k;
                 let sum = |a: &[[f64; STATE_GROUP]; 4], t: &[f64; STATE_GROUP]| {
                     (a[0][k] + a[1][k]) + (a[2][k] + a[3][k]) + t[k]
