@@ -368,8 +368,7 @@ pub fn run_batch<const L: usize>(
     // The least of the lanes' `oldest_open_s`.
     let mut oldest_open_s = f64::INFINITY;
     for k in 1..=steps {
-        // As `ScenarioRun::next_end_s`, through i64.
-        let t_end = (k as i64) as f64 * h;
+        let t_end = super::step_end_s(k, h);
         let t_start = t_end - h;
         if t_start >= next_window_s {
             for r in runs.iter_mut() {

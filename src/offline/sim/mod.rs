@@ -538,9 +538,7 @@ impl ScenarioRun {
     /// The end time of the next step, s (`k · h`, not a running sum, so
     /// that it does not drift over a long run).
     pub fn next_end_s(&self, cfg: &RunConfig) -> f64 {
-        // Through i64, one instruction on x86-64 where a u64 takes a dozen
-        // (the same value: a step count stays far below 2⁶³).
-        ((self.k + 1) as i64) as f64 * cfg.solver.step_s
+        step_end_s(self.k + 1, cfg.solver.step_s)
     }
 
     /// The drivetrain after the last step.
@@ -639,6 +637,13 @@ impl ScenarioRun {
     pub fn finish(&mut self, notify: &mut impl FnMut(ClunkNotice)) {
         self.det.finish(&mut *notify);
     }
+}
+
+/// The end of step `k` (from 1) at step `h`, s: `k · h`, through i64,
+/// one instruction on x86-64 where a u64 takes a dozen (the same value: a
+/// step count stays far below 2⁶³). A run alone and a batch share it.
+fn step_end_s(k: u64, h: f64) -> f64 {
+    (k as i64) as f64 * h
 }
 
 /// The steps of a config's scenario.
