@@ -238,6 +238,44 @@ mod tests {
         assert_eq!(tr.sin_cos(1.0), 1.0_f64.sin_cos(), "NaN forces a resync");
     }
 
+    /// Eight lane trackers, each what its tracker alone returns bit for bit,
+    /// while their resyncs fall in different calls (each lane jumps a whole
+    /// turn back at its own call, as a rebase does) and one lane sees a NaN.
+    #[test]
+    fn lane_trackers_are_each_tracker_alone_when_they_resync_apart() {
+        const L: usize = 8;
+        let mut alone = [SinCosTracker::<false>::new(); L];
+        let mut lanes = SinCosLanes::<L>::new(alone);
+        let mut theta: [f64; L] = std::array::from_fn(|l| 0.1 + 0.7 * l as f64);
+        let mut fresh_calls_apart = false;
+        for k in 0..400u32 {
+            for (l, t) in theta.iter_mut().enumerate() {
+                *t += 1.6e-3 * (1.0 + 0.1 * l as f64);
+                if k == 5 + 7 * l as u32 {
+                    *t -= std::f64::consts::TAU;
+                }
+            }
+            let mut th = theta;
+            if k == 150 {
+                th[3] = f64::NAN;
+            }
+            let ages_before: Vec<u32> = (0..L).map(|l| lanes.lane(l).age).collect();
+            let (s, c) = lanes.sin_cos(&th);
+            let resynced = (0..L).filter(|&l| lanes.lane(l).age == 0).count();
+            fresh_calls_apart |= resynced > 0 && resynced < L;
+            for l in 0..L {
+                let (s1, c1) = alone[l].sin_cos_with::<true>(th[l]);
+                let what = format!("call {k}, lane {l}, age {}", ages_before[l]);
+                assert_eq!(s[l].to_bits(), s1.to_bits(), "sin, {what}");
+                assert_eq!(c[l].to_bits(), c1.to_bits(), "cos, {what}");
+                let bits =
+                    |t: SinCosTracker| (t.theta.to_bits(), t.sin.to_bits(), t.cos.to_bits(), t.age);
+                assert_eq!(bits(lanes.lane(l)), bits(alone[l]), "tracker, {what}");
+            }
+        }
+        assert!(fresh_calls_apart, "some call resynced some lanes only");
+    }
+
     /// The wide tracker (a mesh angle's) at steps up to its limit, varying, both ways.
     #[test]
     fn the_wide_tracker_follows_sin_cos_at_large_steps() {
@@ -621,29 +659,28 @@ impl<const L: usize> SinCosLanes<L> {
     }
 
     /// [`SinCosTracker::sin_cos_with`]`::<true>` in every lane: one pass of
-    /// rotations side by side when every tracker rotates, else each on its
-    /// own; the same values either way. For code compiled with FMA only.
+    /// rotations side by side, then a fresh `sin_cos` in the lanes that
+    /// cannot rotate (due a resync, or a jump); the same values as each
+    /// tracker alone, as the fresh branch depends on the angle alone. For
+    /// code compiled with FMA only.
     // Lane loops over several arrays side by side, which LLVM vectorises.
+    // The trackers' resyncs fall in different steps once the lanes' rebases
+    // have reset them at different turns: a lane resyncing must not send the
+    // other lanes down a scalar path.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
     pub fn sin_cos(&mut self, theta: &[f64; L]) -> ([f64; L], [f64; L]) {
         let mut d = [0.0; L];
-        let mut rotate = true;
+        let mut fresh = [false; L];
         for l in 0..L {
             d[l] = theta[l] - self.theta[l];
-            // `&`, not `&&`: the same truth, without a branch per lane.
-            rotate &= (self.age[l] < SinCosTracker::<false>::RESYNC_CALLS)
+            // `&`, not `&&`: the same truth, without a branch per lane (a NaN
+            // step fails the comparison and resyncs).
+            let rotates = (self.age[l] < SinCosTracker::<false>::RESYNC_CALLS)
                 & (d[l].abs() <= SinCosTracker::<false>::MAX_DELTA_RAD);
+            fresh[l] = !rotates;
         }
-        if !rotate {
-            let (mut s_out, mut c_out) = ([0.0; L], [0.0; L]);
-            for l in 0..L {
-                let mut t = self.lane(l);
-                (s_out[l], c_out[l]) = t.sin_cos_with::<true>(theta[l]);
-                self.set_lane(l, t);
-            }
-            return (s_out, c_out);
-        }
+        // Every lane rotated (a lane about to be fresh rotates to no use).
         for l in 0..L {
             let d = d[l];
             let d2 = d * d;
@@ -652,8 +689,16 @@ impl<const L: usize> SinCosLanes<L> {
             let (s, c) = (self.sin[l], self.cos[l]);
             self.sin[l] = s + madd::<true>(s, cm, c * sd);
             self.cos[l] = c + madd::<true>(c, cm, -(s * sd));
-            self.age[l] += 1;
+            self.age[l] = self.age[l].wrapping_add(1);
             self.theta[l] = theta[l];
+        }
+        if fresh.contains(&true) {
+            for l in 0..L {
+                if fresh[l] {
+                    (self.sin[l], self.cos[l]) = theta[l].sin_cos();
+                    self.age[l] = 0;
+                }
+            }
         }
         (self.sin, self.cos)
     }

@@ -89,6 +89,104 @@ fn hsum<const L: usize>(a: &[Lv<L>; 4]) -> Lv<L> {
     add(&add(&a[0], &a[1]), &add(&a[2], &a[3]))
 }
 
+/// `−a` in every lane (a sign flip, as the scalar `-`).
+#[inline(always)]
+fn neg<const L: usize>(a: &Lv<L>) -> Lv<L> {
+    let mut o = [0.0; L];
+    for l in 0..L {
+        o[l] = -a[l];
+    }
+    o
+}
+
+// Three compares lane by lane, which LLVM leaves scalar (a compare, a
+// conversion and a branch or two per lane) when written as lane loops; on
+// x86-64 as AVX2 compares and masks, the same truth and so the same values.
+
+/// `f64::from(u8::from(a == 0.0))` in every lane: 1 where `a` is ±0, else +0.
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn zero_flag<const L: usize>(a: &Lv<L>) -> Lv<L> {
+    std::array::from_fn(|l| f64::from(u8::from(a[l] == 0.0)))
+}
+
+/// `f64::from(u8::from(a == 0.0))` in every lane: 1 where `a` is ±0, else +0.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn zero_flag<const L: usize>(a: &Lv<L>) -> Lv<L> {
+    use std::arch::x86_64::*;
+    let mut o = [0.0; L];
+    for c in (0..L).step_by(4) {
+        // SAFETY: only reached from `step_avx2` (AVX2 checked in `new`).
+        let v = unsafe {
+            let z = _mm256_cmp_pd::<_CMP_EQ_OQ>(ld4(a, c), _mm256_setzero_pd());
+            _mm256_and_pd(z, _mm256_set1_pd(1.0))
+        };
+        st4(&mut o, c, v);
+    }
+    o
+}
+
+/// `(a > 0) − (a < 0)` in every lane as `f64`s: ±1, or +0 for ±0 and NaN
+/// (the road load's `signum0`).
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn signum0<const L: usize>(a: &Lv<L>) -> Lv<L> {
+    std::array::from_fn(|l| f64::from(u8::from(a[l] > 0.0)) - f64::from(u8::from(a[l] < 0.0)))
+}
+
+/// `(a > 0) − (a < 0)` in every lane as `f64`s: ±1, or +0 for ±0 and NaN
+/// (the road load's `signum0`).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn signum0<const L: usize>(a: &Lv<L>) -> Lv<L> {
+    use std::arch::x86_64::*;
+    let mut o = [0.0; L];
+    for c in (0..L).step_by(4) {
+        // SAFETY: as in `zero_flag`.
+        let v = unsafe {
+            let (x, zero, one) = (ld4(a, c), _mm256_setzero_pd(), _mm256_set1_pd(1.0));
+            let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(x, zero), one);
+            let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, zero), one);
+            _mm256_sub_pd(up, down)
+        };
+        st4(&mut o, c, v);
+    }
+    o
+}
+
+/// The lanes (bit `l`) where `lo <= a < hi` fails (as `!(lo..hi).contains`,
+/// so a NaN fails).
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn outside<const L: usize>(a: &Lv<L>, lo: f64, hi: f64) -> u32 {
+    (0..L)
+        .filter(|&l| !(lo..hi).contains(&a[l]))
+        .fold(0, |acc, l| acc | (1 << l))
+}
+
+/// The lanes (bit `l`) where `lo <= a < hi` fails (as `!(lo..hi).contains`,
+/// so a NaN fails).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn outside<const L: usize>(a: &Lv<L>, lo: f64, hi: f64) -> u32 {
+    use std::arch::x86_64::*;
+    let mut out = 0;
+    for c in (0..L).step_by(4) {
+        // SAFETY: as in `zero_flag`.
+        let inside = unsafe {
+            let x = ld4(a, c);
+            let ok = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GE_OQ>(x, _mm256_set1_pd(lo)),
+                _mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_set1_pd(hi)),
+            );
+            _mm256_movemask_pd(ok) as u32
+        };
+        out |= (!inside & 0xf) << c;
+    }
+    out
+}
+
 /// A contact state as a number: −1 coast, 0 free, 1 drive.
 #[inline(always)]
 fn code(c: Contact) -> f64 {
@@ -269,11 +367,14 @@ impl<const L: usize> MeshK<L> {
     }
 }
 
-/// The lanes (bit `l`) in which some of `a` and `b` differ (`!=`, so a NaN
-/// differs from everything).
+/// The lanes (bit `l`) in which some of `a` and the first `M` of `b` differ
+/// (`!=`, so a NaN differs from everything).
 #[cfg(not(target_arch = "x86_64"))]
 #[inline(always)]
-fn differing_lanes<const L: usize, const M: usize>(a: &[Lv<L>; M], b: &[Lv<L>; MAX_MESHES]) -> u32 {
+fn differing_lanes<const L: usize, const M: usize, const N: usize>(
+    a: &[Lv<L>; M],
+    b: &[Lv<L>; N],
+) -> u32 {
     let mut out = 0;
     for l in 0..L {
         if (0..M).any(|i| a[i][l] != b[i][l]) {
@@ -283,11 +384,15 @@ fn differing_lanes<const L: usize, const M: usize>(a: &[Lv<L>; M], b: &[Lv<L>; M
     out
 }
 
-/// The lanes (bit `l`) in which some of `a` and `b` differ (`!=`, so a NaN
-/// differs from everything).
+/// The lanes (bit `l`) in which some of `a` and the first `M` of `b` differ
+/// (`!=`, so a NaN differs from everything).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn differing_lanes<const L: usize, const M: usize>(a: &[Lv<L>; M], b: &[Lv<L>; MAX_MESHES]) -> u32 {
+fn differing_lanes<const L: usize, const M: usize, const N: usize>(
+    a: &[Lv<L>; M],
+    b: &[Lv<L>; N],
+) -> u32 {
+    const { assert!(M <= N) };
     use std::arch::x86_64::*;
     let mut out = 0;
     for c in (0..L).step_by(4) {
@@ -652,16 +757,20 @@ impl<const L: usize> LaneStepper<L> {
     #[inline(always)]
     fn step_m<const M: usize>(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) {
         let (h, hh, beta) = (self.h, self.hh, self.beta);
-        let (x0, v0) = (self.pq, self.pw);
+        // The meshes' start projections (only the model's `M`).
+        let x0: [Lv<L>; M] = std::array::from_fn(|i| self.pq[i]);
+        let v0: [Lv<L>; M] = std::array::from_fn(|i| self.pw[i]);
         // Per lane: the road load, and the engine torque at the end with its
         // harmonics at the predicted angle (the tracker's branches are per lane).
         // `RoadTorque::at`, `−signum0(ω) (c₀ + c_a ω ω) − T_grade`.
-        let mut road_t = [0.0; L];
-        for l in 0..L {
-            let w = self.wr[l];
-            let sign = f64::from(u8::from(w > 0.0)) - f64::from(u8::from(w < 0.0));
-            road_t[l] = -sign * (self.road_c0[l] + self.road_ca[l] * w * w) - self.road_grade[l];
-        }
+        let w = self.wr;
+        let road_t = sub(
+            &mul(
+                &neg(&signum0(&w)),
+                &add(&self.road_c0, &mul(&mul(&self.road_ca, &w), &w)),
+            ),
+            &self.road_grade,
+        );
         let mut theta_p = [0.0; L];
         for l in 0..L {
             theta_p[l] = self.qe[l] + h * self.we[l];
@@ -714,12 +823,7 @@ impl<const L: usize> LaneStepper<L> {
         // The first iteration in every lane; most steps settle there in all.
         let e = self.end_state::<M>(&guess, &x_hat, &z);
         self.common_iterations += 1;
-        let mut same = true;
-        for im in 0..M {
-            for l in 0..L {
-                same &= e.next[im][l] == guess[im][l];
-            }
-        }
+        let same = differing_lanes(&e.next, &guess) == 0;
         let (mut coef, mut xe, mut ve) = (e.coef, e.x, e.v);
         if !same {
             self.iterate::<M>(&e, &mut guess, &x_hat, &z, &mut coef, &mut xe, &mut ve);
@@ -789,13 +893,7 @@ impl<const L: usize> LaneStepper<L> {
         self.engine_torque_end_nm = te_end;
         self.steps_taken += 1;
         // Contact changes and raw impacts, as the single step finds them.
-        let mut changed = false;
-        for im in 0..M {
-            let (old, new) = (self.contact[im], guess[im]);
-            for l in 0..L {
-                changed |= old[l] != new[l];
-            }
-        }
+        let changed = differing_lanes(&guess, &self.contact) != 0;
         for l in 0..L {
             out[l].any = false;
         }
@@ -803,15 +901,15 @@ impl<const L: usize> LaneStepper<L> {
             self.contacts::<M>(t0, &guess, &x0, &v0, out);
         }
         for im in 0..M {
-            self.prev_free[im] =
-                std::array::from_fn(|l| f64::from(u8::from(self.contact[im][l] == 0.0)));
+            self.prev_free[im] = zero_flag(&self.contact[im]);
             self.v_rel_prev[im] = v0[im];
             self.contact[im] = guess[im];
         }
-        for l in 0..L {
-            if !(0.0..0.99 * TWO_PI).contains(&self.qe[l]) {
-                self.rebase_lane(l);
-            }
+        let mut off = outside(&self.qe, 0.0, 0.99 * TWO_PI);
+        while off != 0 {
+            let l = off.trailing_zeros() as usize;
+            off &= off - 1;
+            self.rebase_lane(l);
         }
         // As [`Stepper::is_finite`], from the engine's angle and speed.
         self.finite = add(&mul(&self.qe, &zero), &mul(&self.we, &zero));
@@ -825,8 +923,8 @@ impl<const L: usize> LaneStepper<L> {
         &mut self,
         t0: f64,
         guess: &[Lv<L>; M],
-        x0: &[Lv<L>; MAX_MESHES],
-        v0: &[Lv<L>; MAX_MESHES],
+        x0: &[Lv<L>; M],
+        v0: &[Lv<L>; M],
         out: &mut [LaneStep; L],
     ) {
         let h = self.h;
@@ -1192,6 +1290,60 @@ impl<const L: usize, const M: usize> Default for LaneEnd<L, M> {
             x: [[0.0; L]; M],
             v: [[0.0; L]; M],
             next: [[0.0; L]; M],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lane compares are the scalar expressions they stand for, at the
+    /// values where compares differ: ±0, NaN, ±∞ and the ends of a range.
+    #[test]
+    fn lane_compares_are_the_scalar_expressions() {
+        #[cfg(target_arch = "x86_64")]
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            eprintln!("skipped: no AVX2 + FMA (the lane kernel does not run here)");
+            return;
+        }
+        let (lo, hi) = (0.0, 0.99 * TWO_PI);
+        let values = [
+            0.0,
+            -0.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            1e-300,
+            -1e-300,
+            hi,
+            hi - 1e-15,
+            3.0,
+            -3.0,
+            lo,
+        ];
+        for start in 0..values.len() {
+            let a: Lv<8> = std::array::from_fn(|l| values[(start + l) % values.len()]);
+            let flags = zero_flag(&a);
+            let signs = signum0(&a);
+            let off = outside(&a, lo, hi);
+            for l in 0..8 {
+                let x = a[l];
+                let want_sign = f64::from(u8::from(x > 0.0)) - f64::from(u8::from(x < 0.0));
+                assert_eq!(
+                    flags[l].to_bits(),
+                    f64::from(u8::from(x == 0.0)).to_bits(),
+                    "{x}"
+                );
+                assert_eq!(signs[l].to_bits(), want_sign.to_bits(), "{x}");
+                assert_eq!(off >> l & 1 == 1, !(lo..hi).contains(&x), "{x}");
+            }
+            // A NaN differs from itself; lane 5 of the second row changed.
+            let b: [Lv<8>; 2] = [a, neg(&a)];
+            let mut c = b;
+            c[1][5] = 7.0;
+            let nan_lanes = (0..8).filter(|&l| a[l].is_nan()).fold(0, |m, l| m | 1 << l);
+            assert_eq!(differing_lanes(&b, &c), nan_lanes | 1 << 5, "{a:?}");
         }
     }
 }
