@@ -198,3 +198,43 @@ fn a_road_load_shared_by_two_wheels_watches_its_coordinates_in_lanes() {
         assert!(fingerprint(got) == fingerprint(&alone), "{}", cfg.name);
     }
 }
+
+#[test]
+fn a_lane_that_runs_away_fails_as_alone_and_leaves_the_others_be() {
+    // A torque near f64's limit: the state overflows during the tip-in, at a
+    // step the run alone reports; the other lanes run on as alone.
+    let cfgs: Vec<RunConfig> = (0..batch::LANES)
+        .map(|i| {
+            let mut sets = vec![(
+                "scenario.tip.rise_rate_nm_per_s",
+                format!("{}", 1000.0 + 500.0 * i as f64),
+            )];
+            if i == 3 {
+                sets = vec![("scenario.tip.peak_torque_nm", "1.7e308".to_owned())];
+            }
+            load("hil-configs/paper/baseline.toml", &sets)
+        })
+        .collect();
+    if !batch::lane_ready(&cfgs[0]) {
+        println!("SKIPPED: no AVX2 + FMA here, so no config steps in lanes");
+        return;
+    }
+    let opts = SimOptions { decimate: 0 };
+    let lanes: Vec<&RunConfig> = cfgs.iter().collect();
+    let direct =
+        batch::run_batch::<{ batch::LANES }>(&lanes, opts).expect("the lanes step together");
+    for (i, (cfg, got)) in cfgs.iter().zip(&direct).enumerate() {
+        match (got, sim::run(cfg, opts)) {
+            (Err(got), Err(alone)) => {
+                assert_eq!(i, 3, "only the run-away lane fails");
+                assert_eq!(format!("{got:?}"), format!("{alone:?}"), "the same failure");
+                assert!(matches!(got, sim::SimError::NonFinite { .. }), "{got}");
+            }
+            (Ok(got), Ok(alone)) => {
+                assert_ne!(i, 3, "the run-away lane fails");
+                assert!(fingerprint(got) == fingerprint(&alone), "lane {i}");
+            }
+            (got, alone) => panic!("lane {i}: batch {got:?}, alone {alone:?}"),
+        }
+    }
+}

@@ -381,7 +381,7 @@ pub fn run_batch<const L: usize>(
             next_window_s = next_window(&runs);
         }
         let mean = side_by_side::mean(&mut profiles, t_end);
-        lanes.step(&mean, &mut out);
+        let eventful = lanes.step(&mean, &mut out);
         let t_now = lanes.time_s();
         let [w_e, w_road] = if watching {
             let (mut w, p) = (lanes.watched_omegas(), lanes.engine_and_road_speeds());
@@ -399,7 +399,7 @@ pub fn run_batch<const L: usize>(
         // No lane's event closes while the one that closes first does not
         // at the shortest merge window.
         let one_may_close = t_now - oldest_open_s > shortest_window_s;
-        if !keep && !one_may_close && !out.iter().any(|o| o.any) && lanes.all_finite() {
+        if !keep && !one_may_close && !eventful {
             // No lane has anything to record this step.
             continue;
         }

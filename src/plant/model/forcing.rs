@@ -733,6 +733,9 @@ pub struct PiecewiseLinearLanes<'a, const L: usize> {
     y0: [f64; L],
     dy: [f64; L],
     dx: [f64; L],
+    /// Every function in a constant piece (most of a tip-in scenario's
+    /// steps): then a call is the interval test alone.
+    all_constant: bool,
 }
 
 impl<'a, const L: usize> PiecewiseLinearLanes<'a, L> {
@@ -748,6 +751,7 @@ impl<'a, const L: usize> PiecewiseLinearLanes<'a, L> {
             y0: [0.0; L],
             dy: [0.0; L],
             dx: [1.0; L],
+            all_constant: false,
         }
     }
 
@@ -762,6 +766,9 @@ impl<'a, const L: usize> PiecewiseLinearLanes<'a, L> {
         }
         if !inside {
             self.find(x);
+        }
+        if self.all_constant {
+            return self.y0;
         }
         let mut out = [0.0; L];
         for l in 0..L {
@@ -788,6 +795,7 @@ impl<'a, const L: usize> PiecewiseLinearLanes<'a, L> {
             self.dy[l] = p.dy;
             self.dx[l] = p.dx;
         }
+        self.all_constant = self.constant.iter().all(|&c| c);
     }
 }
 

@@ -715,8 +715,10 @@ impl<const L: usize> LaneStepper<L> {
     }
 
     /// Advances every lane one step, lane `l` with the mean engine torque
-    /// `mean[l]` at the end of the step; writes each lane's impacts.
-    pub fn step(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) {
+    /// `mean[l]` at the end of the step; writes each lane's impacts. Returns
+    /// whether some lane has something for its run: an impact, or a value
+    /// no longer finite ([`LaneStepper::is_finite`]); most steps, none has.
+    pub fn step(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
             // SAFETY: every lane's stepper runs the fused step, built only
@@ -729,7 +731,7 @@ impl<const L: usize> LaneStepper<L> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    fn step_avx2(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) {
+    fn step_avx2(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) -> bool {
         match self.m {
             0 => self.step_m::<0>(mean, out),
             1 => self.step_m::<1>(mean, out),
@@ -755,7 +757,7 @@ impl<const L: usize> LaneStepper<L> {
     }
 
     #[inline(always)]
-    fn step_m<const M: usize>(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) {
+    fn step_m<const M: usize>(&mut self, mean: &Lv<L>, out: &mut [LaneStep; L]) -> bool {
         let (h, hh, beta) = (self.h, self.hh, self.beta);
         // The meshes' start projections (only the model's `M`).
         let x0: [Lv<L>; M] = std::array::from_fn(|i| self.pq[i]);
@@ -897,8 +899,10 @@ impl<const L: usize> LaneStepper<L> {
         for l in 0..L {
             out[l].any = false;
         }
+        let mut impacts = false;
         if changed {
             self.contacts::<M>(t0, &guess, &x0, &v0, out);
+            impacts = out.iter().any(|o| o.any);
         }
         for im in 0..M {
             self.prev_free[im] = zero_flag(&self.contact[im]);
@@ -913,6 +917,8 @@ impl<const L: usize> LaneStepper<L> {
         }
         // As [`Stepper::is_finite`], from the engine's angle and speed.
         self.finite = add(&mul(&self.qe, &zero), &mul(&self.we, &zero));
+        // `!=`: a NaN differs from 0 (a value that is not finite).
+        impacts || differing_lanes(&[self.finite], &[zero]) != 0
     }
 
     /// The lanes' contact changes and raw impacts (some lane changed), with
@@ -1157,12 +1163,6 @@ impl<const L: usize> LaneStepper<L> {
     #[inline]
     pub fn is_finite(&self, l: usize) -> bool {
         self.finite[l] == 0.0
-    }
-
-    /// Whether every lane's state is finite.
-    #[inline]
-    pub fn all_finite(&self) -> bool {
-        self.finite.iter().all(|&f| f == 0.0)
     }
 
     /// Watches two coordinates per lane (lane `l`'s `a[l]` and `b[l]`),
