@@ -95,7 +95,51 @@ fn a_tip_in_rate_sweep_in_lanes_is_each_run_alone_bit_for_bit() {
         let alone = sim::run(cfg, opts).expect("runs alone");
         assert!(fingerprint(got.as_ref().expect("runs")) == fingerprint(&alone));
     }
+    // And a half batch, which `plan` makes of a small or last batch.
+    let four: Vec<&RunConfig> = cfgs[8..8 + batch::HALF_LANES].iter().collect();
+    let direct = batch::run_batch::<{ batch::HALF_LANES }>(&four, opts)
+        .expect("four tip-in rates of the baseline step together");
+    for (cfg, got) in four.iter().zip(&direct) {
+        let alone = sim::run(cfg, opts).expect("runs alone");
+        assert!(fingerprint(got.as_ref().expect("runs")) == fingerprint(&alone));
+    }
     assert!(events > 19, "the sweep should clunk: {events} events");
+}
+
+#[test]
+fn batches_are_full_unless_a_thread_would_wait() {
+    let sizes = |groups: &[usize], others: usize, threads: usize| -> Vec<usize> {
+        let mut next = 0;
+        let groups: Vec<Vec<usize>> = groups
+            .iter()
+            .map(|&n| {
+                next += n;
+                (next - n..next).collect()
+            })
+            .collect();
+        let batches = batch::plan(&groups, others, threads);
+        // Every config in exactly one batch, in its group's order.
+        let flat: Vec<usize> = batches.iter().flatten().copied().collect();
+        assert_eq!(flat, (0..next).collect::<Vec<_>>());
+        batches.iter().map(Vec::len).collect()
+    };
+    assert_eq!(batch::LANES, 8);
+    // A sweep's chunk: full batches and a last one, halved where it is small.
+    assert_eq!(sizes(&[64], 0, 2), [8; 8]);
+    assert_eq!(sizes(&[36], 0, 2), [8, 8, 8, 8, 4]);
+    assert_eq!(sizes(&[19], 0, 2), [8, 8, 3]);
+    // A calibration round: fewer batches than threads are halved.
+    assert_eq!(sizes(&[8], 0, 2), [4, 4]);
+    assert_eq!(sizes(&[12], 0, 2), [8, 4]);
+    assert_eq!(sizes(&[16], 0, 2), [8, 8]);
+    assert_eq!(sizes(&[5], 0, 2), [4, 1]);
+    assert_eq!(sizes(&[8], 0, 4), [4, 4]);
+    assert_eq!(sizes(&[16], 0, 4), [4, 4, 4, 4]);
+    assert_eq!(sizes(&[8], 0, 1), [8]);
+    // Jobs beside the batches (configs that run alone) count as busy threads.
+    assert_eq!(sizes(&[8], 1, 2), [8]);
+    assert_eq!(sizes(&[8, 3], 0, 3), [4, 4, 3]);
+    assert_eq!(sizes(&[], 0, 2), Vec::<usize>::new());
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! A calibration's final bracket keeps its contract with a k-section round
-//! of `batch::capacity()` probes: the low end within the limit, the high end
+//! A calibration's final bracket keeps its contract with k-section rounds
+//! of `batch::capacity()` probes (the last one possibly of
+//! `batch::half_capacity()`): the low end within the limit, the high end
 //! beyond it, the relative width within the tolerance, the first crossing
 //! kept (conservative), and no more rounds than k-fold narrowing needs.
 
@@ -25,11 +26,21 @@ fn check_contract(spec: &CalibrateSpec, c: &Calibration) {
     );
     assert_eq!(c.relative_width, (a.value - b.value) / b.value.abs());
 
-    // Every round probes as many values as a batch keeps busy.
+    // Every round probes as many values as a batch keeps busy, the last one
+    // possibly the half batches' worth (when that closes the bracket).
     let per_round = batch::capacity();
     let evidence_rounds = usize::from(c.evidence.is_some());
     let k_rounds = c.rounds - 1 - evidence_rounds;
-    assert_eq!(c.bisection.len(), k_rounds * per_round);
+    if k_rounds > 0 {
+        let last = c.bisection.len() - (k_rounds - 1) * per_round;
+        assert!(
+            last == per_round || last == batch::half_capacity(),
+            "{} probes in {k_rounds} rounds",
+            c.bisection.len()
+        );
+    } else {
+        assert!(c.bisection.is_empty());
+    }
     assert_eq!(
         c.runs,
         spec.scan_points + c.bisection.len() + 2 * evidence_rounds

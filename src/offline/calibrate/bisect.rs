@@ -12,7 +12,9 @@
 //!    probes k − 1 evenly spaced interior values in one batch, k − 1 =
 //!    [`batch::capacity`] (the SIMD lanes times the worker threads: as many
 //!    runs as a batch keeps busy), so each round narrows the bracket k-fold in
-//!    about the time of one run.
+//!    about the time of one run; or k − 1 = [`batch::half_capacity`] where
+//!    that many bring the bracket within the tolerance, as half batches take
+//!    about 0.7 of that time (a last round, typically).
 //! 3. With [`CalibrateSpec::evidence`], the two values of the final bracket
 //!    run once more with the sweep's trace (one more batch, of two), for the
 //!    evidence files.
@@ -196,7 +198,8 @@ pub struct Calibration {
     pub runs: usize,
     /// Batches of runs one after the other (the scan, each k-section round,
     /// the evidence): the critical path, each batch taking about one run's
-    /// time while it holds no more runs than [`batch::capacity`].
+    /// time while it holds no more runs than [`batch::capacity`] (0.7 of it
+    /// for [`batch::half_capacity`]).
     pub rounds: usize,
     /// The runs at `below` and `above` with the sweep's trace (the
     /// evidence; `None` unless [`CalibrateSpec::evidence`]), not serialised.
@@ -340,10 +343,18 @@ pub fn calibrate(
     };
     let mut above = scan[first_fail].clone();
     let mut below = scan[first_fail - 1].clone();
-    let k = batch::capacity().max(1) + 1;
+    let (full, half) = (batch::capacity().max(1), batch::half_capacity().max(1));
     let mut bisection = Vec::new();
     while (above.value - below.value) > spec.rel_tol * below.value.abs().max(f64::MIN_POSITIVE) {
         let (lo, hi) = (below.value, above.value);
+        // Half batches when they close the bracket in this round (with a
+        // margin for the probes' rounding), else a full batch a thread.
+        let tol = spec.rel_tol * lo.abs().max(f64::MIN_POSITIVE);
+        let k = 1 + if (hi - lo) / (half + 1) as f64 <= 0.99 * tol {
+            half
+        } else {
+            full
+        };
         let mids: Vec<f64> = (1..k)
             .map(|i| lo + (hi - lo) * i as f64 / k as f64)
             .collect();

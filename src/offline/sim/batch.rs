@@ -12,9 +12,11 @@
 //! model without gearbox, clutches, converter or transmission errors, and its
 //! scenario drives no loads, clutches or shifts over time ([`lane_ready`]).
 //! Such configs are grouped by structure (coordinates, meshes, step,
-//! duration, trace spacing), [`LANES`] to a batch; a last batch of two or
-//! more is filled up with copies of its last config (their results are
-//! dropped), a single one runs alone, as does every other config.
+//! duration, trace spacing), [`LANES`] to a batch, or [`HALF_LANES`] where
+//! that is all a batch holds or where there are fewer batches than worker
+//! threads ([`plan`]); a batch that is not full is filled up with copies of
+//! its last config (their results are dropped), a single config runs alone,
+//! as does every other config.
 
 use std::time::Instant;
 
@@ -34,11 +36,23 @@ use crate::plant::solver::{
 /// per value, so that two independent chains of each operation are in flight.
 pub const LANES: usize = 8;
 
+/// The smaller batch: one AVX2 vector per value. A scenario-step costs more
+/// than in [`LANES`] (one chain of each operation in flight, not two), but a
+/// batch of half the lanes takes about 0.7 of the time, so that two of them
+/// on two cores finish sooner than one full batch on one.
+pub const HALF_LANES: usize = LANES / 2;
+
 /// How many runs [`run_in_lanes`] keeps busy at once on this machine: the lanes
 /// of a batch times the worker threads (what a caller probing in rounds,
 /// as `calibrate` does, should ask for per round).
 pub fn capacity() -> usize {
     LANES * rayon::current_num_threads().max(1)
+}
+
+/// [`capacity`] in half batches ([`HALF_LANES`] a thread): a round of that
+/// many runs or fewer takes about 0.7 of a full round's time.
+pub fn half_capacity() -> usize {
+    HALF_LANES * rayon::current_num_threads().max(1)
 }
 
 /// Whether `cfg`'s run can step in lanes (see the module docs).
@@ -97,7 +111,7 @@ pub fn run_each_alone(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimRes
     cfgs.par_iter().map(|c| run(c, opts)).collect()
 }
 
-/// The lane-ready configs stepped in lanes ([`LANES`] to a batch, see the
+/// The lane-ready configs stepped in lanes (batches by [`plan`], see the
 /// module docs), the others alone; the same results bit for bit.
 pub fn run_in_lanes(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResult, SimError>> {
     let mut jobs = Vec::new();
@@ -113,30 +127,20 @@ pub fn run_in_lanes(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResul
             None => groups.push((shape, vec![i])),
         }
     }
-    for (_, members) in groups {
-        for chunk in members.chunks(LANES) {
-            if chunk.len() == 1 {
-                jobs.push(Job::Alone(chunk[0]));
-            } else {
-                jobs.push(Job::Lanes(chunk.to_vec()));
-            }
+    let groups: Vec<Vec<usize>> = groups.into_iter().map(|g| g.1).collect();
+    for chunk in plan(&groups, jobs.len(), rayon::current_num_threads()) {
+        if chunk.len() == 1 {
+            jobs.push(Job::Alone(chunk[0]));
+        } else {
+            jobs.push(Job::Lanes(chunk));
         }
     }
     let done: Vec<Vec<(usize, Result<SimResult, SimError>)>> = jobs
         .par_iter()
         .map(|job| match job {
             Job::Alone(i) => vec![(*i, run(&cfgs[*i], opts))],
-            Job::Lanes(idx) => {
-                let batch: Vec<&RunConfig> = (0..LANES)
-                    .map(|l| &cfgs[idx[l.min(idx.len() - 1)]])
-                    .collect();
-                match run_batch::<LANES>(&batch, opts) {
-                    Some(results) => idx.iter().copied().zip(results).collect(),
-                    // Not steppable together after all (the steppers'
-                    // own check): each alone.
-                    None => idx.iter().map(|&i| (i, run(&cfgs[i], opts))).collect(),
-                }
-            }
+            Job::Lanes(idx) if idx.len() <= HALF_LANES => lanes_job::<HALF_LANES>(cfgs, idx, opts),
+            Job::Lanes(idx) => lanes_job::<LANES>(cfgs, idx, opts),
         })
         .collect();
     let mut out: Vec<Option<Result<SimResult, SimError>>> = (0..cfgs.len()).map(|_| None).collect();
@@ -146,6 +150,42 @@ pub fn run_in_lanes(cfgs: &[RunConfig], opts: SimOptions) -> Vec<Result<SimResul
     out.into_iter()
         .map(|r| r.expect("every config is in one job"))
         .collect()
+}
+
+/// The batches of each group of configs that step together (indices into
+/// the configs; a batch of one runs alone), with `others` jobs beside them
+/// and `threads` worker threads: [`LANES`] to a batch, a group's last batch
+/// of at most [`HALF_LANES`] as a half batch, and full batches halved, the
+/// first ones first, while there are fewer jobs than threads.
+pub fn plan(groups: &[Vec<usize>], others: usize, threads: usize) -> Vec<Vec<usize>> {
+    let mut batches: Vec<Vec<usize>> = groups
+        .iter()
+        .flat_map(|g| g.chunks(LANES).map(<[usize]>::to_vec))
+        .collect();
+    let mut i = 0;
+    while others + batches.len() < threads && i < batches.len() {
+        if batches[i].len() > HALF_LANES {
+            let rest = batches[i].split_off(HALF_LANES);
+            batches.insert(i + 1, rest);
+        }
+        i += 1;
+    }
+    batches
+}
+
+/// One batch of `idx.len() ≤ L` configs in `L` lanes (filled up with copies
+/// of the last), or each alone where they cannot step together after all
+/// (the steppers' own check).
+fn lanes_job<const L: usize>(
+    cfgs: &[RunConfig],
+    idx: &[usize],
+    opts: SimOptions,
+) -> Vec<(usize, Result<SimResult, SimError>)> {
+    let batch: Vec<&RunConfig> = (0..L).map(|l| &cfgs[idx[l.min(idx.len() - 1)]]).collect();
+    match run_batch::<L>(&batch, opts) {
+        Some(results) => idx.iter().copied().zip(results).collect(),
+        None => idx.iter().map(|&i| (i, run(&cfgs[i], opts))).collect(),
+    }
 }
 
 /// One lane's run around the stepper: what [`super::run_observed`] keeps per run.
