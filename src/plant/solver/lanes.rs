@@ -117,7 +117,8 @@ fn zero_flag<const L: usize>(a: &Lv<L>) -> Lv<L> {
     use std::arch::x86_64::*;
     let mut o = [0.0; L];
     for c in (0..L).step_by(4) {
-        // SAFETY: only reached from `step_avx2` (AVX2 checked in `new`).
+        // SAFETY: only reached from `step_avx2` (AVX2 checked in `new`)
+        // and from the tests once they found AVX2.
         let v = unsafe {
             let z = _mm256_cmp_pd::<_CMP_EQ_OQ>(ld4(a, c), _mm256_setzero_pd());
             _mm256_and_pd(z, _mm256_set1_pd(1.0))
@@ -396,7 +397,8 @@ fn differing_lanes<const L: usize, const M: usize, const N: usize>(
     use std::arch::x86_64::*;
     let mut out = 0;
     for c in (0..L).step_by(4) {
-        // SAFETY: only reached from `step_avx2` (AVX2 checked in `new`).
+        // SAFETY: only reached from `step_avx2` (AVX2 checked in `new`)
+        // and from the tests once they found AVX2.
         let bits = unsafe {
             let mut ne = _mm256_setzero_pd();
             for i in 0..M {
@@ -438,7 +440,7 @@ fn lane_dot<const L: usize>(row: &[Lv<L>], v: &[Lv<L>]) -> Lv<L> {
 fn ld4<const L: usize>(a: &Lv<L>, c: usize) -> std::arch::x86_64::__m256d {
     let a = &a[c..c + 4];
     // SAFETY: four readable f64 (unaligned loads are allowed); only reached
-    // from `step_avx2`.
+    // from `step_avx2` and the tests that found AVX2.
     unsafe { std::arch::x86_64::_mm256_loadu_pd(a.as_ptr()) }
 }
 
