@@ -110,22 +110,31 @@ fn zero_flag<const L: usize>(a: &Lv<L>) -> Lv<L> {
     std::array::from_fn(|l| f64::from(u8::from(a[l] == 0.0)))
 }
 
+/// `f` of lanes `c..c + 4` of `a` into lanes `c..c + 4`, for every `c`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn map4<const L: usize>(
+    a: &Lv<L>,
+    f: impl Fn(std::arch::x86_64::__m256d) -> std::arch::x86_64::__m256d,
+) -> Lv<L> {
+    let mut o = [0.0; L];
+    for c in (0..L).step_by(4) {
+        st4(&mut o, c, f(ld4(a, c)));
+    }
+    o
+}
+
 /// `f64::from(u8::from(a == 0.0))` in every lane: 1 where `a` is ±0, else +0.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn zero_flag<const L: usize>(a: &Lv<L>) -> Lv<L> {
     use std::arch::x86_64::*;
-    let mut o = [0.0; L];
-    for c in (0..L).step_by(4) {
-        // SAFETY: only reached from `step_avx2` (AVX2 checked in `new`)
-        // and from the tests once they found AVX2.
-        let v = unsafe {
-            let z = _mm256_cmp_pd::<_CMP_EQ_OQ>(ld4(a, c), _mm256_setzero_pd());
-            _mm256_and_pd(z, _mm256_set1_pd(1.0))
-        };
-        st4(&mut o, c, v);
-    }
-    o
+    // SAFETY: only reached from `step_avx2` (AVX2 checked in `new`) and
+    // from the tests once they found AVX2.
+    map4(a, |x| unsafe {
+        let z = _mm256_cmp_pd::<_CMP_EQ_OQ>(x, _mm256_setzero_pd());
+        _mm256_and_pd(z, _mm256_set1_pd(1.0))
+    })
 }
 
 /// `(a > 0) − (a < 0)` in every lane as `f64`s: ±1, or +0 for ±0 and NaN
@@ -142,18 +151,13 @@ fn signum0<const L: usize>(a: &Lv<L>) -> Lv<L> {
 #[inline(always)]
 fn signum0<const L: usize>(a: &Lv<L>) -> Lv<L> {
     use std::arch::x86_64::*;
-    let mut o = [0.0; L];
-    for c in (0..L).step_by(4) {
-        // SAFETY: as in `zero_flag`.
-        let v = unsafe {
-            let (x, zero, one) = (ld4(a, c), _mm256_setzero_pd(), _mm256_set1_pd(1.0));
-            let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(x, zero), one);
-            let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, zero), one);
-            _mm256_sub_pd(up, down)
-        };
-        st4(&mut o, c, v);
-    }
-    o
+    // SAFETY: as in `zero_flag`.
+    map4(a, |x| unsafe {
+        let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
+        let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(x, zero), one);
+        let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, zero), one);
+        _mm256_sub_pd(up, down)
+    })
 }
 
 /// The lanes (bit `l`) where `lo <= a < hi` fails (as `!(lo..hi).contains`,
