@@ -16,7 +16,7 @@
 //! `driveline sim` command; then the reference integrator's wall time for the
 //! same 1.93 s. Each timing is the median of 25 repetitions (min in brackets;
 //! the command: of 9), round-robin so that a load change hits all alike.
-//! Prints markdown tables.
+//! Prints markdown tables, the last one issue 16's goals against this run.
 
 #[path = "../tests/support/reference.rs"]
 mod reference;
@@ -50,6 +50,8 @@ fn main() -> anyhow::Result<()> {
     println!("| scheme | kernel | ns/step, step loop | ns/step, sim::run loop | real-time factor (sim::run) | active-set iterations/step (beyond one per step) | contact switches | fallbacks | order-1 steps |");
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut cfgs = Vec::new();
+    // The fused trapezoidal step's two medians, ns (issue 16's step goal).
+    let mut fused_ns = None;
     // Every scheme with the kernel `auto` picks, and each again with the
     // scalar step where `auto` picks another (a scheme `auto` runs scalar
     // has one row); then the trapezoidal rule without harmonics, both ways.
@@ -119,6 +121,9 @@ fn main() -> anyhow::Result<()> {
         let steps = c.steps as f64;
         let (bm, bmin) = median_min(&mut bare[k]);
         let (fm, fmin) = median_min(&mut full[k]);
+        if labels[k] == Scheme::Trapezoidal.name() && kernels[k] != "scalar" {
+            fused_ns = Some((bm / steps * 1e9, fm / steps * 1e9));
+        }
         println!(
             "| {} | {} | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.1} | {:.5} ({}) | {} | {} | {} |",
             labels[k],
@@ -137,7 +142,7 @@ fn main() -> anyhow::Result<()> {
     }
 
     instructions(&cfgs, &sets, &labels, reps > 1)?;
-    whole_command(if reps > 1 { 9 } else { 1 })?;
+    let sim_ms = whole_command(if reps > 1 { 9 } else { 1 })?;
 
     println!("\n| reference | rtol = atol | wall, s | real-time factor | steps | rejected | Newton iterations | switches located |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -170,7 +175,28 @@ fn main() -> anyhow::Result<()> {
             c.roots
         );
     }
+    goals(fused_ns, sim_ms);
     Ok(())
+}
+
+/// Issue 16's goals for the step and for `driveline sim`, against this run's
+/// medians (the sweep's is `benches/sweep.rs`'s).
+fn goals(fused_ns: Option<(f64, f64)>, sim_ms: f64) {
+    let verdict = |ok: bool| if ok { "met" } else { "not met" };
+    println!("\n# Issue 16's goals, against this run\n");
+    println!("| goal | measured (median) | |\n|---|---|---|");
+    match fused_ns {
+        Some((bare, run)) => println!(
+            "| trapezoidal step ≤ 60 ns | {bare:.0} ns in the step loop, {run:.0} ns in the sim::run loop | {} in the step loop, {} in the sim::run loop |",
+            verdict(bare <= 60.0),
+            verdict(run <= 60.0)
+        ),
+        None => println!("| trapezoidal step ≤ 60 ns | no fused step on this CPU | not measured |"),
+    }
+    println!(
+        "| `driveline sim --out DIR` ≤ 60 ms, whole process | {sim_ms:.1} ms (solver.kernel = auto) | {} |",
+        verdict(sim_ms <= 60.0)
+    );
 }
 
 /// Instructions per `Stepper::step` by callgrind, for each config (under
@@ -241,8 +267,9 @@ fn instructions(
 }
 
 /// The whole `driveline sim --out DIR` on the embedded baseline, default
-/// outputs, process start to exit, with the step `auto` picks and the scalar one.
-fn whole_command(reps: usize) -> anyhow::Result<()> {
+/// outputs, process start to exit, with the step `auto` picks and the scalar
+/// one; returns `auto`'s median, ms.
+fn whole_command(reps: usize) -> anyhow::Result<f64> {
     let dir = tempfile::tempdir()?;
     let mut walls = [Vec::new(), Vec::new()];
     let mut inside = [Vec::new(), Vec::new()];
@@ -270,8 +297,12 @@ fn whole_command(reps: usize) -> anyhow::Result<()> {
     println!(
         "\n| `driveline sim --out DIR`, baseline, default outputs | whole process, ms | command (summary.json), ms | stepping loop, ms |\n|---|---|---|---|"
     );
+    let mut auto_ms = f64::NAN;
     for (k, kernel) in Kernel::ALL.iter().enumerate() {
         let (w, wmin) = median_min(&mut walls[k]);
+        if *kernel == Kernel::Auto {
+            auto_ms = w * 1e3;
+        }
         let mut c: Vec<f64> = inside[k].iter().map(|x| x.1).collect();
         let mut st: Vec<f64> = inside[k].iter().map(|x| x.0).collect();
         println!(
@@ -283,7 +314,7 @@ fn whole_command(reps: usize) -> anyhow::Result<()> {
             median_min(&mut st).0 * 1e3
         );
     }
-    Ok(())
+    Ok(auto_ms)
 }
 
 /// The bare stepping loop: what a real-time frame spends in the solver.

@@ -13,7 +13,8 @@
 //! run alone), alternating; the second the same grid's runs through
 //! `batch::run_in_lanes` against each alone with the fused step
 //! (`batch::run_each_alone`), their results checked equal. Each is timed
-//! three times; the median is reported (min and max beside it). Without
+//! three times; the median is reported (min and max beside it). Last, issue
+//! 16's throughput goal against this run's `auto` median. Without
 //! `--bench` (as under `cargo test --all-targets`) it runs once over a
 //! smaller grid, as a smoke test.
 
@@ -65,10 +66,12 @@ fn main() -> anyhow::Result<()> {
     );
     println!("| solver.kernel | runs/s (median of {reps}) | min | max | projected 1000 runs |");
     println!("|---|---|---|---|---|");
+    let mut medians = Vec::new();
     for (k, kernel) in kernels.iter().enumerate() {
         let r = &mut rates[k];
         r.sort_by(f64::total_cmp);
         let median = r[r.len() / 2];
+        medians.push(median);
         println!(
             "| {kernel} | {median:.1} | {:.1} | {:.1} | {:.0} s |",
             r[0],
@@ -77,7 +80,32 @@ fn main() -> anyhow::Result<()> {
         );
     }
     lanes_vs_alone(&grid, reps)?;
+    goal(medians[0]);
     Ok(())
+}
+
+/// Issue 16's goal for `driveline sweep`: ≥ 8× the 47–61 runs/s its author
+/// measured at 80eab59 on this kind of machine. This bench cannot run
+/// 80eab59; `docs/calibration.md` ("Throughput") measures the whole command
+/// beside it, which is the fairer ratio on a VM whose speed drifts.
+fn goal(auto_runs_per_s: f64) {
+    const TODAY: (f64, f64) = (47.0, 61.0);
+    let (lo, hi) = (8.0 * TODAY.0, 8.0 * TODAY.1);
+    let verdict = if auto_runs_per_s >= hi {
+        "met"
+    } else if auto_runs_per_s >= lo {
+        "met against 47, not against 61"
+    } else {
+        "not met"
+    };
+    println!("\n# Issue 16's goal, against this run\n");
+    println!("| goal | measured (median) | ratio to 47–61 runs/s | |");
+    println!("|---|---|---|---|");
+    println!(
+        "| `driveline sweep` ≥ 8× 47–61 runs/s, i.e. ≥ {lo:.0}–{hi:.0} runs/s | {auto_runs_per_s:.1} runs/s (auto) | {:.1}–{:.1}× | {verdict} |",
+        auto_runs_per_s / TODAY.1,
+        auto_runs_per_s / TODAY.0
+    );
 }
 
 /// The same grid's runs stepped in SIMD lanes (`batch::run_in_lanes`, eight
@@ -115,8 +143,9 @@ fn lanes_vs_alone(grid: &Grid, reps: usize) -> anyhow::Result<()> {
     );
     let lane_ready = cfgs.iter().filter(|c| batch::lane_ready(c)).count();
     println!(
-        "\n# Runs in SIMD lanes ({} a batch) against each alone, {} runs ({lane_ready} lane-ready), same results\n",
+        "\n# Runs in SIMD lanes ({} a batch, {} where a thread would wait) against each alone, {} runs ({lane_ready} lane-ready), same results\n",
         batch::LANES,
+        batch::HALF_LANES,
         cfgs.len()
     );
     println!("| runs | runs/s (median of {reps}) | min | max |");
