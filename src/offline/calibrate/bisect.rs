@@ -345,11 +345,16 @@ pub fn calibrate(
     let mut below = scan[first_fail - 1].clone();
     let (full, half) = (batch::capacity().max(1), batch::half_capacity().max(1));
     let mut bisection = Vec::new();
-    while (above.value - below.value) > spec.rel_tol * below.value.abs().max(f64::MIN_POSITIVE) {
+    loop {
         let (lo, hi) = (below.value, above.value);
+        // The values are finite (checked in `check`), so `<=` is the
+        // negation of `>`.
+        let tol = spec.rel_tol * lo.abs().max(f64::MIN_POSITIVE);
+        if hi - lo <= tol {
+            break;
+        }
         // Half batches when they close the bracket in this round (with a
         // margin for the probes' rounding), else a full batch a thread.
-        let tol = spec.rel_tol * lo.abs().max(f64::MIN_POSITIVE);
         let k = 1 + if (hi - lo) / (half + 1) as f64 <= 0.99 * tol {
             half
         } else {
